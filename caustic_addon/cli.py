@@ -1,0 +1,170 @@
+"""Command line: the same bakes as the operators, headless through the ``bpy`` module.
+
+    python -m caustic_addon                      bake the bundled sample, write out/ (the main job)
+    python -m caustic_addon curvature [SCENE.blend] --object NAME --space mesh [--save OUT.blend] [--json]
+    python -m caustic_addon bench ...            benchmarks (caustic_addon.bench)
+
+``bpy`` is imported only by the subcommands that need it. Errors print one line on stderr and exit
+with status 1 (bad input) or 2 (bad usage).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+
+BLEND_MAGIC = (b"BLENDER", b"\x1f\x8b", b"\x28\xb5\x2f\xfd")  # plain, gzip, zstd
+
+
+class CliError(Exception):
+    """A one-line message for stderr; the command exits with ``code``."""
+
+    def __init__(self, message: str, code: int = 1):
+        super().__init__(message)
+        self.code = code
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="python -m caustic_addon",
+        description="Image-space caustics and curvatures. No command: bake the bundled sample into out/.",
+    )
+    sub = p.add_subparsers(dest="command")
+    c = sub.add_parser("curvature", help="bake mean and Gaussian curvature into point attributes")
+    c.add_argument("scene", nargs="?", help=".blend file (default: the bundled sample)")
+    c.add_argument("--object", dest="object_name", help="mesh object name (default: the active object)")
+    c.add_argument("--space", choices=("mesh", "uv"), default="mesh", help="where curvature is estimated")
+    c.add_argument("--no-modifiers", action="store_true", help="measure the base mesh, not the evaluated one")
+    c.add_argument("--save", metavar="OUT.blend", help="save the scene with the attributes to this file")
+    c.add_argument("--json", action="store_true", help="print one JSON object as the last line of stdout")
+    d = sub.add_parser("demo", help="the main job (also what runs with no command)")
+    d.add_argument("--out", default="out", help="output folder (default: out)")
+    sub.add_parser("bench", help="benchmarks; arguments go to caustic_addon.bench", add_help=False)
+    return p
+
+
+def _check_blend_file(path: str) -> None:
+    if not os.path.exists(path):
+        raise CliError(f"Cannot read '{path}': no such file.")
+    if os.path.isdir(path):
+        raise CliError(f"Cannot read '{path}': it is a folder, not a .blend file.")
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(8)
+    except OSError as exc:
+        raise CliError(f"Cannot read '{path}': {exc.strerror}.") from exc
+    if not head.startswith(BLEND_MAGIC):
+        raise CliError(f"Cannot read '{path}': it is not a .blend file.")
+
+
+def _open_scene(path: str | None):
+    """Open ``path``, or the bundled sample (the repository's file, else built in memory)."""
+    import bpy
+
+    from . import samples
+
+    if path is None:
+        path = samples.repo_sample_path()
+        if path is None:
+            bpy.ops.wm.read_factory_settings(use_empty=True)
+            samples.build_curvature_scene(bpy.context.scene)
+            return "bundled sample (built in memory)"
+    _check_blend_file(path)
+    try:
+        bpy.ops.wm.open_mainfile(filepath=os.path.abspath(path), load_ui=False)
+    except RuntimeError as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else "unknown error"
+        raise CliError(f"Cannot read '{path}': {first}") from exc
+    return path
+
+
+def _find_mesh_object(name: str | None, where: str):
+    import bpy
+
+    if name is None:
+        obj = bpy.context.view_layer.objects.active
+        if obj is None:
+            raise CliError(f"{where} has no active object: name one with --object.", 2)
+    else:
+        obj = bpy.data.objects.get(name)
+        if obj is None:
+            meshes = sorted(o.name for o in bpy.data.objects if o.type == "MESH")
+            hint = f" (mesh objects: {', '.join(meshes[:10])})" if meshes else " (it has no mesh objects)"
+            raise CliError(f"No object named '{name}' in {where}{hint}.")
+    if obj.type != "MESH":
+        raise CliError(f"Object '{obj.name}' is a {obj.type.lower()}, not a mesh.")
+    return obj
+
+
+def _save(path: str) -> None:
+    import bpy
+
+    folder = os.path.dirname(os.path.abspath(path))
+    try:
+        os.makedirs(folder, exist_ok=True)
+    except OSError as exc:
+        raise CliError(f"Cannot save '{path}': {exc.strerror}.") from exc
+    if not os.access(folder, os.W_OK):
+        raise CliError(f"Cannot save '{path}': the folder is not writable.")
+    try:
+        bpy.ops.wm.save_as_mainfile(filepath=os.path.abspath(path), compress=True, copy=True)
+    except RuntimeError as exc:
+        raise CliError(f"Cannot save '{path}': {str(exc).strip().splitlines()[0]}") from exc
+
+
+def _bake(obj, use_modifiers: bool):
+    import bpy
+
+    from . import blender_io
+
+    try:
+        return blender_io.bake_curvature(obj, bpy.context.evaluated_depsgraph_get(), use_modifiers)
+    except blender_io.BakeError as exc:
+        raise CliError(str(exc)) from exc
+
+
+def cmd_curvature(args) -> int:
+    if args.space == "uv":
+        raise CliError("UV-space curvature is not yet available; use --space mesh.", 2)
+    where = _open_scene(args.scene)
+    obj = _find_mesh_object(args.object_name, where if args.scene is None else f"'{args.scene}'")
+    result = _bake(obj, not args.no_modifiers)
+    if args.save:
+        _save(args.save)
+    if args.json:
+        out = result.as_dict()
+        out["scene"] = where
+        out["space"] = args.space
+        out["saved"] = os.path.abspath(args.save) if args.save else None
+        print(json.dumps(out))
+    else:
+        print(result.summary())
+        if args.save:
+            print(f"saved {args.save}")
+    return 0
+
+
+def cmd_demo(args) -> int:
+    from . import demo
+
+    return demo.run(args.out)
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] == "bench":
+        from . import bench
+
+        return int(bench.main(argv[1:]) or 0)
+    args = _parser().parse_args(argv)
+    try:
+        if args.command == "curvature":
+            return cmd_curvature(args)
+        if args.command in (None, "demo"):
+            return cmd_demo(args if args.command else argparse.Namespace(out="out"))
+    except CliError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return exc.code
+    return 2

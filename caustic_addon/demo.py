@@ -1,0 +1,116 @@
+"""The main job (``python -m caustic_addon`` with no arguments): bake the bundled sample into out/.
+
+Writes ``demo.blend`` (the sample with ``mean_curvature``/``gaussian_curvature`` attributes and a
+material that shows H), ``curvature.json`` (timings, ranges and the error against the analytic
+curvature of each parametric object) and ``curvature_dini.png`` (the paper's Figure 8 (b)/(c):
+Dini's surface coloured by analytic and by estimated H, and the error).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+
+import numpy as np
+
+
+def _errors(est: np.ndarray, truth: np.ndarray) -> dict:
+    err = np.abs(est - truth)
+    return {"median": float(np.median(err)), "p95": float(np.percentile(err, 95)), "max": float(err.max())}
+
+
+def _plot(path: str, pm, H_est: np.ndarray) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    v = pm.vertices
+    quads = pm.quads
+    lo, hi = np.percentile(pm.H, [1, 99])
+    norm = matplotlib.colors.TwoSlopeNorm(vmin=min(lo, -1e-6), vcenter=0.0, vmax=max(hi, 1e-6))
+    err = np.abs(H_est - pm.H)
+    panels = [
+        ("analytic H", pm.H, "coolwarm", norm),
+        ("estimated H (mesh space)", H_est, "coolwarm", norm),
+        ("|error| of H", err, "magma", matplotlib.colors.Normalize(0.0, max(np.percentile(err, 99), 1e-9))),
+    ]
+    fig = plt.figure(figsize=(15, 5.4))
+    for k, (title, values, cmap, nrm) in enumerate(panels):
+        ax = fig.add_subplot(1, 3, k + 1, projection="3d")
+        face_values = values[quads].mean(axis=1)
+        poly = Poly3DCollection(v[quads], facecolors=plt.get_cmap(cmap)(nrm(face_values)), linewidths=0.1)
+        poly.set_edgecolor((0, 0, 0, 0.15))
+        ax.add_collection3d(poly)
+        ax.set_xlim(v[:, 0].min(), v[:, 0].max())
+        ax.set_ylim(v[:, 1].min(), v[:, 1].max())
+        ax.set_zlim(v[:, 2].min(), v[:, 2].max())
+        ax.set_box_aspect(np.ptp(v, axis=0))
+        ax.view_init(elev=18, azim=-60)
+        ax.set_axis_off()
+        ax.set_title(title)
+        sm = plt.cm.ScalarMappable(norm=nrm, cmap=cmap)
+        fig.colorbar(sm, ax=ax, shrink=0.6, pad=0.02)
+    fig.suptitle(
+        f"Dini surface (eq. 14), {len(v)} vertices, {2 * len(quads)} triangles: "
+        f"median |H error| {np.median(err):.2e}"
+    )
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def run(out_dir: str = "out") -> int:
+    import bpy
+
+    from . import blender_io, samples
+    from .cli import CliError, _open_scene, _save
+
+    try:
+        os.makedirs(out_dir, exist_ok=True)
+    except OSError as exc:
+        print(f"error: Cannot create '{out_dir}': {exc.strerror}.", file=sys.stderr)
+        return 1
+    try:
+        where = _open_scene(None)
+    except CliError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return exc.code
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    report = {"scene": where, "objects": []}
+    dini_est = None
+    for name in (samples.DINI_OBJECT, samples.TORUS_OBJECT):
+        obj = bpy.data.objects.get(name)
+        if obj is None:
+            continue
+        result = blender_io.bake_curvature(obj, depsgraph)
+        entry = result.as_dict()
+        pm = samples.truth_for(name)
+        H = blender_io.read_point_attribute(obj.data, blender_io.MEAN_ATTRIBUTE)
+        K = blender_io.read_point_attribute(obj.data, blender_io.GAUSSIAN_ATTRIBUTE)
+        if pm is not None and len(pm.vertices) == len(H):
+            entry["H_error"] = _errors(H, pm.H)
+            entry["K_error"] = _errors(K, pm.K)
+            if name == samples.DINI_OBJECT:
+                dini_est = (pm, H)
+        report["objects"].append(entry)
+        print(result.summary())
+    blend_path = os.path.join(out_dir, "demo.blend")
+    try:
+        _save(blend_path)
+    except CliError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return exc.code
+    json_path = os.path.join(out_dir, "curvature.json")
+    with open(json_path, "w") as fh:
+        json.dump(report, fh, indent=2)
+    written = [blend_path, json_path]
+    if dini_est is not None:
+        png_path = os.path.join(out_dir, "curvature_dini.png")
+        _plot(png_path, *dini_est)
+        written.append(png_path)
+    for path in written:
+        print(f"wrote {path}")
+    return 0

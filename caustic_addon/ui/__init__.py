@@ -1,0 +1,25 @@
+"""Blender user interface: scene properties, operators and the 3D Viewport sidebar panel."""
+
+import bpy
+
+from . import operators, panels, properties
+
+_classes = (
+    properties.CausticSettings,
+    operators.CAUSTIC_OT_bake_curvature_attributes,
+    panels.CAUSTIC_PT_curvature,
+)
+
+
+def register():
+    for cls in _classes:
+        bpy.utils.register_class(cls)
+    bpy.types.Scene.caustic = bpy.props.PointerProperty(type=properties.CausticSettings)
+
+
+def unregister():
+    if hasattr(bpy.types.Scene, "caustic"):
+        del bpy.types.Scene.caustic
+    for cls in reversed(_classes):
+        if getattr(cls, "is_registered", False):
+            bpy.utils.unregister_class(cls)
