@@ -76,6 +76,7 @@ def _open_scene(path: str | None):
         bpy.ops.wm.open_mainfile(filepath=os.path.abspath(path), load_ui=False)
     except RuntimeError as exc:
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else "unknown error"
+        first = first.removeprefix("Error: ")
         raise CliError(f"Cannot read '{path}': {first}") from exc
     return path
 
@@ -155,6 +156,12 @@ def cmd_demo(args) -> int:
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] == "bench":
+        import importlib.util
+
+        if importlib.util.find_spec(f"{__package__}.bench") is None:
+            msg = "The benchmarks (caustic_addon.bench) are not part of this installation."
+            print(f"error: {msg}", file=sys.stderr)
+            return 1
         from . import bench
 
         return int(bench.main(argv[1:]) or 0)
