@@ -284,3 +284,27 @@ def test_in_memory_sample_bakes_close_to_truth(addon):
         # Loose: the sample meshes are coarse and Dini's rim is hard; the core's accuracy is tested elsewhere.
         assert np.median(np.abs(H - pm.H)) < 0.02
         assert np.median(np.abs(K - pm.K)) < 0.05
+
+
+def test_loose_vertex_gets_a_warning_not_nan(addon):
+    obj = _sphere()
+    obj.data.vertices.add(1)
+    obj.data.vertices[-1].co = (5.0, 0.0, 0.0)
+    obj.data.update()
+    status, reports = _execute_directly()
+    assert status == {"FINISHED"}
+    assert reports[0][0] == {"WARNING"} and "1 vertices had no usable faces" in reports[0][1]
+    H, K = _attrs(obj)
+    assert np.all(np.isfinite(H)) and np.all(np.isfinite(K))
+    assert np.median(H) == pytest.approx(1.0 / R, rel=0.02)
+
+
+def test_cli_builds_the_sample_in_memory_without_the_repo_file(addon, monkeypatch):
+    from caustic_addon import cli
+
+    monkeypatch.setattr(samples, "repo_sample_path", lambda: None)
+    where = cli._open_scene(None)
+    assert "in memory" in where
+    obj = cli._find_mesh_object(None, where)
+    assert obj.name == samples.DINI_OBJECT
+    assert len(obj.data.vertices) == len(samples.dini_surface().vertices)
