@@ -1,0 +1,33 @@
+"""Benchmarks: ``python -m caustic_addon bench NAME [options]``.
+
+The command line hands everything after ``bench`` to :func:`main`. Benchmarks print speed against
+error, side by side with classical baselines computed in the same process.
+"""
+
+from __future__ import annotations
+
+import sys
+
+__all__ = ["main", "BENCHMARKS"]
+
+BENCHMARKS = {
+    "curvature": "mesh-space curvature (normal rays) vs cotangent Laplacian and angle defect",
+}
+
+
+def main(argv=None) -> int:
+    """Run one benchmark; ``argv`` excludes the word ``bench`` (e.g. ``["curvature", "--quick"]``)."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or argv[0] in ("-h", "--help"):
+        print("usage: python -m caustic_addon bench NAME [options]\n\nbenchmarks:")
+        for name, text in BENCHMARKS.items():
+            print(f"  {name:12s} {text}")
+        print("\n'bench NAME --help' lists a benchmark's options.")
+        return 0 if argv else 2
+    name, rest = argv[0], argv[1:]
+    if name == "curvature":
+        from . import curvature
+
+        return int(curvature.main(rest) or 0)
+    print(f"error: unknown benchmark {name!r} (known: {', '.join(BENCHMARKS)})", file=sys.stderr)
+    return 2
