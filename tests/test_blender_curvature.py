@@ -308,3 +308,43 @@ def test_cli_builds_the_sample_in_memory_without_the_repo_file(addon, monkeypatc
     obj = cli._find_mesh_object(None, where)
     assert obj.name == samples.DINI_OBJECT
     assert len(obj.data.vertices) == len(samples.dini_surface().vertices)
+
+
+def test_cycles_attribute_node_reads_the_baked_curvature(addon, tmp_path):
+    """End to end: an Emission shader whose strength is the Attribute node 'mean_curvature'."""
+    radius = 0.5
+    obj = _sphere(radius=radius)
+    bpy.ops.object.shade_smooth()
+    assert _bake() == {"FINISHED"}
+    mat = bpy.data.materials.new("Show H")
+    if mat.node_tree is None:
+        mat.use_nodes = True
+    nt = mat.node_tree
+    for node in list(nt.nodes):
+        nt.nodes.remove(node)
+    out, emission, attr = (
+        nt.nodes.new(t) for t in ("ShaderNodeOutputMaterial", "ShaderNodeEmission", "ShaderNodeAttribute")
+    )
+    attr.attribute_name = "mean_curvature"
+    nt.links.new(attr.outputs["Fac"], emission.inputs["Strength"])
+    nt.links.new(emission.outputs["Emission"], out.inputs["Surface"])
+    obj.data.materials.append(mat)
+    cam = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
+    addon.collection.objects.link(cam)
+    addon.camera = cam
+    cam.location = (0.0, -3.0, 0.0)
+    cam.rotation_euler = (np.pi / 2, 0.0, 0.0)
+    addon.world = None
+    addon.render.engine = "CYCLES"
+    addon.cycles.device = "CPU"
+    addon.cycles.samples = 1
+    addon.render.resolution_x = addon.render.resolution_y = 16
+    addon.render.resolution_percentage = 100
+    addon.view_settings.view_transform = "Standard"
+    addon.render.image_settings.file_format = "OPEN_EXR"
+    addon.render.filepath = str(tmp_path / "h.exr")
+    bpy.ops.render.render(write_still=True)
+    img = bpy.data.images.load(str(tmp_path / "h.exr"))
+    px = np.array(img.pixels[:]).reshape(16, 16, 4)
+    assert np.mean(px[8, 8, :3]) == pytest.approx(1.0 / radius, rel=0.1)
+    assert np.all(px[0, 0, :3] == 0.0)
