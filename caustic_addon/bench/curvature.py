@@ -221,6 +221,25 @@ def _goals(cases, quick: bool) -> list[str]:
                 if ov and bv and bv[0] > 0:
                     parts.append(f"{q} {ov[0] / bv[0]:.3g}x {base}")
             out.append(f"  {c.label:22s} median error ours / baseline: " + ", ".join(parts))
+    # observed convergence order between the two grid resolutions: log(e_lo / e_hi) / log(hi / lo)
+    lo, hi_n = (16, 32) if quick else (64, 256)
+    by_label = {c.label: c for c in cases}
+    for c in cases:
+        if not c.label.endswith(f" {lo}x{lo}"):
+            continue
+        base = c.label[: -len(f"{lo}x{lo}")]
+        other = by_label.get(f"{base}{hi_n}x{hi_n}") or (
+            by_label.get("dini 32x32 (paper)") if base == "dini " else None
+        )
+        if other is None:
+            continue
+        parts = []
+        for r_lo, r_hi in zip(c.rows, other.rows, strict=True):
+            for q in ("H", "K"):
+                a, b = getattr(r_lo, q), getattr(r_hi, q)
+                if a and b and a[0] > 0 and b[0] > 0:
+                    parts.append(f"{r_lo.method} {q} {np.log(a[0] / b[0]) / np.log(hi_n / lo):.2f}")
+        out.append(f"  {base.strip():22s} order of median error {lo}->{hi_n}: " + ", ".join(parts))
     for c in cases:
         if c.label == "dragon":
             by = {r.method: r for r in c.rows}
