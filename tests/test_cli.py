@@ -39,6 +39,12 @@ def test_help_does_not_import_bpy():
     assert run("--help").returncode == 0
 
 
+def test_bench_is_routed_to_the_bench_package():
+    proc = run("bench", "--help")
+    assert proc.returncode == 0, proc.stderr
+    assert "curvature" in proc.stdout
+
+
 def test_uv_space_not_yet_available():
     line = one_line_error(run("curvature", "--space", "uv"))
     assert "not yet available" in line
