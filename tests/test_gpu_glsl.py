@@ -32,39 +32,18 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from gpu_hosts import HOST_NAMES, host_or_skip, make_host
 
 from caustic_addon.core import rayspace as rs
-from caustic_addon.gpu.host import GPUUnavailable, get_host
 from caustic_addon.gpu.kernel import map_spec, map_texels
 
 EPS = float(np.finfo(np.float32).eps)
 TOL32 = rs.default_tolerance(np.float32)
-HOST_NAMES = ("moderngl", "blender")
-_hosts: dict = {}
-
-
-def _make_host(name):
-    if name in _hosts:
-        return _hosts[name]
-    try:
-        if name == "blender":
-            try:
-                import bpy  # noqa: F401
-            except ImportError as e:
-                _hosts[name] = f"bpy is not importable: {e}"
-                return _hosts[name]
-        _hosts[name] = get_host(name)
-    except GPUUnavailable as e:
-        _hosts[name] = str(e)
-    return _hosts[name]
 
 
 @pytest.fixture(scope="module", params=HOST_NAMES)
 def host(request):
-    h = _make_host(request.param)
-    if isinstance(h, str):
-        pytest.skip(f"{request.param} host unavailable: {h}")
-    return h
+    return host_or_skip(request.param)
 
 
 # --------------------------------------------------------------------------------------------
@@ -507,7 +486,7 @@ def test_area_at_depth(host):
 
 def test_hosts_agree():
     """moderngl and Blender's gpu on the same programs and inputs: within float32 rounding."""
-    hs = [_make_host(n) for n in HOST_NAMES]
+    hs = [make_host(n) for n in HOST_NAMES]
     missing = [f"{n}: {h}" for n, h in zip(HOST_NAMES, hs, strict=True) if isinstance(h, str)]
     if missing:
         pytest.skip("needs both hosts; " + "; ".join(missing))

@@ -1,0 +1,1 @@
+"""GPU passes, each written once against :class:`caustic_addon.gpu.host.Host`."""
