@@ -86,6 +86,52 @@ def _check_arrays(vertices, faces):
     return v, f.astype(np.int64)
 
 
+CHUNK = 16384  # faces per step: the temporaries of one step stay in cache (2x faster on 200k)
+
+
+def _chunks(m):
+    return [slice(i, min(i + CHUNK, m)) for i in range(0, m, CHUNK)]
+
+
+def _run_chunks(fn, m):
+    """Call ``fn(slice)`` for every chunk of ``m`` faces. (Two threads were tried: no faster on
+    the 2-core machines here, so the chunks run in turn.)"""
+    for sl in _chunks(m):
+        fn(sl)
+
+
+def _corners(v, f):
+    """Values of ``v`` (n, 3) at the three corners of every face as component tuples:
+    ``out[k][i]`` is component i at corner k, an (m,) array."""
+    vt = np.ascontiguousarray(v.T)
+    return tuple(tuple(vt[i][f[:, k]] for i in range(3)) for k in range(3))
+
+
+def _part(p, sl):
+    """A chunk of corner component tuples (views, no copies)."""
+    return tuple(tuple(x[sl] for x in pk) for pk in p)
+
+
+def _sub(a, b):
+    return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
+
+
+def _add(a, b):
+    return (a[0] + b[0], a[1] + b[1], a[2] + b[2])
+
+
+def _scale(a, s):
+    return (a[0] * s, a[1] * s, a[2] * s)
+
+
+def _dot(a, b):
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def _cross(a, b):
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
 def prepare_mesh(vertices, faces):
     """Checked float64 vertices about a local origin, and the faces worth using.
 
@@ -96,36 +142,41 @@ def prepare_mesh(vertices, faces):
     v, f = _check_arrays(vertices, faces)
     origin = 0.5 * (v.min(axis=0) + v.max(axis=0))
     v = v - origin
+    vt = np.ascontiguousarray(v.T)
     m0 = f.shape[0]
-    s = np.sort(f, axis=1)
-    keep = (s[:, 0] != s[:, 1]) & (s[:, 1] != s[:, 2])
-    p = v[f]
-    cross = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
-    area2 = np.einsum("ij,ij->i", cross, cross)
-    edge2 = max(float(np.einsum("ij,ij->i", p[:, 1] - p[:, 0], p[:, 1] - p[:, 0]).max()), 0.0)
+    a, b, c = f[:, 0], f[:, 1], f[:, 2]
+    lo = np.minimum(np.minimum(a, b), c)
+    hi = np.maximum(np.maximum(a, b), c)
+    mid = a + b + c - lo - hi
+    keep = (lo != mid) & (mid != hi)
+    area2 = np.empty(m0)
+    edge2 = np.empty(m0)
+    p_all = _corners(v, f)
+
+    def measure(sl):
+        p = _part(p_all, sl)
+        e1, e2 = _sub(p[1], p[0]), _sub(p[2], p[0])
+        cr = _cross(e1, e2)
+        area2[sl] = _dot(cr, cr)
+        edge2[sl] = np.maximum(_dot(e1, e1), _dot(e2, e2))
+
+    _run_chunks(measure, m0)
+    edge2 = float(edge2.max())
     keep &= area2 > (np.finfo(np.float64).eps * edge2) ** 2
     n = np.int64(v.shape[0])
-    key = (s[:, 0] * n + s[:, 1]) * n + s[:, 2] if n < 2**21 else None
-    if key is not None:
-        idx = np.flatnonzero(keep)
-        _, first = np.unique(key[idx], return_index=True)
-        keep_dup = np.zeros_like(keep)
-        keep_dup[idx[first]] = True
-        keep &= keep_dup
-    else:  # huge meshes: rows as void for uniqueness
-        idx = np.flatnonzero(keep)
-        rows = np.ascontiguousarray(s[idx]).view(np.dtype((np.void, 24))).ravel()
-        _, first = np.unique(rows, return_index=True)
-        keep_dup = np.zeros_like(keep)
-        keep_dup[idx[first]] = True
-        keep &= keep_dup
-    f = f[keep]
-    return v, f, origin, int(m0 - f.shape[0])
-
-
-def _scatter3(index, values, n):
-    """Sum (k, 3) ``values`` into ``n`` rows by ``index`` (bincount is much faster than add.at)."""
-    return np.stack([np.bincount(index, weights=values[:, i], minlength=n) for i in range(3)], axis=1)
+    idx = np.flatnonzero(keep)
+    if n < 2**21:
+        key = (lo[idx] * n + mid[idx]) * n + hi[idx]
+    else:  # huge meshes: rows as bytes for uniqueness
+        rows = np.ascontiguousarray(np.stack([lo[idx], mid[idx], hi[idx]], axis=1))
+        key = rows.view(np.dtype((np.void, 24))).ravel()
+    _, first = np.unique(key, return_index=True)
+    if first.size != idx.size:
+        keep[:] = False
+        keep[idx[first]] = True
+    if not keep.all():
+        f = f[keep]
+    return vt.T, f, origin, int(m0 - f.shape[0])
 
 
 def vertex_normals(v, f, weighting="max"):
@@ -137,31 +188,41 @@ def vertex_normals(v, f, weighting="max"):
     """
     if weighting not in NORMAL_WEIGHTINGS:
         raise ValueError(f"Unknown normal weighting {weighting!r}; use one of {NORMAL_WEIGHTINGS}.")
-    p = v[f]
     n = v.shape[0]
-    acc = np.zeros((n, 3))
-    mag = np.zeros(n)  # the sum of the contributions' lengths, to see cancellation
-    for corner in range(3):
-        a = p[:, (corner + 1) % 3] - p[:, corner]
-        b = p[:, (corner + 2) % 3] - p[:, corner]
-        c = np.cross(a, b)
+    m = f.shape[0]
+    contrib = np.empty((4, 3, m))  # x, y, z and length of each corner's weighted cross product
+    p_all = _corners(v, f)
+
+    def weigh(sl):
+        p = _part(p_all, sl)
+        e = [_sub(p[(k + 1) % 3], p[k]) for k in range(3)]  # edge k runs from corner k to k + 1
+        cr = _cross(e[0], _sub(p[2], p[0]))  # the same at every corner of a face
         if weighting == "max":
-            w = 1.0 / (np.einsum("ij,ij->i", a, a) * np.einsum("ij,ij->i", b, b))
+            l2 = [_dot(x, x) for x in e]
+            w = [1.0 / (l2[k] * l2[k - 1]) for k in range(3)]  # corner k: edges k and k - 1
         elif weighting == "area":
-            w = np.ones(len(f))
+            w = [np.ones(sl.stop - sl.start)] * 3
         else:
-            la = np.linalg.norm(a, axis=1)
-            lb = np.linalg.norm(b, axis=1)
-            cosang = np.clip(np.einsum("ij,ij->i", a, b) / (la * lb), -1.0, 1.0)
-            w = np.arccos(cosang) / np.linalg.norm(c, axis=1)
-        c = c * w[:, None]
-        acc += _scatter3(f[:, corner], c, n)
-        mag += np.bincount(f[:, corner], weights=np.linalg.norm(c, axis=1), minlength=n)
-    length = np.linalg.norm(acc, axis=1)
+            ln = [np.sqrt(_dot(x, x)) for x in e]
+            twice_area = np.sqrt(_dot(cr, cr))
+            w = [
+                np.arccos(np.clip(-_dot(e[k], e[k - 1]) / (ln[k] * ln[k - 1]), -1.0, 1.0)) / twice_area
+                for k in range(3)
+            ]
+        length = np.sqrt(_dot(cr, cr))
+        for k in range(3):
+            for i in range(3):
+                contrib[i, k, sl] = cr[i] * w[k]
+            contrib[3, k, sl] = length * w[k]
+
+    _run_chunks(weigh, m)
+    idx = f.T.ravel()
+    acc = [np.bincount(idx, weights=contrib[i].ravel(), minlength=n) for i in range(4)]
+    length = np.sqrt(acc[0] ** 2 + acc[1] ** 2 + acc[2] ** 2)
     # A sum that cancelled down to rounding (the two sides of a sheet) is no normal either.
-    valid = (length > 0) & (length > 1e-9 * mag)
+    valid = (length > 0) & (length > 1e-9 * acc[3])
     out = np.zeros((n, 3))
-    out[valid] = acc[valid] / length[valid, None]
+    out[valid] = np.stack([acc[i][valid] / length[valid] for i in range(3)], axis=1)
     return out, valid
 
 
@@ -174,58 +235,82 @@ def face_coefficients(p, nrm, on_surface=True):
     to, since curvature from the coefficients is that of the plane's depth. Returns
     ``(A, B, C, d)``; a triangle whose normals sum to zero or lie in the uv plane gets NaN.
     """
-    d = nrm.sum(axis=1)
-    dl = np.linalg.norm(d, axis=1)
+    p = tuple(tuple(np.moveaxis(np.asarray(p, float), (1, 2), (0, 1))[k]) for k in range(3))
+    nr = tuple(tuple(np.moveaxis(np.asarray(nrm, float), (1, 2), (0, 1))[k]) for k in range(3))
+    a, b, c, d = _face_coefficients(p, nr, on_surface)
+    return a, b, c, np.stack(d, axis=1)
+
+
+def _face_coefficients(p, nr, on_surface=True):
+    """:func:`face_coefficients` on component tuples: ``p[k]`` and ``nr[k]`` are corner k's (x, y, z)."""
+    d = _add(_add(nr[0], nr[1]), nr[2])
     with np.errstate(divide="ignore", invalid="ignore"):
-        d = d / dl[:, None]
-        dn = np.einsum("mkj,mj->mk", nrm, d)  # d . n_k, (m, 3)
-        w = nrm / dn[:, :, None]  # direction scaled to z = 1
-    rel = p - p.mean(axis=1, keepdims=True)
-    h = np.einsum("mkj,mj->mk", rel, d)  # height of each origin above the uv plane
-    x = rel - h[:, :, None] * w  # crossing of the uv plane
-    dw1, dw2 = w[:, 1] - w[:, 0], w[:, 2] - w[:, 0]
-    dx1, dx2 = x[:, 1] - x[:, 0], x[:, 2] - x[:, 0]
-    a = np.einsum("mj,mj->m", np.cross(dw1, dw2), d)
-    b = np.einsum("mj,mj->m", np.cross(dw1, dx2) + np.cross(dx1, dw2), d)
-    c = np.einsum("mj,mj->m", np.cross(dx1, dx2), d)
+        d = _scale(d, 1.0 / np.sqrt(_dot(d, d)))
+        w = [_scale(nk, 1.0 / _dot(nk, d)) for nk in nr]  # direction scaled to z = 1
+    centroid = _scale(_add(_add(p[0], p[1]), p[2]), 1.0 / 3.0)
+    x = []
+    for k in range(3):
+        rel = _sub(p[k], centroid)
+        x.append(_sub(rel, _scale(w[k], _dot(rel, d))))  # crossing of the uv plane
+    dw1, dw2 = _sub(w[1], w[0]), _sub(w[2], w[0])
+    dx1, dx2 = _sub(x[1], x[0]), _sub(x[2], x[0])
+    a = _dot(_cross(dw1, dw2), d)
+    b = _dot(_add(_cross(dw1, dx2), _cross(dx1, dw2)), d)
+    c = _dot(_cross(dx1, dx2), d)
     if on_surface:
         # The centroid lies below the surface by half the mean of the second fundamental form
         # over the corners' offsets, which the rays measure: II(dx) ~ dx . dw. Moving the uv
         # plane up by that height puts it on the surface; the area polynomial is re-centred:
         # A(l + s)**2 + B(l + s) + C.
-        xm = x - x.mean(axis=1, keepdims=True)
-        wm = w - w.mean(axis=1, keepdims=True)
-        s = 0.5 * np.einsum("mkj,mkj->m", xm, wm) / 3.0
+        xm = _scale(_add(_add(x[0], x[1]), x[2]), 1.0 / 3.0)
+        wm = _scale(_add(_add(w[0], w[1]), w[2]), 1.0 / 3.0)
+        s = sum(_dot(_sub(x[k], xm), _sub(w[k], wm)) for k in range(3)) / 6.0
         c = c + s * (b + s * a)
         b = b + 2.0 * s * a
     return a, b, c, d
 
 
 def face_curvature(v, f, normals):
-    """Per-face ``(H, K, valid)`` from the normal-ray triplets (eq. 13)."""
-    a, b, c, _ = face_coefficients(v[f], normals[f])
-    valid = np.isfinite(a) & np.isfinite(b) & np.isfinite(c) & (np.abs(c) > 0)
-    cs = np.where(valid, c, 1.0)
-    h = np.where(valid, 0.5 * b / cs, 0.0)
-    k = np.where(valid, a / cs, 0.0)
-    return h, k, valid
+    """Per-face ``(H, K, valid, area)`` from the normal-ray triplets (eq. 13)."""
+    m = f.shape[0]
+    h, k, area = np.empty(m), np.empty(m), np.empty(m)
+    p_all, n_all = _corners(v, f), _corners(normals, f)
+
+    def estimate(sl):
+        p, nr = _part(p_all, sl), _part(n_all, sl)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            a, b, c, _ = _face_coefficients(p, nr)
+            h[sl] = 0.5 * b / c
+            k[sl] = a / c
+        cr = _cross(_sub(p[1], p[0]), _sub(p[2], p[0]))
+        area[sl] = 0.5 * np.sqrt(_dot(cr, cr))
+
+    _run_chunks(estimate, m)
+    valid = np.isfinite(h) & np.isfinite(k)
+    h[~valid] = 0.0
+    k[~valid] = 0.0
+    return h, k, valid, area
 
 
 def _boundary_vertices(f, n):
-    """Vertices on an edge that only one face uses (an open border)."""
+    """Vertices whose fan of faces does not close: an open border, or faces wound inconsistently.
+
+    Around a vertex of a closed, consistently wound fan every neighbour follows the vertex in one
+    face and precedes it in another. Each vertex gets a random integer label; the sum of the
+    labels that follow minus the sum of those that precede is exactly zero (integers below 2**53
+    add exactly in float64) for a closed fan and nonzero for an open one, but for a chance of
+    2**-40 per vertex. Two bincounts instead of sorting every edge.
+    """
+    label = np.random.default_rng(0x5EED).integers(1, 2**40, size=n).astype(np.float64)
+    idx = f.ravel()
+    after = label[np.roll(f, -1, axis=1).ravel()]
+    before = label[np.roll(f, 1, axis=1).ravel()]
+    return np.bincount(idx, weights=after, minlength=n) != np.bincount(idx, weights=before, minlength=n)
+
+
+def _undirected_edges(f):
     e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
-    e.sort(axis=1)
-    key = e[:, 0] * np.int64(n) + e[:, 1]
-    key.sort()
-    if key.size == 0:
-        return np.zeros(n, bool)
-    starts = np.concatenate([[True], key[1:] != key[:-1]])
-    counts = np.diff(np.concatenate([np.flatnonzero(starts), [key.size]]))
-    single = key[starts][counts == 1]
-    out = np.zeros(n, bool)
-    out[single // n] = True
-    out[single % n] = True
-    return out
+    return np.concatenate([e, e[:, ::-1]])
 
 
 def vertex_curvature(vertices, faces, normals=None, *, weighting="max", boundary="interior"):
@@ -240,7 +325,8 @@ def vertex_curvature(vertices, faces, normals=None, *, weighting="max", boundary
     touches it. With ``boundary="interior"`` (default) a vertex averages only its triangles whose
     three corners are interior when it has any; border vertices, and vertices with no such
     triangle, take the mean of their neighbours' interior values. ``boundary="plain"`` keeps the
-    plain area-weighted mean everywhere.
+    plain area-weighted mean everywhere. (Normals fitted to a quadric of the two-ring at the
+    border were tried and were worse on the Dini surface's rim; see the README.)
 
     Returns a :class:`CurvatureResult` (unpacks as ``H, K``) with the mask ``valid``: vertices no
     face uses, vertices whose normal cancelled to zero and vertices with no usable triangle get
@@ -263,24 +349,24 @@ def vertex_curvature(vertices, faces, normals=None, *, weighting="max", boundary
         nvalid = np.isfinite(ln) & (ln > 0)
         nrm = np.where(nvalid[:, None], nrm / np.where(nvalid, ln, 1.0)[:, None], 0.0)
 
-    fh, fk, fvalid = face_curvature(v, f, nrm)
-    fvalid &= nvalid[f].all(axis=1)
-    p = v[f]
-    area = 0.5 * np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1)
-
     on_border = _boundary_vertices(f, n)
-    used = np.bincount(f.ravel(), minlength=n) > 0
+
+    fh, fk, fvalid, area = face_curvature(v, f, nrm)
+    if not nvalid.all():
+        fvalid &= nvalid[f].all(axis=1)
+
+    used = np.zeros(n, bool)
+    used[f] = True
 
     def mean_over(face_mask):
         w = np.where(face_mask, area, 0.0)
-        wsum = np.zeros(n)
-        hsum = np.zeros(n)
-        ksum = np.zeros(n)
-        for corner in range(3):
-            idx = f[:, corner]
+        wh, wk = w * fh, w * fk
+        wsum, hsum, ksum = np.zeros(n), np.zeros(n), np.zeros(n)
+        for c in range(3):
+            idx = f[:, c]
             wsum += np.bincount(idx, weights=w, minlength=n)
-            hsum += np.bincount(idx, weights=w * fh, minlength=n)
-            ksum += np.bincount(idx, weights=w * fk, minlength=n)
+            hsum += np.bincount(idx, weights=wh, minlength=n)
+            ksum += np.bincount(idx, weights=wk, minlength=n)
         ok = wsum > 0
         ws = np.where(ok, wsum, 1.0)
         return hsum / ws, ksum / ws, ok
@@ -297,7 +383,8 @@ def vertex_curvature(vertices, faces, normals=None, *, weighting="max", boundary
         # then (for wide borders) the plain mean of their own faces.
         todo = ~ok & used
         if todo.any():
-            e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
+            near = f[todo[f].any(axis=1)]
+            e = np.concatenate([near[:, [0, 1]], near[:, [1, 2]], near[:, [2, 0]]])
             e = np.concatenate([e, e[:, ::-1]])
             src_ok = ok[e[:, 1]] & todo[e[:, 0]]
             cnt = np.bincount(e[src_ok, 0], minlength=n)

@@ -1,0 +1,285 @@
+"""Mesh-space curvature from normal-ray triplets against the analytic truth of parametric surfaces.
+
+The truth comes from the fundamental forms in ``caustic_addon.core.surfaces``, never from the mesh.
+Errors are measured on interior vertices; border rings are tested on their own.
+"""
+
+import numpy as np
+import pytest
+
+from caustic_addon.core import rayspace as rs
+from caustic_addon.core import surfaces as sf
+from caustic_addon.core.curvature import (
+    MeshError,
+    face_coefficients,
+    prepare_mesh,
+    vertex_curvature,
+    vertex_normals,
+)
+
+
+def border_rings(mesh, depth=3):
+    """Ring index of each vertex counted from the border (0 = on it), ``depth`` for the rest."""
+    f = mesh.faces
+    ring = np.full(len(mesh.vertices), depth)
+    ring[mesh.boundary] = 0
+    for k in range(1, depth):
+        near = ring[f].min(axis=1) == k - 1
+        for c in range(3):
+            idx = f[near, c]
+            ring[idx[ring[idx] > k]] = k
+    return ring
+
+
+def errors(mesh, res, scale_h=None, scale_k=None):
+    """Median and 95th percentile of |error| away from the border rings, relative to max |truth|.
+
+    The border and the first ring inside it are tested on their own (one-sided, first order).
+    """
+    inner = (border_rings(mesh) >= 2) & res.valid
+    sh = scale_h or np.abs(mesh.H).max()
+    sk = scale_k or np.abs(mesh.K).max() or 1.0
+    eh = np.abs(res.H - mesh.H)[inner] / sh
+    ek = np.abs(res.K - mesh.K)[inner] / sk
+    return np.median(eh), np.percentile(eh, 95), np.median(ek), np.percentile(ek, 95)
+
+
+def test_frame_free_coefficients_equal_the_explicit_2pp_frame():
+    m = sf.torus(24, 12)
+    v, f, _, _ = prepare_mesh(m.vertices, m.faces)
+    n, _ = vertex_normals(v, f)
+    a, b, c, _ = face_coefficients(v[f], n[f], on_surface=False)
+    A, B, C = rs.triplet_coefficients_from_rays(v[f], n[f])
+    scale = np.abs(C).max()
+    assert np.abs(a - A).max() <= 1e-12 * np.abs(A).max()
+    assert np.abs(b - B).max() <= 1e-12 * np.abs(B).max()
+    assert np.abs(c - C).max() <= 1e-12 * scale
+
+
+@pytest.mark.parametrize(
+    "make, tol_h, tol_k",
+    [
+        (lambda n: sf.sphere(2 * n, n, R=1.3), 1e-4, 1e-4),
+        (lambda n: sf.icosphere(4, R=0.7), 1e-3, 2e-3),
+        (lambda n: sf.torus(2 * n, n), 2e-3, 2e-3),
+        (lambda n: sf.ellipsoid(2 * n, n), 5e-3, 5e-3),
+        (lambda n: sf.cylinder(2 * n, n), 1e-3, None),
+        (lambda n: sf.catenoid(2 * n, n), None, 5e-3),
+        (lambda n: sf.saddle(n, n), 5e-3, 5e-3),
+    ],
+    ids=["sphere", "icosphere", "torus", "ellipsoid", "cylinder", "catenoid", "saddle"],
+)
+def test_closed_forms_at_64(make, tol_h, tol_k):
+    mesh = make(64)
+    res = vertex_curvature(mesh.vertices, mesh.faces)
+    assert res.H.dtype == np.float64 and np.isfinite(res.H).all() and np.isfinite(res.K).all()
+    assert res.valid[~mesh.boundary].all()
+    med_h, p95_h, med_k, p95_k = errors(mesh, res, scale_h=np.abs(mesh.H).max() or 1.0)
+    if tol_h is not None:
+        assert p95_h < tol_h, (med_h, p95_h)
+    if tol_k is not None:
+        assert p95_k < tol_k, (med_k, p95_k)
+
+
+def test_cylinder_has_zero_gauss_and_catenoid_zero_mean_curvature():
+    cyl = sf.cylinder(64, 16, R=0.5)
+    res = vertex_curvature(cyl.vertices, cyl.faces)
+    inner = ~cyl.boundary
+    assert np.abs(res.K[inner]).max() < 1e-10  # every normal triplet is exactly parabolic
+    assert np.allclose(res.H[inner], 1.0, rtol=2e-3)
+    cat = sf.catenoid(96, 48)
+    res = vertex_curvature(cat.vertices, cat.faces)
+    inner = ~cat.boundary
+    assert np.abs(res.H[inner]).max() < 5e-3 * np.abs(cat.K).max() ** 0.5
+    assert (res.K[inner] < 0).all()
+
+
+def test_torus_gauss_curvature_changes_sign_where_the_truth_does():
+    t = sf.torus(96, 48, R=1.0, r=0.4)
+    res = vertex_curvature(t.vertices, t.faces)
+    clear = np.abs(t.K) > 0.05 * np.abs(t.K).max()
+    assert (np.sign(res.K[clear]) == np.sign(t.K[clear])).all()
+    assert (t.K > 0).any() and (t.K < 0).any()
+
+
+def test_plane_is_exactly_zero():
+    p = sf.plane(16, 16)
+    # a tilted, shifted plane too: rotation and translation must not create curvature
+    rot = rs.frame_from_direction(np.array([0.3, -0.5, 0.8]))
+    for verts in (p.vertices, p.vertices @ rot.T + [4.0, -2.0, 7.0]):
+        res = vertex_curvature(verts, p.faces)
+        assert np.isfinite(res.H).all()
+        assert np.abs(res.H).max() < 1e-12 and np.abs(res.K).max() < 1e-12
+    res = vertex_curvature(p.vertices, p.faces)
+    assert (res.H == 0).all() and (res.K == 0).all()  # axis-aligned: exactly, not nearly
+
+
+@pytest.mark.parametrize(
+    "make", [lambda n: sf.sphere(2 * n, n), lambda n: sf.torus(2 * n, n), lambda n: sf.dini(n, n)]
+)
+def test_error_shrinks_with_refinement(make):
+    errs = []
+    for n in (16, 32, 64):
+        mesh = make(n)
+        res = vertex_curvature(mesh.vertices, mesh.faces)
+        errs.append(errors(mesh, res)[0])  # median H error
+    order = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
+    assert (order > 1.5).all(), (errs, order)
+
+
+def test_needle_fans_at_uv_sphere_poles():
+    """Area-weighted normals fail in the poles' needle fans; the default (Max) weights do not."""
+    s = sf.sphere(64, 32, R=1.0)
+    pole = np.argsort(np.abs(s.vertices[:, 2]))[-2:]
+    area = vertex_curvature(s.vertices, s.faces, weighting="area")
+    default = vertex_curvature(s.vertices, s.faces)
+    assert np.abs(area.H[pole] - 1).max() > 0.05  # the known failure is there to be fixed
+    assert np.abs(default.H[pole] - 1).max() < 1e-4
+    assert np.abs(default.K[pole] - 1).max() < 1e-4
+
+
+def test_border_rings_are_not_biased_by_one_sided_normals():
+    """Open spherical cap: the first rings at the border are as good as the inside."""
+    s = sf.sphere(96, 48, R=1.0)
+    keep = np.flatnonzero(s.vertices[:, 2] > 0.3)
+    remap = -np.ones(len(s.vertices), int)
+    remap[keep] = np.arange(len(keep))
+    f = remap[s.faces]
+    f = f[(f >= 0).all(axis=1)]
+    v = s.vertices[keep]
+    res = vertex_curvature(v, f)
+    plain = vertex_curvature(v, f, boundary="plain")
+    assert res.boundary.sum() > 50
+    err = np.abs(res.H - 1)
+    assert np.abs(plain.H - 1)[res.boundary].max() > 0.1  # the one-sided fans really are bad
+    assert np.median(err[res.boundary]) < 1e-3
+    # first ring inside the border
+    ring = np.zeros(len(v), bool)
+    ring[f[res.boundary[f].any(axis=1)].ravel()] = True
+    ring &= ~res.boundary
+    assert np.median(err[ring]) < 1e-4
+
+
+def test_open_border_rings_converge_where_one_sided_normals_stall():
+    """Saddle patch: H varies, so one-sided normals at the border bias the first ring (25%)."""
+    errs = {}
+    for n in (64, 128):
+        m = sf.saddle(n, n)
+        ring = border_rings(m)
+        scale = np.abs(m.H).max()
+        for mode in ("interior", "plain"):
+            r = vertex_curvature(m.vertices, m.faces, boundary=mode)
+            e = np.abs(r.H - m.H) / scale
+            errs[mode, n] = [np.median(e[ring == k]) for k in (0, 1)]
+    assert errs["plain", 64][1] > 0.2 and errs["plain", 128][1] > 0.2  # stalls
+    assert errs["interior", 64][1] < 0.02 and errs["interior", 64][0] < 0.05
+    for k in (0, 1):  # first order: halves with the grid step
+        assert errs["interior", 128][k] < 0.6 * errs["interior", 64][k]
+
+
+def test_flipped_normals_flip_h_and_keep_k():
+    t = sf.torus(48, 24)
+    res = vertex_curvature(t.vertices, t.faces)
+    flipped = vertex_curvature(t.vertices, t.faces[:, ::-1])
+    assert np.allclose(flipped.H, -res.H, atol=1e-12)
+    assert np.allclose(flipped.K, res.K, atol=1e-12)
+    given = vertex_curvature(t.vertices, t.faces, normals=-t.normals)
+    analytic = vertex_curvature(t.vertices, t.faces, normals=t.normals)
+    assert np.allclose(given.H, -analytic.H, atol=1e-12)
+    assert np.allclose(given.K, analytic.K, atol=1e-12)
+
+
+def test_given_normals_are_used():
+    s = sf.sphere(64, 32, R=2.0)
+    res = vertex_curvature(s.vertices, s.faces, normals=3.0 * s.normals)  # length is irrelevant
+    assert np.abs(res.H - 0.5).max() < 1e-4
+
+
+def test_far_from_origin_in_float32_gives_the_same_result():
+    """10 km away in float32: the same (rounded) geometry as at the origin, not float32 noise."""
+    s = sf.sphere(64, 32, R=1.0)
+    offset = np.array([1.0e4, -2.5e3, 7.0e3])
+    far32 = (s.vertices + offset).astype(np.float32)
+    same_geometry = far32.astype(np.float64) - offset  # exact in float64
+    far = vertex_curvature(far32, s.faces)
+    near = vertex_curvature(same_geometry, s.faces)
+    assert np.abs(far.H - near.H).max() < 1e-9 * np.abs(near.H).max()
+    assert np.abs(far.K - near.K).max() < 1e-9 * np.abs(near.K).max()
+    # and the result is usable (float32 rounding at 10 km is ~1 mm on a 1 m sphere)
+    assert np.median(np.abs(far.H - 1)) < 0.05
+    # a naive float32 evaluation would not even be finite-sane; we never do that
+    assert far.valid.all()
+
+
+@pytest.mark.parametrize("scale", [1e-3, 1e3])
+def test_curvature_scales_inversely(scale):
+    t = sf.torus(48, 24)
+    res = vertex_curvature(t.vertices, t.faces)
+    sc = vertex_curvature(t.vertices * scale, t.faces)
+    assert np.allclose(sc.H, res.H / scale, rtol=1e-9, atol=1e-12 / scale)
+    assert np.allclose(sc.K, res.K / scale**2, rtol=1e-9, atol=1e-12 / scale**2)
+
+
+def test_degenerate_and_needle_triangles_are_skipped():
+    s = sf.sphere(32, 16)
+    n = len(s.vertices)
+    extra_v = np.vstack([s.vertices, s.vertices[0] + [0, 0, 1e-3]])
+    bad = np.array([[0, 0, 1], [0, 1, 2 if False else 1], [3, 4, 3]])  # repeated indices
+    collinear = np.array([[0, n, 0]])  # two distinct points, one repeated -> zero area
+    res = vertex_curvature(extra_v, np.vstack([s.faces, bad, collinear]))
+    ref = vertex_curvature(s.vertices, s.faces)
+    assert res.dropped_faces == 4
+    assert np.allclose(res.H[:n], ref.H) and np.allclose(res.K[:n], ref.K)
+    assert not res.valid[n] and res.H[n] == 0  # the extra vertex is used by no kept face
+    # needle triangles: a fan of slivers still gives finite, sane values
+    cap = sf.sphere(400, 8, R=1.0)
+    res = vertex_curvature(cap.vertices, cap.faces)
+    assert np.isfinite(res.H).all() and np.abs(res.H[res.valid] - 1).max() < 0.05
+
+
+def test_unreferenced_vertices_duplicates_and_cancelling_normals():
+    t = sf.torus(32, 16)
+    n = len(t.vertices)
+    v = np.vstack([t.vertices, [[5.0, 5.0, 5.0], [6.0, 6.0, 6.0]]])  # two unused vertices
+    doubled = np.vstack([t.faces, t.faces[:, ::-1]])  # double-sided copy of every face
+    res = vertex_curvature(v, doubled)
+    ref = vertex_curvature(t.vertices, t.faces)
+    assert np.isfinite(res.H).all() and np.isfinite(res.K).all()
+    assert not res.valid[n:].any() and (res.H[n:] == 0).all()
+    assert res.dropped_faces == len(t.faces)
+    assert np.allclose(res.H[:n], ref.H) and np.allclose(res.K[:n], ref.K)
+    # normals that cancel to zero: a vertex given a zero normal is masked, its neighbours finite
+    normals = t.normals.copy()
+    normals[5] = 0.0
+    res = vertex_curvature(t.vertices, t.faces, normals=normals)
+    assert not res.valid[5] and np.isfinite(res.H).all()
+    # a sheet folded back onto itself: opposite faces sharing vertices cancel the normal
+    sheet_v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0.0]])
+    sheet_f = np.array([[0, 1, 2], [2, 1, 3], [0, 2, 1 + 0], [1, 2, 3]])
+    res = vertex_curvature(sheet_v, sheet_f[[0, 1, 3]])
+    assert np.isfinite(res.H).all()
+
+
+def test_bad_input_raises_a_clear_error():
+    s = sf.sphere(8, 4)
+    v = s.vertices.copy()
+    v[3, 1] = np.nan
+    with pytest.raises(MeshError, match="NaN"):
+        vertex_curvature(v, s.faces)
+    with pytest.raises(MeshError, match="no vertices"):
+        vertex_curvature(np.zeros((0, 3)), np.zeros((0, 3), int))
+    with pytest.raises(MeshError, match="no faces"):
+        vertex_curvature(s.vertices, np.zeros((0, 3), int))
+    with pytest.raises(MeshError, match="outside"):
+        vertex_curvature(s.vertices, np.array([[0, 1, 10_000]]))
+    assert issubclass(MeshError, ValueError)
+
+
+def test_dini_coarse_mesh_of_the_paper():
+    d = sf.dini(32, 32)
+    res = vertex_curvature(d.vertices, d.faces)
+    inner = ~d.boundary
+    k_true = -1 / (1 + 0.2**2)
+    assert np.abs(d.K - k_true).max() < 1e-9  # the truth is pseudospherical
+    rel = np.abs(res.K[inner] - k_true) / abs(k_true)
+    assert np.median(rel) < 0.05
