@@ -1,0 +1,93 @@
+"""Choosing a host, and what importing the GPU layer pulls in."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from gpu_hosts import HOST_NAMES, host_or_skip
+
+from caustic_addon.gpu.host import GPUUnavailable, get_host
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _py(code):
+    r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    return r.stdout.strip().splitlines()[-1]
+
+
+def test_import_pulls_in_no_gl():
+    out = _py(
+        "import sys, caustic_addon.gpu, caustic_addon.gpu.passes.uv_curvature, caustic_addon.gpu.kernel;"
+        "print(sorted(m for m in ('gpu', 'bpy', 'moderngl', 'glcontext') if m in sys.modules))"
+    )
+    assert out == "[]"
+
+
+def test_auto_without_blender_is_moderngl():
+    assert _py("from caustic_addon.gpu import get_host; print(get_host('auto').name)") == "moderngl"
+
+
+def test_nothing_available_is_a_clear_error():
+    out = _py(
+        "import sys; sys.modules['moderngl'] = None\n"
+        "from caustic_addon.gpu import get_host, GPUUnavailable\n"
+        "try:\n    get_host('auto')\nexcept GPUUnavailable as e:\n    print('GPUUnavailable:', e)\n"
+    )
+    assert out.startswith("GPUUnavailable: No GPU context could be made: moderngl is not installed")
+
+
+def test_blender_outside_blender_is_a_clear_error():
+    out = _py(
+        "from caustic_addon.gpu import get_host, GPUUnavailable\n"
+        "try:\n    get_host('blender')\nexcept GPUUnavailable as e:\n    print('GPUUnavailable:', e)\n"
+    )
+    assert out.startswith("GPUUnavailable: Blender's gpu module is not importable")
+
+
+def test_unknown_backend():
+    with pytest.raises(ValueError, match="unknown GPU backend"):
+        get_host("vulkan")
+    assert issubclass(GPUUnavailable, RuntimeError)
+
+
+@pytest.mark.parametrize("name", HOST_NAMES)
+def test_additive_blend_depth_and_several_targets(name):
+    """The interface's promises: float32 round trip, dst = src + dst on all channels, depth test."""
+    from caustic_addon.gpu.host import ShaderSpec
+
+    h = host_or_skip(name)
+    spec = ShaderSpec(
+        name=f"test_blend_{name}",
+        vertex_source="void main() { v_col = col; gl_Position = vec4(pos, 1.0); }",
+        fragment_source="void main() { out_a = v_col; out_b = v_col * scale + offset; }",
+        vertex_in=(("vec3", "pos"), ("vec4", "col")),
+        varyings=(("flat", "vec4", "v_col"),),
+        fragment_out=("out_a", "out_b"),
+        uniforms=(("float", "scale"), ("vec4", "offset"), ("mat4", "unused_matrix")),
+        libraries=(),
+    )
+    data = np.random.default_rng(0).normal(size=(3, 5, 4)).astype(np.float32) * 1e5
+    t = h.texture(5, 3, data)
+    assert np.array_equal(h.read_texture(t), data)
+    ta, tb = h.texture(8, 8), h.texture(8, 8)
+    fb = h.framebuffer([ta, tb], depth=True)
+    prog = h.program(spec)
+    big = np.array([[-1, -1], [3, -1], [-1, 3]], np.float32)
+    pos = np.concatenate([np.c_[big, np.full(3, z, np.float32)] for z in (0.5, 0.0)])
+    col = np.repeat(np.array([[1, 2, 3, 0.25], [10, 20, 30, 0.5]], np.float32), 3, axis=0)
+    mesh = h.mesh(prog, {"pos": pos, "col": col})
+    u = {"scale": 2.0, "offset": (0.5, 0, 0, 1e-3), "unused_matrix": np.eye(4)}
+    h.clear(fb, color=(1, 1, 1, 1))
+    h.draw(fb, prog, mesh, uniforms=u, blend="additive")
+    assert np.allclose(h.read(fb, 0), [12, 23, 34, 1.75])
+    assert np.allclose(h.read(fb, 1), [1 + 23, 1 + 44, 1 + 66, 1 + 1.5 + 2e-3])
+    h.clear(fb)
+    h.draw(fb, prog, mesh, uniforms=u, depth_test=True)  # the second triangle is nearer
+    assert np.array_equal(h.read(fb, 0), np.broadcast_to(np.float32([10, 20, 30, 0.5]), (8, 8, 4)))
+    h.release(mesh, prog, fb, ta, tb, t)
