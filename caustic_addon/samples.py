@@ -17,6 +17,11 @@ DINI_OBJECT = "Dini"
 TORUS_OBJECT = "Torus"
 SAMPLE_FILE = "curvature_dini.blend"
 
+CAUSTICS_FILE = "caustics_sphere.blend"
+CAUSTICS_GLASS = "GlassSphere"
+CAUSTICS_LIGHT = "Light"
+CAUSTICS_RECEIVER = "Floor"
+
 
 @dataclass
 class ParametricMesh:
@@ -193,11 +198,125 @@ def build_curvature_scene(scene=None):
     return {DINI_OBJECT: dini_obj, TORUS_OBJECT: torus_obj}
 
 
-def repo_sample_path() -> str | None:
-    """The repository's sample_blends/curvature_dini.blend when running from a checkout, else None."""
+def repo_sample_path(filename: str = SAMPLE_FILE) -> str | None:
+    """The repository's sample_blends/<filename> when running from a checkout, else None."""
     here = os.path.dirname(os.path.abspath(__file__))
-    path = os.path.join(os.path.dirname(here), "sample_blends", SAMPLE_FILE)
+    path = os.path.join(os.path.dirname(here), "sample_blends", filename)
     return path if os.path.isfile(path) else None
+
+
+# --- caustics sample --------------------------------------------------------------------------------
+
+#: The ``make demo`` caustics scene: a ball lens of radius 0.5 m and IOR 1.5 whose centre is 1 m
+#: above a 3 m floor, under a 1000 W point light 3.5 m above the ball, a little off axis. The
+#: paraxial focus (thick-lens formula, focal length 1.5 R = 0.75 m from the centre, light 3.5 m
+#: away) lies 0.95 m below the centre, just above the floor: the floor cuts the converging cone a
+#: little past the focus, where spherical aberration has already folded the marginal rays into a
+#: bright ring (the caustic's fold) around the central spot.
+CAUSTICS_SPHERE = {
+    "radius": 0.5,
+    "center": (0.0, 0.0, 1.0),
+    "segments": 96,
+    "rings": 48,
+    "ior": 1.5,
+    "light": (0.35, -0.35, 4.5),
+    "power": 1000.0,
+    "floor_size": 3.0,
+}
+
+
+def glass_material(name: str = "Glass", ior: float = 1.5):
+    """A material whose surface is a Glass BSDF (the add-on reads its IOR)."""
+    import bpy
+
+    mat = bpy.data.materials.get(name)
+    if mat is not None:
+        return mat
+    mat = bpy.data.materials.new(name)
+    if mat.node_tree is None:
+        mat.use_nodes = True
+    nodes, links = mat.node_tree.nodes, mat.node_tree.links
+    for node in [n for n in nodes if n.type != "OUTPUT_MATERIAL"]:
+        nodes.remove(node)
+    out = next(n for n in nodes if n.type == "OUTPUT_MATERIAL")
+    glass = nodes.new("ShaderNodeBsdfGlass")
+    glass.inputs["IOR"].default_value = ior
+    glass.inputs["Roughness"].default_value = 0.0
+    glass.location = (-250, 300)
+    links.new(glass.outputs["BSDF"], out.inputs["Surface"])
+    return mat
+
+
+def floor_material(name: str = "Floor"):
+    import bpy
+
+    mat = bpy.data.materials.get(name)
+    if mat is None:
+        mat = bpy.data.materials.new(name)
+        if mat.node_tree is None:
+            mat.use_nodes = True
+        bsdf = next(n for n in mat.node_tree.nodes if n.type == "BSDF_PRINCIPLED")
+        bsdf.inputs["Base Color"].default_value = (0.8, 0.8, 0.8, 1.0)
+        bsdf.inputs["Roughness"].default_value = 0.9
+    return mat
+
+
+def build_caustics_scene(scene=None, params: dict | None = None):
+    """Fill ``scene`` with the glass sphere, the floor (with UVs) and the point light.
+
+    Leaves the floor active, the sphere and the light selected: the roles the bake operator reads.
+    Returns ``{"glass": obj, "light": obj, "receiver": obj}``.
+    """
+    import bpy
+
+    scene = scene or bpy.context.scene
+    p = dict(CAUSTICS_SPHERE, **(params or {}))
+    view_layer = bpy.context.view_layer
+
+    # Sphere through bmesh (no operator context needed), smooth shaded.
+    import bmesh
+
+    me = bpy.data.meshes.new(CAUSTICS_GLASS)
+    bm = bmesh.new()
+    bmesh.ops.create_uvsphere(bm, u_segments=p["segments"], v_segments=p["rings"], radius=p["radius"])
+    bm.to_mesh(me)
+    bm.free()
+    me.shade_smooth()
+    me.materials.append(glass_material(ior=p["ior"]))
+    glass = bpy.data.objects.new(CAUSTICS_GLASS, me)
+    glass.location = p["center"]
+    scene.collection.objects.link(glass)
+
+    half = 0.5 * p["floor_size"]
+    fme = bpy.data.meshes.new(CAUSTICS_RECEIVER)
+    fme.from_pydata(
+        [(-half, -half, 0.0), (half, -half, 0.0), (half, half, 0.0), (-half, half, 0.0)], [], [(0, 1, 2, 3)]
+    )
+    uv = fme.uv_layers.new(name="UVMap")
+    uv.uv.foreach_set("vector", np.array([0, 0, 1, 0, 1, 1, 0, 1], dtype=np.float32))
+    fme.materials.append(floor_material())
+    floor = bpy.data.objects.new(CAUSTICS_RECEIVER, fme)
+    scene.collection.objects.link(floor)
+
+    ldata = bpy.data.lights.new(CAUSTICS_LIGHT, "POINT")
+    ldata.energy = p["power"]
+    ldata.shadow_soft_size = 0.0
+    light = bpy.data.objects.new(CAUSTICS_LIGHT, ldata)
+    light.location = p["light"]
+    scene.collection.objects.link(light)
+
+    cam = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
+    cam.location = (3.2, -3.2, 2.6)
+    cam.rotation_euler = (np.radians(62.0), 0.0, np.radians(45.0))
+    scene.collection.objects.link(cam)
+    scene.camera = cam
+
+    for o in view_layer.objects:
+        o.select_set(False)
+    for o in (glass, light, floor):
+        o.select_set(True)
+    view_layer.objects.active = floor
+    return {"glass": glass, "light": light, "receiver": floor}
 
 
 def truth_for(object_name: str) -> ParametricMesh | None:

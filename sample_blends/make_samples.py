@@ -16,12 +16,17 @@ import bpy  # noqa: E402
 from caustic_addon import samples  # noqa: E402
 
 
-def main():
+def _save(build, filename):
     bpy.ops.wm.read_factory_settings(use_empty=True)
-    samples.build_curvature_scene(bpy.context.scene)
-    out = os.path.join(HERE, samples.SAMPLE_FILE)
+    build(bpy.context.scene)
+    out = os.path.join(HERE, filename)
     bpy.ops.wm.save_as_mainfile(filepath=out, compress=True)
     print(f"wrote {out} ({os.path.getsize(out) / 1024:.0f} KiB)")
+
+
+def main():
+    _save(samples.build_curvature_scene, samples.SAMPLE_FILE)
+    _save(samples.build_caustics_scene, samples.CAUSTICS_FILE)
 
 
 if __name__ == "__main__":
