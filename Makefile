@@ -2,7 +2,7 @@
 VENV ?= .venv
 PY := $(VENV)/bin/python
 
-.PHONY: setup demo test lint bench validate
+.PHONY: setup demo test lint bench validate extension
 
 setup:
 	@bash tools/setup.sh
@@ -22,3 +22,6 @@ bench: setup
 
 validate: setup
 	$(PY) $$($(PY) -c 'import bpy, os; print(os.path.join(os.path.dirname(bpy.__file__), "5.0", "scripts", "addons_core", "bl_pkg", "cli", "blender_ext.py"))') validate .
+
+extension: setup
+	$(PY) tools/build_extension.py

@@ -68,3 +68,45 @@ print("OK", bpy.context.active_object.data.attributes["mean_curvature"].data[0].
     assert out.returncode == 0, out.stdout + out.stderr
     last = out.stdout.strip().splitlines()[-1].split()
     assert last[0] == "OK" and float(last[1]) == pytest.approx(0.5, rel=0.02)
+
+
+def test_make_extension_bundles_wheels_and_installs(tmp_path):
+    """`make extension`'s zip: Blender's tool validates it, and installing it brings moderngl along."""
+    build = subprocess.run(
+        [sys.executable, os.path.join(ROOT, "tools", "build_extension.py")],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        cwd=ROOT,
+    )
+    assert build.returncode == 0, build.stdout + build.stderr
+    (zip_path,) = [p for p in os.listdir(os.path.join(ROOT, "dist")) if p.startswith("caustic_addon-")]
+    zip_path = os.path.join(ROOT, "dist", zip_path)
+    names = zipfile.ZipFile(zip_path).namelist()
+    wheels = [n for n in names if n.startswith("wheels/") and n.endswith(".whl")]
+    for platform_tag in ("manylinux", "win_amd64", "macosx_11_0_arm64"):
+        for pkg in ("moderngl-", "glcontext-", "openexr-"):
+            assert any(pkg in w.lower() and platform_tag in w for w in wheels), (pkg, platform_tag)
+    assert "caustic_addon/gpu/glsl/rayspace.glsl" in names
+    code = f"""
+import bpy, sys
+bpy.ops.wm.read_factory_settings(use_empty=True)
+bpy.ops.extensions.package_install_files(
+    filepath={zip_path!r}, repo="user_default", enable_on_install=True)
+import glob, os
+site = [p for p in sys.path if os.sep + "extensions" + os.sep in p]
+found = sorted(os.path.basename(p) for s in site for p in glob.glob(os.path.join(s, "*.dist-info")))
+print("OK", *found)
+"""
+    env = dict(os.environ, BLENDER_USER_RESOURCES=str(tmp_path / "user"))
+    env.pop("PYTHONPATH", None)
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=180, env=env, cwd=str(tmp_path)
+    )
+    assert out.returncode == 0, out.stdout + out.stderr
+    last = out.stdout.strip().splitlines()[-1].split()
+    assert last[0] == "OK"
+    # Blender unpacked this platform's wheels into the extensions' own site-packages
+    installed = " ".join(last[1:]).lower()
+    for pkg in ("moderngl-5.13.0", "glcontext-3.1.0", "openexr-3.5.3"):
+        assert pkg in installed, installed
