@@ -55,8 +55,8 @@ def fetch_wheels() -> tuple[list[Path], list[str]]:
     for plat, tags in PLATFORMS.items():
         for pkg in PACKAGES:
             name = pkg.split("==")[0].lower()
-            have = [w for w in WHEELS.glob("*.whl") if w.name.lower().startswith(name + "-") and _fits(w, plat)]
-            if have:
+            wheels = WHEELS.glob("*.whl")
+            if any(w.name.lower().startswith(name + "-") and _fits(w, plat) for w in wheels):
                 continue
             cmd = [sys.executable, "-m", "pip", "download", "-q", "--no-deps", "--only-binary=:all:"]
             cmd += ["--python-version", "3.11", "--implementation", "cp", "-d", str(WHEELS)]
