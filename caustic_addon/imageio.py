@@ -226,12 +226,15 @@ def to_blender_image(name: str, image: np.ndarray, *, pack: bool = True):
         img = fresh
     if img is None:
         img = bpy.data.images.new(name, w, h, alpha=False, float_buffer=True, is_data=True)
-    elif tuple(img.size) != (w, h):
+    # Set these before resizing: changing the colour space reloads a packed image's buffer.
+    if img.colorspace_settings.name != "Non-Color":
+        img.colorspace_settings.name = "Non-Color"
+    if img.alpha_mode != "NONE":
+        img.alpha_mode = "NONE"
+    if tuple(img.size) != (w, h):
         img.scale(w, h)
     # Until the material wiring holds it (the UI issue), keep the image through save and reload.
     img.use_fake_user = True
-    img.colorspace_settings.name = "Non-Color"
-    img.alpha_mode = "NONE"
     img.pixels.foreach_set(rgba.ravel())
     img.update()
     if pack:
