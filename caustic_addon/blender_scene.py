@@ -150,7 +150,17 @@ def _prop(obj, material, key):
 # --- meshes --------------------------------------------------------------------------------------------
 
 
-def _world_matrix(obj) -> np.ndarray:
+def _depsgraph(depsgraph):
+    """The given depsgraph, else the context's (evaluating it also brings matrix_world up to date)."""
+    if depsgraph is not None:
+        return depsgraph
+    import bpy
+
+    return bpy.context.evaluated_depsgraph_get()
+
+
+def _world_matrix(obj, depsgraph=None) -> np.ndarray:
+    obj = obj.evaluated_get(depsgraph) if depsgraph is not None else obj
     return np.array(obj.matrix_world, dtype=np.float64)
 
 
@@ -171,7 +181,8 @@ def _read_tris(obj, depsgraph, what: str, normals: bool = False, uv: bool = Fals
         raise SceneError(f"No {what} object given.")
     if obj.type != "MESH":
         raise SceneError(f"The {what} '{obj.name}' is a {obj.type.lower()} object, not a mesh.")
-    obj_eval = obj.evaluated_get(depsgraph) if depsgraph is not None else obj
+    depsgraph = _depsgraph(depsgraph)
+    obj_eval = obj.evaluated_get(depsgraph)
     mesh = obj_eval.to_mesh()
     try:
         n = len(mesh.vertices)
@@ -213,7 +224,7 @@ def _read_tris(obj, depsgraph, what: str, normals: bool = False, uv: bool = Fals
         mesh_name = mesh.name
     finally:
         obj_eval.to_mesh_clear()
-    M = _world_matrix(obj)
+    M = _world_matrix(obj, depsgraph)
     L = M[:3, :3]
     if not np.isfinite(M).all():
         raise SceneError(f"The {what} '{obj.name}' has a NaN or infinite transform.")
@@ -308,11 +319,13 @@ def read_glass(obj, depsgraph=None) -> Glass:
 
 def read_receiver(obj, depsgraph=None) -> Receiver:
     """The receiver with its active UV map per loop-triangle corner."""
+    if obj is not None and obj.type == "MESH" and obj.data.polygons and not obj.data.uv_layers:
+        raise SceneError(f"The receiver '{obj.name}' has no UV map: add one (UV > Unwrap) to bake into.")
     t = _read_tris(obj, depsgraph, "receiver", uv=True)
     return Receiver(vertices=t.vertices, faces=t.faces, uv=t.uv, name=obj.name)
 
 
-def read_light(obj) -> Light:
+def read_light(obj, depsgraph=None) -> Light:
     """A point, spot or sun light object as a :class:`Light`."""
     if obj is None:
         raise SceneError("No light given: select a point, spot or sun light.")
@@ -324,7 +337,7 @@ def read_light(obj) -> Light:
         kind = data.type.lower()
         msg = f"The light '{obj.name}' is {article} {kind} light; caustics need a point, spot or sun light."
         raise SceneError(msg)
-    M = _world_matrix(obj)
+    M = _world_matrix(obj, _depsgraph(depsgraph))
     if not np.isfinite(M).all():
         raise SceneError(f"The light '{obj.name}' has a NaN or infinite transform.")
     direction = M[:3, :3] @ np.array([0.0, 0.0, -1.0])
@@ -361,7 +374,8 @@ def scene_from_objects(glass_objects, light_object, receiver_object, depsgraph=N
         )
     if receiver_object is not None and any(g == receiver_object for g in glass_objects):
         raise SceneError(f"'{receiver_object.name}' cannot be both the glass and the receiver.")
-    light = read_light(light_object)
+    depsgraph = _depsgraph(depsgraph)
+    light = read_light(light_object, depsgraph)
     glasses = [read_glass(g, depsgraph) for g in glass_objects]
     receiver = read_receiver(receiver_object, depsgraph)
     return CausticScene(glasses=glasses, light=light, receiver=receiver)
@@ -460,3 +474,83 @@ def roles_from_names(glass_names, light_name, receiver_name, objects, where="the
             raise SceneError(f"Name the receiver with --receiver ({len(rest)} meshes with UVs could be it).")
         receiver = rest[0]
     return Roles(glass, light, receiver)
+
+
+# --- the bake, Blender side ---------------------------------------------------------------------------
+
+
+def caustic_image_name(receiver_name: str) -> str:
+    """The Blender image a receiver's caustic goes into (reused on every re-bake)."""
+    return f"{receiver_name}_caustics"
+
+
+def result_dict(result, **extra) -> dict:
+    """The ``--json`` object of a caustic bake (flux in W, time in s)."""
+    out = {
+        "seconds": float(result.seconds),
+        "rays": int(result.rays),
+        "size": int(result.size),
+        "backend": str(result.backend),
+        "flux_emitted": float(result.flux_emitted),
+        "flux_received": float(result.flux_received),
+        "flux_dropped": float(result.flux_dropped),
+    }
+    out.update(extra)
+    return out
+
+
+def result_summary(result, receiver_name: str) -> str:
+    """One line for a report: where, how many rays and texels, how long, and the flux books."""
+    return (
+        f"Baked caustics on '{receiver_name}': {result.rays}x{result.rays} rays into "
+        f"{result.size}x{result.size} texels in {result.seconds:.2f} s ({result.backend}); "
+        f"flux {result.flux_emitted:.4g} W emitted, {result.flux_received:.4g} W received, "
+        f"{result.flux_dropped:.4g} W dropped"
+    )
+
+
+def run_bake(scene, settings, backend: str = "auto"):
+    """Call the computation (``caustic_addon.bake.bake_caustics``) and check what it hands back."""
+    import time
+
+    try:
+        from .bake import bake_caustics
+    except ModuleNotFoundError as exc:
+        if exc.name != f"{__package__}.bake":
+            raise
+        msg = "The caustic bake (caustic_addon.bake) is not part of this installation yet."
+        raise SceneError(msg) from exc
+
+    t0 = time.perf_counter()
+    result = bake_caustics(scene, settings, backend=backend)
+    if not result.seconds:
+        result.seconds = time.perf_counter() - t0
+    image = np.asarray(result.image)
+    if image.ndim != 3 or image.shape[2] < 3 or image.shape[0] != image.shape[1]:
+        raise SceneError(f"The caustic bake returned an image of shape {image.shape}, not (size, size, 3).")
+    result.rays = result.rays or settings.rays
+    result.size = result.size or image.shape[0]
+    return result
+
+
+def bake_objects(
+    glass, light, receiver, settings, depsgraph=None, backend="auto", exr_path=None, png_path=None
+):
+    """Extract, bake, and store the image in ``bpy.data.images`` (and the EXR/PNG when asked).
+
+    Returns ``(result, image)``. Output paths are checked before the bake runs, so a bad path costs
+    nothing, and the Blender image is only touched once the bake has succeeded.
+    """
+    from . import imageio
+
+    for path in (exr_path, png_path):
+        if path:
+            imageio._check_writable(path)
+    scene = scene_from_objects(glass, light, receiver, depsgraph)
+    result = run_bake(scene, settings, backend)
+    image = imageio.to_blender_image(caustic_image_name(receiver.name), result.image[:, :, :3])
+    if exr_path:
+        imageio.write_exr(exr_path, result.image[:, :, :3], ("R", "G", "B"), attributes={"units": "W/m^2"})
+    if png_path:
+        imageio.write_png(png_path, result.image[:, :, :3])
+    return result, image
