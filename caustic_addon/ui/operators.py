@@ -55,3 +55,62 @@ class CAUSTIC_OT_bake_curvature_attributes(bpy.types.Operator):
         else:
             self.report({"INFO"}, result.summary())
         return {"FINISHED"}
+
+
+class CAUSTIC_OT_bake_caustics(bpy.types.Operator):
+    """Bake the caustic that the selected light casts through the selected glass onto the active mesh,
+    into a float image named after it (irradiance in W/m^2 in its UV space)"""
+
+    bl_idname = "caustic.bake_caustics"
+    bl_label = "Bake Caustics"
+    bl_options = {"REGISTER", "UNDO"}
+
+    rays: bpy.props.IntProperty(
+        name="Rays", description="Ray grid is Rays x Rays (0: the scene setting)", min=0
+    )
+    size: bpy.props.IntProperty(name="Size", description="Image is Size x Size (0: the scene setting)", min=0)
+
+    @classmethod
+    def poll(cls, context):
+        if context.scene is None:
+            return False
+        if context.mode != "OBJECT":
+            cls.poll_message_set("Caustics can be baked in Object Mode only")
+            return False
+        return True
+
+    def execute(self, context):
+        from .. import blender_scene, imageio
+        from ..core.scene import BakeSettings, SceneError
+
+        props = getattr(context.scene, "caustic", None)
+        rays = self.rays or (props.caustic_rays if props else 512)
+        size = self.size or (props.caustic_size if props else 256)
+        backend = props.caustic_backend if props else "auto"
+        exr = bpy.path.abspath(props.caustic_exr_path) if props and props.caustic_exr_path else None
+        try:
+            roles = blender_scene.roles_from_selection(context)
+            result, image = blender_scene.bake_objects(
+                roles.glass,
+                roles.light,
+                roles.receiver,
+                BakeSettings(rays=rays, size=size),
+                context.evaluated_depsgraph_get(),
+                backend=backend,
+                exr_path=exr,
+            )
+        except (SceneError, imageio.ImageIOError) as exc:
+            self.report({"ERROR"}, str(exc))
+            return {"CANCELLED"}
+        summary = blender_scene.result_summary(result, roles.receiver.name)
+        if props is not None:
+            props.caustic_last_result = "\n".join(
+                [
+                    f"{image.name}: {result.size}x{result.size}, {result.rays}x{result.rays} rays",
+                    f"{result.seconds:.2f} s ({result.backend})",
+                    f"emitted {result.flux_emitted:.4g} W",
+                    f"received {result.flux_received:.4g} W, dropped {result.flux_dropped:.4g} W",
+                ]
+            )
+        self.report({"INFO"}, summary + (f"; wrote {exr}" if exr else ""))
+        return {"FINISHED"}

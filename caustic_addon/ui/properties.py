@@ -26,3 +26,42 @@ class CausticSettings(bpy.types.PropertyGroup):
         default="",
         options={"SKIP_SAVE"},
     )
+
+    # --- caustics (a simple version; the full role UI is the next issue) ---
+    caustic_rays: bpy.props.IntProperty(
+        name="Rays",
+        description="The light's ray grid is Rays x Rays (the paper's resolution of the caustic map)",
+        default=512,
+        min=2,
+        soft_max=2048,
+    )
+    caustic_size: bpy.props.IntProperty(
+        name="Texture Size",
+        description="The baked caustic image is Size x Size texels in the receiver's UV space",
+        default=256,
+        min=1,
+        soft_max=4096,
+    )
+    caustic_backend: bpy.props.EnumProperty(
+        name="Backend",
+        description="Where the caustic bake runs",
+        items=(
+            ("auto", "Automatic", "Blender's GPU module when it can draw, else moderngl, else numpy"),
+            ("blender", "Blender GPU", "Blender's gpu module"),
+            ("moderngl", "moderngl", "A headless OpenGL context (EGL)"),
+            ("numpy", "NumPy", "The reference on the CPU"),
+        ),
+        default="auto",
+    )
+    caustic_exr_path: bpy.props.StringProperty(
+        name="EXR",
+        description="Also write the irradiance [W/m^2] as an OpenEXR file (empty: only the Blender image)",
+        default="",
+        subtype="FILE_PATH",
+    )
+    caustic_last_result: bpy.props.StringProperty(
+        name="Last Caustic Bake",
+        description="Summary of the last caustic bake in this scene",
+        default="",
+        options={"SKIP_SAVE"},
+    )
