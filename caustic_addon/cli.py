@@ -2,6 +2,9 @@
 
     python -m caustic_addon                      bake the bundled sample, write out/ (the main job)
     python -m caustic_addon curvature [SCENE.blend] --object NAME --space mesh [--save OUT.blend] [--json]
+    python -m caustic_addon caustics [SCENE.blend] --glass NAME[,NAME...] --light NAME --receiver NAME
+                            [--rays N] [--size N] [--backend auto|blender|moderngl|numpy]
+                            [--out FILE.exr] [--png FILE.png] [--save OUT.blend] [--json]
     python -m caustic_addon bench ...            benchmarks (caustic_addon.bench)
 
 ``bpy`` is imported only by the subcommands that need it. Errors print one line on stderr and exit
@@ -39,10 +42,32 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("--no-modifiers", action="store_true", help="measure the base mesh, not the evaluated one")
     c.add_argument("--save", metavar="OUT.blend", help="save the scene with the attributes to this file")
     c.add_argument("--json", action="store_true", help="print one JSON object as the last line of stdout")
+    k = sub.add_parser("caustics", help="bake the caustic a light casts through glass onto a receiver's UVs")
+    k.add_argument("scene", nargs="?", help=".blend file (default: the bundled glass-sphere sample)")
+    k.add_argument("--glass", help="glass mesh object name(s), comma-separated (default: meshes with glass)")
+    k.add_argument("--light", help="point, spot or sun light object (default: the scene's only light)")
+    k.add_argument("--receiver", help="mesh with a UV map to bake into (default: the only other UV mesh)")
+    k.add_argument("--rays", type=_positive_int, default=512, help="ray grid is N x N (default 512)")
+    k.add_argument("--size", type=_positive_int, default=256, help="texture is N x N texels (default 256)")
+    k.add_argument("--backend", choices=("auto", "blender", "moderngl", "numpy"), default="auto")
+    k.add_argument("--out", metavar="FILE.exr", help="write the irradiance [W/m^2] as a float EXR (R, G, B)")
+    k.add_argument("--png", metavar="FILE.png", help="write a tone-mapped preview")
+    k.add_argument("--save", metavar="OUT.blend", help="save the scene with the baked image packed in it")
+    k.add_argument("--json", action="store_true", help="print one JSON object as the last line of stdout")
     d = sub.add_parser("demo", help="the main job (also what runs with no command)")
     d.add_argument("--out", default="out", help="output folder (default: out)")
     sub.add_parser("bench", help="benchmarks; arguments go to caustic_addon.bench", add_help=False)
     return p
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"'{text}' is not a whole number") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{value} is not positive")
+    return value
 
 
 def _check_blend_file(path: str) -> None:
@@ -59,17 +84,21 @@ def _check_blend_file(path: str) -> None:
         raise CliError(f"Cannot read '{path}': it is not a .blend file.")
 
 
-def _open_scene(path: str | None):
+def _open_scene(path: str | None, sample: str = "curvature"):
     """Open ``path``, or the bundled sample (the repository's file, else built in memory)."""
     import bpy
 
     from . import samples
 
     if path is None:
-        path = samples.repo_sample_path()
+        filename, build = {
+            "curvature": (samples.SAMPLE_FILE, samples.build_curvature_scene),
+            "caustics": (samples.CAUSTICS_FILE, samples.build_caustics_scene),
+        }[sample]
+        path = samples.repo_sample_path(filename)
         if path is None:
             bpy.ops.wm.read_factory_settings(use_empty=True)
-            samples.build_curvature_scene(bpy.context.scene)
+            build(bpy.context.scene)
             return "bundled sample (built in memory)"
     _check_blend_file(path)
     try:
@@ -147,6 +176,61 @@ def cmd_curvature(args) -> int:
     return 0
 
 
+def _names(text: str | None) -> list[str] | None:
+    if text is None:
+        return None
+    names = [n.strip() for n in text.split(",") if n.strip()]
+    if not names:
+        raise CliError("--glass needs at least one object name.", 2)
+    return names
+
+
+def cmd_caustics(args) -> int:
+    import bpy
+
+    from . import blender_scene
+    from .core.scene import BakeSettings, SceneError
+    from .imageio import ImageIOError
+
+    where = _open_scene(args.scene, "caustics")
+    label = where if args.scene is None else f"'{args.scene}'"
+    try:
+        roles = blender_scene.roles_from_names(
+            _names(args.glass), args.light, args.receiver, list(bpy.context.scene.objects), label
+        )
+        settings = BakeSettings(rays=args.rays, size=args.size)
+        result, image = blender_scene.bake_objects(
+            roles.glass,
+            roles.light,
+            roles.receiver,
+            settings,
+            bpy.context.evaluated_depsgraph_get(),
+            backend=args.backend,
+            exr_path=args.out,
+            png_path=args.png,
+        )
+    except (SceneError, ImageIOError) as exc:
+        raise CliError(str(exc)) from exc
+    if args.save:
+        _save(args.save)
+    if args.json:
+        extra = {
+            "scene": where,
+            **roles.names(),
+            "image": image.name,
+            "exr": os.path.abspath(args.out) if args.out else None,
+            "png": os.path.abspath(args.png) if args.png else None,
+            "saved": os.path.abspath(args.save) if args.save else None,
+        }
+        print(json.dumps(blender_scene.result_dict(result, **extra)))
+    else:
+        print(blender_scene.result_summary(result, roles.receiver.name))
+        for path in (args.out, args.png, args.save):
+            if path:
+                print(f"wrote {path}")
+    return 0
+
+
 def cmd_demo(args) -> int:
     from . import demo
 
@@ -169,6 +253,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.command == "curvature":
             return cmd_curvature(args)
+        if args.command == "caustics":
+            return cmd_caustics(args)
         if args.command in (None, "demo"):
             return cmd_demo(args if args.command else argparse.Namespace(out="out"))
     except CliError as exc:

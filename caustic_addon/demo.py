@@ -1,6 +1,11 @@
-"""The main job (``python -m caustic_addon`` with no arguments): bake the bundled sample into out/.
+"""The main job (``python -m caustic_addon`` with no arguments): bake the bundled samples into out/.
 
-Writes ``demo.blend`` (the sample with ``mean_curvature``/``gaussian_curvature`` attributes and a
+Caustics (the glass-sphere sample): ``caustics.exr`` (irradiance in W/m^2, channels R, G, B, top
+row = v = 1), ``caustics.png`` (a tone-mapped preview), ``caustics_figure.png`` (the image in
+metres with a colour bar and a profile through the brightest texel), ``caustics.blend`` (the scene
+with the image packed) and ``caustics.json`` (time, rays, size, backend and the flux books).
+
+Curvature: ``demo.blend`` (the sample with ``mean_curvature``/``gaussian_curvature`` attributes and a
 material that shows H), ``curvature.json`` (timings, ranges and the error against the analytic
 curvature of each parametric object) and ``curvature_dini.png`` (the paper's Figure 8 (b)/(c):
 Dini's surface coloured by analytic and by estimated H, and the error).
@@ -62,6 +67,95 @@ def _plot(path: str, pm, H_est: np.ndarray) -> None:
     plt.close(fig)
 
 
+def _caustics_figure(path: str, image: np.ndarray, extent, summary: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    lum = image[:, :, :3].mean(axis=2)
+    iy, ix = np.unravel_index(np.argmax(lum), lum.shape)
+    fig, (ax0, ax1) = plt.subplots(1, 2, figsize=(12, 5.2), gridspec_kw={"width_ratios": [1.1, 1]})
+    vmax = max(float(np.percentile(lum[lum > 0], 99.5)) if (lum > 0).any() else 1.0, 1e-12)
+    im = ax0.imshow(lum, origin="lower", extent=extent, cmap="inferno", vmin=0.0, vmax=vmax)
+    ax0.axhline(extent[2] + (iy + 0.5) / lum.shape[0] * (extent[3] - extent[2]), color="c", lw=0.6)
+    ax0.set_xlabel("x [m]")
+    ax0.set_ylabel("y [m]")
+    ax0.set_title("caustic irradiance on the floor (clipped at the 99.5th percentile)")
+    fig.colorbar(im, ax=ax0, label="W/m$^2$")
+    xs = (
+        np.linspace(extent[0], extent[1], lum.shape[1], endpoint=False)
+        + 0.5 * (extent[1] - extent[0]) / lum.shape[1]
+    )
+    ax1.plot(xs, lum[iy], lw=1.0)
+    ax1.set_yscale("symlog", linthresh=max(vmax / 100.0, 1e-12))
+    ax1.set_xlabel("x [m]")
+    ax1.set_ylabel("W/m$^2$")
+    ax1.set_title("profile through the brightest texel")
+    fig.suptitle(summary, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def run_caustics(out_dir: str) -> tuple[int, list[str]]:
+    """Bake the caustics sample into ``out_dir``; returns (exit status, files written)."""
+    import importlib.util
+
+    import bpy
+
+    from . import blender_scene, imageio, samples
+    from .cli import CliError, _open_scene, _save
+    from .core.scene import BakeSettings, SceneError
+
+    if importlib.util.find_spec(f"{__package__}.bake") is None:
+        print(
+            "warning: the caustic bake (caustic_addon.bake) is not here yet; skipped the caustics.",
+            file=sys.stderr,
+        )
+        return 0, []
+    try:
+        where = _open_scene(None, "caustics")
+        roles = blender_scene.roles_from_names(
+            [samples.CAUSTICS_GLASS],
+            samples.CAUSTICS_LIGHT,
+            samples.CAUSTICS_RECEIVER,
+            list(bpy.data.objects),
+        )
+        exr = os.path.join(out_dir, "caustics.exr")
+        png = os.path.join(out_dir, "caustics.png")
+        result, image = blender_scene.bake_objects(
+            roles.glass,
+            roles.light,
+            roles.receiver,
+            BakeSettings(),
+            bpy.context.evaluated_depsgraph_get(),
+            exr_path=exr,
+            png_path=png,
+        )
+        blend = os.path.join(out_dir, "caustics.blend")
+        _save(blend)
+    except (SceneError, imageio.ImageIOError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1, []
+    except CliError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return exc.code, []
+    summary = blender_scene.result_summary(result, roles.receiver.name)
+    print(summary)
+    verts = roles.receiver.data.vertices
+    xs = [v.co.x for v in verts]
+    ys = [v.co.y for v in verts]
+    figure = os.path.join(out_dir, "caustics_figure.png")
+    _caustics_figure(figure, np.asarray(result.image), (min(xs), max(xs), min(ys), max(ys)), summary)
+    report = blender_scene.result_dict(result, scene=where, image=image.name, **roles.names())
+    report["peak"] = float(np.asarray(result.image)[:, :, :3].max())
+    json_path = os.path.join(out_dir, "caustics.json")
+    with open(json_path, "w") as fh:
+        json.dump(report, fh, indent=2)
+    return 0, [exr, png, figure, blend, json_path]
+
+
 def run(out_dir: str = "out") -> int:
     import bpy
 
@@ -111,6 +205,8 @@ def run(out_dir: str = "out") -> int:
         png_path = os.path.join(out_dir, "curvature_dini.png")
         _plot(png_path, *dini_est)
         written.append(png_path)
+    code, caustic_files = run_caustics(out_dir)
+    written += caustic_files
     for path in written:
         print(f"wrote {path}")
-    return 0
+    return code
