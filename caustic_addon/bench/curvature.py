@@ -288,6 +288,9 @@ def main(argv=None) -> int:
     ap.add_argument("--repeat", type=int, default=None, help="timed runs per method (default 7, quick 2)")
     ap.add_argument("--plot", metavar="PNG", help="also write an error-vs-time plot")
     ap.add_argument("--models", metavar="DIR", help="folder with stanford-bunny.obj, dragon_vrip_res2.ply.gz")
+    ap.add_argument(
+        "--gpu", action="store_true", help="add the GPU rows: UV bake at 1024^2 and 2048^2 on each host"
+    )
     args = ap.parse_args(argv)
     repeat = args.repeat or (2 if args.quick else 7)
     notes: list[str] = []
@@ -296,6 +299,10 @@ def main(argv=None) -> int:
     rows = []
     for case in cases:
         rows += _measure(case, methods, repeat)
+    if args.gpu:
+        from .gpu_uv import EXPLANATION, gpu_rows
+
+        rows = gpu_rows(cases, rows, min(repeat, 3), notes, quick=args.quick)
     print(
         "Curvature: median time of "
         f"{repeat} interleaved runs; errors are |estimate - truth| / max|truth| over interior vertices\n"
@@ -304,6 +311,8 @@ def main(argv=None) -> int:
         "'invalid': vertices the estimator masks (left out of its statistics). cotan gives H only,\n"
         "angle-defect K only (pi - angle sum on boundaries); ours gives both in one call."
     )
+    if args.gpu:
+        print(EXPLANATION)
     print(format_table(rows))
     goals = _goals(cases, args.quick)
     if goals:
