@@ -77,13 +77,13 @@ def _check_arrays(vertices, faces):
     if f.min() < 0 or f.max() >= v.shape[0]:
         raise MeshError("Face indices point outside the vertex array.")
     v = v.astype(np.float64)
-    bad = ~np.isfinite(v).all(axis=1)
-    if bad.any():
+    if not np.isfinite(v).all():
+        bad = ~np.isfinite(v).all(axis=1)
         raise MeshError(
             f"The mesh has {int(bad.sum())} vertices with NaN or infinite coordinates "
             f"(first at index {int(np.flatnonzero(bad)[0])})."
         )
-    return v, f.astype(np.int64)
+    return v, f.astype(np.int64, copy=False)
 
 
 CHUNK = 16384  # faces per step: the temporaries of one step stay in cache (2x faster on 200k)
@@ -170,12 +170,13 @@ def prepare_mesh(vertices, faces):
     else:  # huge meshes: rows as bytes for uniqueness
         rows = np.ascontiguousarray(np.stack([lo[idx], mid[idx], hi[idx]], axis=1))
         key = rows.view(np.dtype((np.void, 24))).ravel()
-    _, first = np.unique(key, return_index=True)
-    if first.size != idx.size:
+    ordered = np.sort(key)
+    if (ordered[1:] == ordered[:-1]).any():  # duplicates are rare: find which only then
+        _, first = np.unique(key, return_index=True)
         keep[:] = False
         keep[idx[first]] = True
     if not keep.all():
-        f = f[keep]
+        f = f.take(np.flatnonzero(keep), axis=0)
     return vt.T, f, origin, int(m0 - f.shape[0])
 
 
@@ -292,6 +293,14 @@ def face_curvature(v, f, normals):
     return h, k, valid, area
 
 
+def _on_any_corner(mask, f):
+    return mask[f[:, 0]] | mask[f[:, 1]] | mask[f[:, 2]]
+
+
+def _on_all_corners(mask, f):
+    return mask[f[:, 0]] & mask[f[:, 1]] & mask[f[:, 2]]
+
+
 def _boundary_vertices(f, n):
     """Vertices whose fan of faces does not close: an open border, or faces wound inconsistently.
 
@@ -353,7 +362,7 @@ def vertex_curvature(vertices, faces, normals=None, *, weighting="max", boundary
 
     fh, fk, fvalid, area = face_curvature(v, f, nrm)
     if not nvalid.all():
-        fvalid &= nvalid[f].all(axis=1)
+        fvalid &= _on_all_corners(nvalid, f)
 
     used = np.zeros(n, bool)
     used[f] = True
@@ -374,7 +383,7 @@ def vertex_curvature(vertices, faces, normals=None, *, weighting="max", boundary
     if boundary == "plain" or not on_border.any():
         h, k, ok = mean_over(fvalid)
     else:
-        interior_face = fvalid & ~on_border[f].any(axis=1)
+        interior_face = fvalid & ~_on_any_corner(on_border, f)
         h, k, ok = mean_over(interior_face)
         ok &= ~on_border
         h = np.where(ok, h, 0.0)
@@ -383,7 +392,7 @@ def vertex_curvature(vertices, faces, normals=None, *, weighting="max", boundary
         # then (for wide borders) the plain mean of their own faces.
         todo = ~ok & used
         if todo.any():
-            near = f[todo[f].any(axis=1)]
+            near = f.take(np.flatnonzero(_on_any_corner(todo, f)), axis=0)
             e = np.concatenate([near[:, [0, 1]], near[:, [1, 2]], near[:, [2, 0]]])
             e = np.concatenate([e, e[:, ::-1]])
             src_ok = ok[e[:, 1]] & todo[e[:, 0]]
@@ -396,7 +405,7 @@ def vertex_curvature(vertices, faces, normals=None, *, weighting="max", boundary
             ok |= got
             rest = todo & ~got
             if rest.any():
-                hp, kp, okp = mean_over(fvalid)
+                hp, kp, okp = mean_over(fvalid & _on_any_corner(rest, f))
                 take = rest & okp
                 h[take] = hp[take]
                 k[take] = kp[take]
