@@ -509,6 +509,17 @@ def result_summary(result, receiver_name: str) -> str:
     )
 
 
+def bake_available() -> bool:
+    """Whether the computation (``caustic_addon.bake``) can be imported here."""
+    try:
+        from . import bake  # noqa: F401
+    except ModuleNotFoundError as exc:
+        if exc.name != f"{__package__}.bake":
+            raise
+        return False
+    return True
+
+
 def run_bake(scene, settings, backend: str = "auto"):
     """Call the computation (``caustic_addon.bake.bake_caustics``) and check what it hands back."""
     import time

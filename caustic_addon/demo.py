@@ -100,15 +100,13 @@ def _caustics_figure(path: str, image: np.ndarray, extent, summary: str) -> None
 
 def run_caustics(out_dir: str) -> tuple[int, list[str]]:
     """Bake the caustics sample into ``out_dir``; returns (exit status, files written)."""
-    import importlib.util
-
     import bpy
 
     from . import blender_scene, imageio, samples
     from .cli import CliError, _open_scene, _save
     from .core.scene import BakeSettings, SceneError
 
-    if importlib.util.find_spec(f"{__package__}.bake") is None:
+    if not blender_scene.bake_available():
         print(
             "warning: the caustic bake (caustic_addon.bake) is not here yet; skipped the caustics.",
             file=sys.stderr,

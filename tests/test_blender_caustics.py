@@ -475,6 +475,69 @@ def test_cli_errors(tmp_path):
     assert bad.returncode == 2 and "not positive" in bad.stderr
 
 
+STUB = """
+import sys, types, numpy as np
+from caustic_addon.core.scene import BakeResult
+def bake_caustics(scene, settings, backend="auto"):
+    n = settings.size
+    img = np.repeat(np.arange(n, dtype=np.float32)[:, None, None], n, axis=1).repeat(3, axis=2)
+    return BakeResult(img, 10.0, 9.0, 1.0, seconds=0.5, rays=settings.rays, size=n, backend=backend)
+m = types.ModuleType("caustic_addon.bake")
+m.bake_caustics = bake_caustics
+sys.modules["caustic_addon.bake"] = m
+from caustic_addon.cli import main
+sys.exit(main(sys.argv[1:]))
+"""
+
+
+def run_stubbed(*args, timeout=300):
+    """The command line with a stand-in bake: tests the plumbing whether or not the bake exists."""
+    env = dict(os.environ, PYTHONPATH=ROOT)
+    cmd = [sys.executable, "-c", STUB, *args]
+    return subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, env=env, timeout=timeout)
+
+
+def test_cli_json_is_the_last_line_and_files_are_written(tmp_path):
+    exr, png, saved = tmp_path / "c.exr", tmp_path / "c.png", tmp_path / "c.blend"
+    args = ["caustics", SAMPLE, "--glass", "GlassSphere", "--light", "Light", "--receiver", "Floor"]
+    args += ["--rays", "8", "--size", "16", "--backend", "numpy", "--json"]
+    proc = run_stubbed(*args, "--out", str(exr), "--png", str(png), "--save", str(saved))
+    assert proc.returncode == 0, proc.stderr
+    data = json.loads(proc.stdout.strip().splitlines()[-1])
+    expected = {"seconds": 0.5, "rays": 8, "size": 16, "backend": "numpy"}
+    assert {k: data[k] for k in expected} == expected
+    assert (data["flux_emitted"], data["flux_received"], data["flux_dropped"]) == (10.0, 9.0, 1.0)
+    assert data["glass"] == ["GlassSphere"] and data["image"] == "Floor_caustics" and data["exr"] == str(exr)
+    r = imageio.read_exr(exr)["R"]
+    np.testing.assert_array_equal(r[:, 3], np.arange(16))  # read back with row 0 = v = 0
+    assert png.stat().st_size > 100
+    code = "import bpy, sys; bpy.ops.wm.open_mainfile(filepath=sys.argv[1])"
+    code += "; i = bpy.data.images['Floor_caustics']"
+    code += "; print(i.is_float, i.size[0], i.packed_file is not None)"
+    out = subprocess.run(
+        [sys.executable, "-c", code, str(saved)], capture_output=True, text=True, timeout=120
+    )
+    assert out.stdout.strip().splitlines()[-1] == "True 16 True", out.stderr
+
+
+def test_cli_unwritable_output_is_one_line(tmp_path):
+    (tmp_path / "dir.exr").mkdir()
+    line = one_line_error(
+        run_stubbed("caustics", "--rays", "4", "--size", "4", "--out", str(tmp_path / "dir.exr"))
+    )
+    assert "it is a folder" in line
+
+
+def test_demo_writes_the_caustic_outputs(tmp_path):
+    out = tmp_path / "out"
+    proc = run_stubbed("demo", "--out", str(out))
+    assert proc.returncode == 0, proc.stderr
+    for name in ("caustics.exr", "caustics.png", "caustics_figure.png", "caustics.blend", "caustics.json"):
+        assert (out / name).stat().st_size > 100, name
+    report = json.loads((out / "caustics.json").read_text())
+    assert report["rays"] == 512 and report["size"] == 256 and report["receiver"] == "Floor"
+
+
 @pytest.mark.skipif(not HAVE_BAKE, reason="caustic_addon.bake is not there yet")
 def test_cli_bakes_the_sample_with_flux_books(tmp_path):
     exr, png, saved = tmp_path / "c.exr", tmp_path / "c.png", tmp_path / "c.blend"
