@@ -391,7 +391,9 @@ def bake_uv_curvature(
     if generate_uv and obj.data.uv_layers.active is None:
         generate_uv_map(obj)
         generated = True
-    depsgraph = bpy.context.evaluated_depsgraph_get() if use_modifiers else None
+    # Evaluating also brings matrix_world of freshly made or moved objects up to date.
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    depsgraph = depsgraph if use_modifiers else None
     arrays = read_uv_mesh(obj, depsgraph)
     try:
         host = get_host(backend)

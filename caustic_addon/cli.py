@@ -2,6 +2,9 @@
 
     python -m caustic_addon                      bake the bundled sample, write out/ (the main job)
     python -m caustic_addon curvature [SCENE.blend] --object NAME --space mesh [--save OUT.blend] [--json]
+    python -m caustic_addon curvature [SCENE.blend] --object NAME --space uv --size N --out FILE.exr
+                            [--margin N] [--backend auto|blender|moderngl] [--generate-uv]
+                            [--save OUT.blend] [--json]
     python -m caustic_addon caustics [SCENE.blend] --glass NAME[,NAME...] --light NAME --receiver NAME
                             [--rays N] [--size N] [--backend auto|blender|moderngl|numpy]
                             [--out FILE.exr] [--png FILE.png] [--save OUT.blend] [--json]
@@ -14,9 +17,11 @@ with status 1 (bad input) or 2 (bad usage).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import sys
+import tempfile
 
 BLEND_MAGIC = (b"BLENDER", b"\x1f\x8b", b"\x28\xb5\x2f\xfd")  # plain, gzip, zstd
 
@@ -35,13 +40,24 @@ def _parser() -> argparse.ArgumentParser:
         description="Image-space caustics and curvatures. No command: bake the bundled sample into out/.",
     )
     sub = p.add_subparsers(dest="command")
-    c = sub.add_parser("curvature", help="bake mean and Gaussian curvature into point attributes")
+    c = sub.add_parser(
+        "curvature",
+        help="bake mean and Gaussian curvature into point attributes (mesh) or float images (uv)",
+    )
     c.add_argument("scene", nargs="?", help=".blend file (default: the bundled sample)")
     c.add_argument("--object", dest="object_name", help="mesh object name (default: the active object)")
     c.add_argument("--space", choices=("mesh", "uv"), default="mesh", help="where curvature is estimated")
     c.add_argument("--no-modifiers", action="store_true", help="measure the base mesh, not the evaluated one")
     c.add_argument("--save", metavar="OUT.blend", help="save the scene with the attributes to this file")
     c.add_argument("--json", action="store_true", help="print one JSON object as the last line of stdout")
+    uv = c.add_argument_group("--space uv", "bake H, K and coverage into the active UV map on the GPU")
+    uv.add_argument("--size", type=_positive_int, help="texture is N x N texels (default 1024)")
+    uv.add_argument("--margin", type=_non_negative_int, help="bake margin in pixels (default 16)")
+    uv.add_argument("--out", metavar="FILE.exr", help="write an EXR with channels H, K, A (row 0 = v = 1)")
+    uv.add_argument("--backend", choices=("auto", "blender", "moderngl"), help="GPU host (default auto)")
+    uv.add_argument(
+        "--generate-uv", action="store_true", help="a mesh without a UV map gets one (Smart UV Project)"
+    )
     k = sub.add_parser("caustics", help="bake the caustic a light casts through glass onto a receiver's UVs")
     k.add_argument("scene", nargs="?", help=".blend file (default: the bundled glass-sphere sample)")
     k.add_argument("--glass", help="glass mesh object name(s), comma-separated (default: meshes with glass)")
@@ -67,6 +83,16 @@ def _positive_int(text: str) -> int:
         raise argparse.ArgumentTypeError(f"'{text}' is not a whole number") from None
     if value < 1:
         raise argparse.ArgumentTypeError(f"{value} is not positive")
+    return value
+
+
+def _non_negative_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"'{text}' is not a whole number") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"{value} is negative")
     return value
 
 
@@ -155,9 +181,89 @@ def _bake(obj, use_modifiers: bool):
         raise CliError(str(exc)) from exc
 
 
+UV_ONLY = ("size", "margin", "out", "backend", "generate_uv")
+
+
+@contextlib.contextmanager
+def _without_egl_noise():
+    """Drop the 'EGL Error (0x3009)' lines Blender's GPU start-up writes to fd 2 (harmless: it
+    probes configurations), so that an error still comes out as one line on stderr."""
+    sys.stderr.flush()
+    try:
+        saved = os.dup(2)
+    except OSError:
+        yield
+        return
+    with tempfile.TemporaryFile(mode="w+b") as tmp:
+        os.dup2(tmp.fileno(), 2)
+        try:
+            yield
+        finally:
+            sys.stderr.flush()
+            os.dup2(saved, 2)
+            os.close(saved)
+            tmp.seek(0)
+            kept = [ln for ln in tmp.read().splitlines(keepends=True) if not ln.startswith(b"EGL Error")]
+            if kept:
+                sys.stderr.buffer.write(b"".join(kept))
+                sys.stderr.flush()
+
+
+def _check_uv_args(args) -> None:
+    if not args.out and not args.save:
+        raise CliError("--space uv needs --out FILE.exr (or --save OUT.blend to keep the images).", 2)
+    if args.out and not args.out.lower().endswith(".exr"):
+        raise CliError(f"--out '{args.out}' must name an .exr file.", 2)
+    if args.out:
+        folder = os.path.dirname(os.path.abspath(args.out))
+        if os.path.isdir(args.out) or (os.path.isdir(folder) and not os.access(folder, os.W_OK)):
+            raise CliError(f"Cannot write '{args.out}': it is a folder or its folder is not writable.")
+
+
+def cmd_curvature_uv(args, where: str) -> int:
+    from . import blender_io, blender_uv
+
+    obj = _find_mesh_object(args.object_name, where if args.scene is None else f"'{args.scene}'")
+    try:
+        with _without_egl_noise():
+            info, _result = blender_uv.bake_uv_curvature(
+                obj,
+                size=args.size or 1024,
+                margin=16 if args.margin is None else args.margin,
+                backend=args.backend or "auto",
+                use_modifiers=not args.no_modifiers,
+                generate_uv=args.generate_uv,
+                exr_path=args.out,
+            )
+    except blender_io.BakeError as exc:
+        raise CliError(str(exc)) from exc
+    if args.save:
+        _save(args.save)
+    if args.json:
+        out = info.as_dict()
+        out["scene"] = where
+        out["saved"] = os.path.abspath(args.save) if args.save else None
+        print(json.dumps(out))
+    else:
+        print(info.summary())
+        for w in info.warnings():
+            print(f"warning: {w}")
+        if args.save:
+            print(f"saved {args.save}")
+    return 0
+
+
 def cmd_curvature(args) -> int:
+    if args.space == "mesh":
+        given = [name for name in UV_ONLY if getattr(args, name) not in (None, False)]
+        if given:
+            flag = "--" + given[0].replace("_", "-")
+            raise CliError(f"{flag} applies to --space uv only.", 2)
+    else:
+        _check_uv_args(args)
+    where = _open_scene(args.scene)
     if args.space == "uv":
-        raise CliError("UV-space curvature is not yet available; use --space mesh.", 2)
+        return cmd_curvature_uv(args, where)
     where = _open_scene(args.scene)
     obj = _find_mesh_object(args.object_name, where if args.scene is None else f"'{args.scene}'")
     result = _bake(obj, not args.no_modifiers)
