@@ -7,6 +7,7 @@ from . import operators, panels, properties
 _classes = (
     properties.CausticSettings,
     operators.CAUSTIC_OT_bake_curvature_attributes,
+    operators.CAUSTIC_OT_bake_curvature,
     operators.CAUSTIC_OT_bake_caustics,
     panels.CAUSTIC_PT_curvature,
     panels.CAUSTIC_PT_caustics,

@@ -57,6 +57,69 @@ class CAUSTIC_OT_bake_curvature_attributes(bpy.types.Operator):
         return {"FINISHED"}
 
 
+class CAUSTIC_OT_bake_curvature(bpy.types.Operator):
+    """Bake mean and Gaussian curvature of the active mesh into its active UV map on the GPU, as float
+    images '<object>_mean_curvature' and '<object>_gaussian_curvature' (coverage in alpha), and
+    optionally an EXR file with channels H, K and A"""
+
+    bl_idname = "caustic.bake_curvature"
+    bl_label = "Bake Curvature Images"
+    bl_options = {"REGISTER", "UNDO"}
+
+    size: bpy.props.IntProperty(
+        name="Size", description="Images are Size x Size texels (0: the scene setting)", min=0, max=16384
+    )
+    margin: bpy.props.IntProperty(
+        name="Margin",
+        description="Bake margin in pixels (-1: the scene setting)",
+        min=-1,
+        max=1024,
+        default=-1,
+    )
+
+    @classmethod
+    def poll(cls, context):
+        if context.scene is None:
+            return False
+        if context.mode not in {"OBJECT", "EDIT_MESH"}:
+            cls.poll_message_set("Curvature can be baked in Object or Edit Mode only")
+            return False
+        return True
+
+    def execute(self, context):
+        from .. import blender_uv
+
+        obj = context.active_object
+        props = getattr(context.scene, "caustic", None)
+        size = self.size or (props.curvature_size if props else 1024)
+        margin = self.margin if self.margin >= 0 else (props.curvature_margin if props else 16)
+        try:
+            blender_io.check_mesh_object(obj)
+            exr = None
+            if props is not None and props.curvature_exr_path:
+                exr = blender_uv.resolve_output_path(props.curvature_exr_path, obj.name)
+            info, _result = blender_uv.bake_uv_curvature(
+                obj,
+                size=size,
+                margin=margin,
+                backend=props.curvature_backend if props else "auto",
+                use_modifiers=props.use_modifiers if props else True,
+                generate_uv=props.curvature_generate_uv if props else False,
+                exr_path=exr,
+            )
+        except blender_io.BakeError as exc:
+            self.report({"ERROR"}, str(exc))
+            return {"CANCELLED"}
+        if props is not None:
+            props.last_result = "\n".join(info.summary_lines())
+        warnings = info.warnings()
+        if warnings:
+            self.report({"WARNING"}, f"{info.summary()}; " + "; ".join(warnings) + ".")
+        else:
+            self.report({"INFO"}, info.summary())
+        return {"FINISHED"}
+
+
 class CAUSTIC_OT_bake_caustics(bpy.types.Operator):
     """Bake the caustic that the selected light casts through the selected glass onto the active mesh,
     into a float image named after it (irradiance in W/m^2 in its UV space)"""

@@ -24,7 +24,15 @@ class CAUSTIC_PT_curvature(bpy.types.Panel):
             col.label(text="Select a mesh object", icon="INFO")
         else:
             col.label(text=obj.name, icon="MESH_DATA")
-        col.operator("caustic.bake_curvature_attributes", icon="MOD_SMOOTH")
+        if settings.curvature_space == "UV":
+            col.prop(settings, "curvature_size")
+            col.prop(settings, "curvature_margin")
+            col.prop(settings, "curvature_backend")
+            col.prop(settings, "curvature_generate_uv")
+            col.prop(settings, "curvature_exr_path")
+            col.operator("caustic.bake_curvature", icon="UV")
+        else:
+            col.operator("caustic.bake_curvature_attributes", icon="MOD_SMOOTH")
         if settings.last_result:
             box = layout.box()
             for part in settings.last_result.split("\n"):

@@ -9,6 +9,12 @@ class CausticSettings(bpy.types.PropertyGroup):
         description="Where curvature is estimated",
         items=(
             ("MESH", "Mesh", "Per vertex from each triangle's three normal rays, stored as point attributes"),
+            (
+                "UV",
+                "UV Map",
+                "Per texel of the active UV map on the GPU, stored in float images "
+                "<object>_mean_curvature and <object>_gaussian_curvature (coverage in alpha)",
+            ),
         ),
         default="MESH",
     )
@@ -25,6 +31,52 @@ class CausticSettings(bpy.types.PropertyGroup):
         description="Summary of the last curvature bake in this scene",
         default="",
         options={"SKIP_SAVE"},
+    )
+
+    # --- curvature in UV space (caustic.bake_curvature) ---
+    curvature_size: bpy.props.IntProperty(
+        name="Texture Size",
+        description="The curvature images are Size x Size texels in the active UV map",
+        default=1024,
+        min=2,
+        max=16384,
+        soft_max=4096,
+    )
+    curvature_margin: bpy.props.IntProperty(
+        name="Margin",
+        description="Bake margin: pixels the values are extended by beyond the UV islands",
+        default=16,
+        min=0,
+        max=1024,
+        soft_max=64,
+    )
+    curvature_backend: bpy.props.EnumProperty(
+        name="Backend",
+        description="GPU host of the UV bake",
+        items=(
+            ("auto", "Automatic", "Blender's GPU module when it can draw, else moderngl"),
+            ("blender", "Blender GPU", "Blender's gpu module"),
+            ("moderngl", "moderngl", "A headless OpenGL context (EGL)"),
+        ),
+        default="auto",
+    )
+    curvature_generate_uv: bpy.props.BoolProperty(
+        name="Generate UV Map",
+        description=(
+            "A mesh without a UV map gets one, 'CausticUV', made with Smart UV Project "
+            "(a mesh with a UV map keeps it)"
+        ),
+        default=False,
+    )
+    curvature_exr_path: bpy.props.StringProperty(
+        name="EXR",
+        description=(
+            "Also write H, K and coverage (channels H, K, A) as an OpenEXR file; a folder gets "
+            "<object>_curvature.exr (empty: only the Blender images)"
+        ),
+        default="",
+        subtype="FILE_PATH",
+        options={"PATH_SUPPORTS_BLEND_RELATIVE"},
     )
 
     # --- caustics (a simple version; the full role UI is the next issue) ---
