@@ -512,7 +512,7 @@ def result_summary(result, receiver_name: str) -> str:
 def bake_available() -> bool:
     """Whether the computation (``caustic_addon.bake``) can be imported here."""
     try:
-        from . import bake  # noqa: F401
+        from .bake import bake_caustics  # noqa: F401
     except ModuleNotFoundError as exc:
         if exc.name != f"{__package__}.bake":
             raise

@@ -117,11 +117,10 @@ def _open_scene(path: str | None, sample: str = "curvature"):
     from . import samples
 
     if path is None:
-        filename, build = {
-            "curvature": (samples.SAMPLE_FILE, samples.build_curvature_scene),
-            "caustics": (samples.CAUSTICS_FILE, samples.build_caustics_scene),
-        }[sample]
-        path = samples.repo_sample_path(filename)
+        if sample == "caustics":
+            path, build = samples.repo_sample_file(samples.CAUSTICS_FILE), samples.build_caustics_scene
+        else:
+            path, build = samples.repo_sample_path(), samples.build_curvature_scene
         if path is None:
             bpy.ops.wm.read_factory_settings(use_empty=True)
             build(bpy.context.scene)

@@ -198,11 +198,16 @@ def build_curvature_scene(scene=None):
     return {DINI_OBJECT: dini_obj, TORUS_OBJECT: torus_obj}
 
 
-def repo_sample_path(filename: str = SAMPLE_FILE) -> str | None:
+def repo_sample_file(filename: str) -> str | None:
     """The repository's sample_blends/<filename> when running from a checkout, else None."""
     here = os.path.dirname(os.path.abspath(__file__))
     path = os.path.join(os.path.dirname(here), "sample_blends", filename)
     return path if os.path.isfile(path) else None
+
+
+def repo_sample_path() -> str | None:
+    """The repository's sample_blends/curvature_dini.blend when running from a checkout, else None."""
+    return repo_sample_file(SAMPLE_FILE)
 
 
 # --- caustics sample --------------------------------------------------------------------------------
