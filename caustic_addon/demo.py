@@ -67,31 +67,45 @@ def _plot(path: str, pm, H_est: np.ndarray) -> None:
     plt.close(fig)
 
 
-def _caustics_figure(path: str, image: np.ndarray, extent, summary: str) -> None:
+def _caustics_figure(path: str, image: np.ndarray, extent, summary: str, zoom: float = 0.4) -> None:
+    """The floor in log scale, a linear close-up of the brightest part, and a profile through it."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    lum = image[:, :, :3].mean(axis=2)
+    lum = image[:, :, :3].mean(axis=2).astype(np.float64)
     iy, ix = np.unravel_index(np.argmax(lum), lum.shape)
-    fig, (ax0, ax1) = plt.subplots(1, 2, figsize=(12, 5.2), gridspec_kw={"width_ratios": [1.1, 1]})
-    vmax = max(float(np.percentile(lum[lum > 0], 99.5)) if (lum > 0).any() else 1.0, 1e-12)
-    im = ax0.imshow(lum, origin="lower", extent=extent, cmap="inferno", vmin=0.0, vmax=vmax)
-    ax0.axhline(extent[2] + (iy + 0.5) / lum.shape[0] * (extent[3] - extent[2]), color="c", lw=0.6)
-    ax0.set_xlabel("x [m]")
-    ax0.set_ylabel("y [m]")
-    ax0.set_title("caustic irradiance on the floor (clipped at the 99.5th percentile)")
-    fig.colorbar(im, ax=ax0, label="W/m$^2$")
-    xs = (
-        np.linspace(extent[0], extent[1], lum.shape[1], endpoint=False)
-        + 0.5 * (extent[1] - extent[0]) / lum.shape[1]
-    )
-    ax1.plot(xs, lum[iy], lw=1.0)
-    ax1.set_yscale("symlog", linthresh=max(vmax / 100.0, 1e-12))
-    ax1.set_xlabel("x [m]")
-    ax1.set_ylabel("W/m$^2$")
-    ax1.set_title("profile through the brightest texel")
+    h, w = lum.shape
+    x0, x1, y0, y1 = extent
+    xs = x0 + (np.arange(w) + 0.5) / w * (x1 - x0)
+    ys = y0 + (np.arange(h) + 0.5) / h * (y1 - y0)
+    peak = max(float(lum.max()), 1e-12)
+    fig, axes = plt.subplots(1, 3, figsize=(16, 5.0), gridspec_kw={"width_ratios": [1.15, 1.15, 1]})
+    ax0, ax1, ax2 = axes
+    log = matplotlib.colors.LogNorm(vmin=peak * 1e-4, vmax=peak)
+    im0 = ax0.imshow(np.maximum(lum, peak * 1e-4), origin="lower", extent=extent, cmap="inferno", norm=log)
+    ax0.set_title("whole floor, log scale")
+    fig.colorbar(im0, ax=ax0, label="W/m$^2$")
+    cx, cy = xs[ix], ys[iy]
+    zx = (xs > cx - zoom) & (xs < cx + zoom)
+    zy = (ys > cy - zoom) & (ys < cy + zoom)
+    sub = lum[np.ix_(zy, zx)]
+    vmax = float(np.percentile(sub, 99.0)) if sub.size else peak
+    zext = (xs[zx][0], xs[zx][-1], ys[zy][0], ys[zy][-1]) if sub.size else extent
+    im1 = ax1.imshow(sub, origin="lower", extent=zext, cmap="inferno", vmin=0.0, vmax=max(vmax, 1e-12))
+    ax1.axhline(cy, color="c", lw=0.6)
+    ax1.set_title(f"close-up, linear (clipped at the 99th percentile, peak {peak:.3g} W/m$^2$)", fontsize=9)
+    fig.colorbar(im1, ax=ax1, label="W/m$^2$")
+    for ax in (ax0, ax1):
+        ax.set_xlabel("x [m]")
+        ax.set_ylabel("y [m]")
+    ax2.plot(xs, lum[iy], lw=1.0)
+    ax2.set_yscale("symlog", linthresh=max(peak * 1e-4, 1e-12))
+    ax2.set_xlim(cx - 2 * zoom, cx + 2 * zoom)
+    ax2.set_xlabel("x [m]")
+    ax2.set_ylabel("W/m$^2$")
+    ax2.set_title("profile through the brightest texel")
     fig.suptitle(summary, fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=110)

@@ -213,11 +213,11 @@ def repo_sample_path() -> str | None:
 # --- caustics sample --------------------------------------------------------------------------------
 
 #: The ``make demo`` caustics scene: a ball lens of radius 0.5 m and IOR 1.5 whose centre is 1 m
-#: above a 3 m floor, under a 1000 W point light 3.5 m above the ball, a little off axis. The
-#: paraxial focus (thick-lens formula, focal length 1.5 R = 0.75 m from the centre, light 3.5 m
-#: away) lies 0.95 m below the centre, just above the floor: the floor cuts the converging cone a
-#: little past the focus, where spherical aberration has already folded the marginal rays into a
-#: bright ring (the caustic's fold) around the central spot.
+#: above a 3 m floor, under a 1000 W point light 3.5 m above the ball, a little off axis (so the
+#: caustic sits off the floor's centre and a flipped axis would show). The paraxial focus (thick
+#: ball, focal length 1.5 R = 0.75 m from the centre, light 3.5 m away) lies about 0.95 m below the
+#: centre, close to the floor: the bake shows a focal spot of ~1000 W/m^2 (256^2 texels of 1.2 cm)
+#: inside the ball's shadow, with the aberrated rays spread in a halo around it.
 CAUSTICS_SPHERE = {
     "radius": 0.5,
     "center": (0.0, 0.0, 1.0),
