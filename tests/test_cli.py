@@ -45,9 +45,10 @@ def test_bench_is_routed_to_the_bench_package():
     assert "curvature" in proc.stdout
 
 
-def test_uv_space_not_yet_available():
+def test_uv_space_needs_an_output():
+    # (the UV bake itself: tests/test_uv_curvature_blender.py)
     line = one_line_error(run("curvature", "--space", "uv"))
-    assert "not yet available" in line
+    assert "--space uv needs --out" in line
 
 
 def test_unreadable_files(tmp_path):
