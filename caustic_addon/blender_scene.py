@@ -532,8 +532,16 @@ def run_bake(scene, settings, backend: str = "auto"):
         msg = "The caustic bake (caustic_addon.bake) is not part of this installation yet."
         raise SceneError(msg) from exc
 
+    from .gpu.host import GPUUnavailable
+
     t0 = time.perf_counter()
-    result = bake_caustics(scene, settings, backend=backend)
+    try:
+        result = bake_caustics(scene, settings, backend=backend)
+    except GPUUnavailable as exc:
+        # No GL context for the asked backend: the user can pick another, so say it as a bad input.
+        raise SceneError(
+            str(exc).strip().splitlines()[0] if str(exc).strip() else "No GPU backend can draw here."
+        ) from exc
     if not result.seconds:
         result.seconds = time.perf_counter() - t0
     image = np.asarray(result.image)

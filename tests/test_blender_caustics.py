@@ -426,6 +426,28 @@ def test_operator_errors_leave_the_image_alone(empty, fake_bake):
         caustic_addon.unregister()
 
 
+def test_no_gl_context_is_a_report_not_a_traceback(empty, monkeypatch):
+    from caustic_addon.gpu.host import GPUUnavailable
+    from caustic_addon.ui.operators import CAUSTIC_OT_bake_caustics as Op
+
+    def refuse(scene, settings, backend="auto"):
+        raise GPUUnavailable("moderngl cannot create an EGL context here; use --backend numpy.")
+
+    module = types.ModuleType("caustic_addon.bake")
+    module.bake_caustics = refuse
+    monkeypatch.setitem(sys.modules, "caustic_addon.bake", module)
+    _sample_in_addon()
+    try:
+        fake = _FakeOperator(rays=4, size=4)
+        assert Op.execute(fake, bpy.context) == {"CANCELLED"}
+        assert fake.reports == [
+            ({"ERROR"}, "moderngl cannot create an EGL context here; use --backend numpy.")
+        ]
+        assert "Floor_caustics" not in bpy.data.images
+    finally:
+        caustic_addon.unregister()
+
+
 def test_missing_bake_module_is_a_clear_error(empty, monkeypatch):
     monkeypatch.setitem(sys.modules, "caustic_addon.bake", None)  # import raises ModuleNotFoundError
     bpy.ops.wm.open_mainfile(filepath=SAMPLE)
