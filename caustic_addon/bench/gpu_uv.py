@@ -128,7 +128,9 @@ def _uv_inputs(case):
     V, F = case.vertices, case.faces
     v, f, _origin, _dropped = prepare_mesh(V, F)
     nrm, _valid = vertex_normals(v, f, "max")
-    return V, nrm, box_projection_uv(V, f), f, None
+    # all the file's faces are drawn (prepare_mesh's drop list only keeps degenerate and duplicated
+    # faces out of the normals), so the faces column matches the mesh rows
+    return V, nrm, box_projection_uv(V, F), F, None
 
 
 def _row(case, faces, method, ms, res, truth_mesh, n):
