@@ -537,6 +537,9 @@ def run_bake(scene, settings, backend: str = "auto"):
     t0 = time.perf_counter()
     try:
         result = bake_caustics(scene, settings, backend=backend)
+    except NotImplementedError as exc:
+        text = str(exc).strip() or f"The {backend} backend cannot bake caustics yet."
+        raise SceneError(text[0].upper() + text[1:].rstrip(".") + ".") from exc
     except GPUUnavailable as exc:
         # No GL context for the asked backend: the user can pick another, so say it as a bad input.
         raise SceneError(

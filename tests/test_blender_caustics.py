@@ -585,8 +585,20 @@ def test_cli_bakes_the_sample_with_flux_books(tmp_path):
     assert data["flux_emitted"] > 0 and data["flux_received"] > 0
     # The books balance: what left toward the glass is received, dropped, or lost at the interfaces.
     assert data["flux_received"] + data["flux_dropped"] <= data["flux_emitted"] * 1.01
+    # Light toward the ball: I * solid angle of its disc seen from the light (1000 W, R = 0.5 m).
+    d = np.linalg.norm(np.subtract(samples.CAUSTICS_SPHERE["light"], samples.CAUSTICS_SPHERE["center"]))
+    omega = 2.0 * np.pi * (1.0 - np.sqrt(1.0 - (0.5 / d) ** 2))
+    assert data["flux_emitted"] == pytest.approx(1000.0 / (4.0 * np.pi) * omega, rel=0.01)
+    assert 0.7 * data["flux_emitted"] < data["flux_received"]  # Fresnel takes some 10%, not more
     img = imageio.stack(imageio.read_exr(exr), "RGB")
     assert img.shape == (64, 64, 3) and np.isfinite(img).all() and img.max() > 0
+    # The EXR holds W/m^2 per texel: times the texel area (3 m floor, UVs 0..1) it gives back the flux.
+    texel_area = (samples.CAUSTICS_SPHERE["floor_size"] / 64) ** 2
+    np.testing.assert_allclose(img.sum(axis=(0, 1)) * texel_area, data["flux_received"], rtol=1e-3)
+    # The caustic sits opposite the light's offset: the light is at +x, -y, the focus at -x, +y.
+    lum = img.mean(axis=2)
+    iy, ix = np.unravel_index(np.argmax(lum), lum.shape)
+    assert ix < 32 <= iy
     assert png.stat().st_size > 100 and saved.stat().st_size > 1000
 
 
