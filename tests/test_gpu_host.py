@@ -91,3 +91,54 @@ def test_additive_blend_depth_and_several_targets(name):
     h.draw(fb, prog, mesh, uniforms=u, depth_test=True)  # the second triangle is nearer
     assert np.array_equal(h.read(fb, 0), np.broadcast_to(np.float32([10, 20, 30, 0.5]), (8, 8, 4)))
     h.release(mesh, prog, fb, ta, tb, t)
+
+
+@pytest.mark.parametrize("name", HOST_NAMES)
+def test_cull_and_clear_rect(name):
+    """cull='back' drops clockwise triangles (window coordinates), 'front' counter-clockwise ones;
+    clear(rect=...) touches only that rectangle, depth included."""
+    from caustic_addon.gpu.host import ShaderSpec
+
+    h = host_or_skip(name)
+    spec = ShaderSpec(
+        name=f"test_cull_{name}",
+        vertex_source="void main() { v_col = col; gl_Position = vec4(pos, 1.0); }",
+        fragment_source="void main() { out_a = v_col; }",
+        vertex_in=(("vec3", "pos"), ("vec4", "col")),
+        varyings=(("flat", "vec4", "v_col"),),
+        fragment_out=("out_a",),
+        libraries=(),
+    )
+    t = h.texture(8, 8)
+    fb = h.framebuffer([t], depth=True)
+    prog = h.program(spec)
+    # both cover the centre of the 8x8 target, drawn red (counter-clockwise) then green (clockwise)
+    ccw = np.array([[-1, -1, 0.5], [3, -1, 0.5], [-1, 3, 0.5]], np.float32)
+    cw = np.array([[1, 3, 0.5], [1, -1, 0.5], [-3, -1, 0.5]], np.float32)
+    col = np.repeat(np.array([[1, 0, 0, 1], [0, 1, 0, 1]], np.float32), 3, axis=0)
+    mesh = h.mesh(prog, {"pos": np.concatenate([ccw, cw]), "col": col})
+    for cull, want in (("none", [0, 1, 0, 1]), ("back", [1, 0, 0, 1]), ("front", [0, 1, 0, 1])):
+        h.clear(fb)
+        h.draw(fb, prog, mesh, cull=cull)
+        img = h.read(fb)
+        assert np.array_equal(img[4, 4], np.float32(want)), cull
+    # the red one alone, culled as front-facing: nothing
+    h.clear(fb)
+    h.draw(fb, prog, h.mesh(prog, {"pos": ccw, "col": col[:3]}), cull="front")
+    assert not h.read(fb).any()
+    h.clear(fb, color=(1, 1, 1, 1))
+    h.draw(fb, prog, mesh, depth_test=True)  # depth 0.5 -> 0.75 in the buffer
+    h.clear(fb, color=(0, 0, 0, 0), rect=(2, 1, 3, 4))
+    img = h.read(fb)
+    inside = np.zeros((8, 8), bool)
+    inside[1:5, 2:5] = True
+    assert not img[inside].any() and np.all(img[~inside, 3] == 1)
+    # depth was reset inside the rect only: a farther triangle (depth 0.9) lands only there
+    far = np.concatenate([ccw, cw]) * np.float32([1, 1, 0]) + np.float32([0, 0, 0.8])
+    blue = np.tile(np.float32([0, 0, 1, 1]), (6, 1))
+    h.draw(fb, prog, h.mesh(prog, {"pos": far, "col": blue}), depth_test=True)
+    img = h.read(fb)
+    assert np.all(img[inside] == np.float32([0, 0, 1, 1])) and not np.any(img[~inside, 2] == 1)
+    with pytest.raises(ValueError, match="cull"):
+        h.draw(fb, prog, mesh, cull="both")
+    h.release(mesh, prog, fb, t)

@@ -11,8 +11,10 @@ Conventions shared by both hosts:
 * images are numpy float32 arrays of shape (height, width, 4); row 0 is y = 0 of the texture
   (the bottom in GL's window convention: ``gl_FragCoord.y`` = row + 0.5);
 * ``fragment_out[i]`` writes colour target ``i`` of the framebuffer;
-* no face culling, no scissor; blending is off unless a draw asks for ``blend='additive'``
-  (``dst = src + dst`` for all four channels, in float32);
+* no face culling unless a draw asks for ``cull='back'`` or ``'front'`` (front faces are the ones
+  counter-clockwise in window coordinates, GL's default); no scissor unless a clear asks for a
+  ``rect``; blending is off unless a draw asks for ``blend='additive'`` (``dst = src + dst`` for
+  all four channels, in float32);
 * uniform types: float, int, vec2, ivec2, vec4, ivec4, mat4 (no vec3: pad to vec4); a mat4 is
   given as a numpy (4, 4) matrix M acting on column vectors (``M @ p``), as in mathutils;
 * samplers are float 2D textures read with ``texelFetch`` (nearest, no mipmaps).
@@ -187,8 +189,9 @@ class Host(ABC):
         """A framebuffer writing ``targets`` in order (1 to 8), with a float depth buffer if asked."""
 
     @abstractmethod
-    def clear(self, framebuffer: Framebuffer, color=(0.0, 0.0, 0.0, 0.0), depth: float = 1.0):
-        """Set every colour target to ``color`` (and the depth buffer to ``depth``)."""
+    def clear(self, framebuffer: Framebuffer, color=(0.0, 0.0, 0.0, 0.0), depth: float = 1.0, rect=None):
+        """Set every colour target to ``color`` (and the depth buffer to ``depth``); only inside
+        ``rect`` = (x, y, width, height) in pixels when given."""
 
     @abstractmethod
     def program(self, spec: ShaderSpec) -> Program:
@@ -209,9 +212,11 @@ class Host(ABC):
         textures: Mapping[str, Texture] | None = None,
         blend: str = "none",
         depth_test: bool = False,
+        cull: str = "none",
     ):
         """Draw ``mesh``'s triangles into the whole framebuffer. ``blend``: 'none' or 'additive'.
-        ``depth_test``: keep the nearest fragment (less-or-equal) and write depth."""
+        ``depth_test``: keep the nearest fragment (less-or-equal) and write depth. ``cull``:
+        'none', 'back' (drop triangles clockwise in window coordinates) or 'front'."""
 
     @abstractmethod
     def read(self, framebuffer: Framebuffer, slot: int = 0) -> np.ndarray:
@@ -236,6 +241,26 @@ class Host(ABC):
         """One triangle covering clip space [-1, 1]^2, attribute ``pos`` (vec2)."""
         pos = np.array([[-1.0, -1.0], [3.0, -1.0], [-1.0, 3.0]], dtype=np.float32)
         return self.mesh(program, {"pos": pos})
+
+
+CULL_MODES = ("none", "back", "front")
+
+
+def check_draw_modes(blend: str, cull: str):
+    if blend not in ("none", "additive"):
+        raise ValueError(f"blend must be 'none' or 'additive', not {blend!r}")
+    if cull not in CULL_MODES:
+        raise ValueError(f"cull must be one of {CULL_MODES}, not {cull!r}")
+
+
+def check_rect(framebuffer: Framebuffer, rect) -> tuple[int, int, int, int] | None:
+    """``rect`` as four ints (x, y, width, height), or None for the whole framebuffer."""
+    if rect is None:
+        return None
+    x, y, w, h = (int(v) for v in rect)
+    if w < 0 or h < 0:
+        raise ValueError(f"rect {rect!r} has a negative size")
+    return x, y, w, h
 
 
 def in_blender() -> bool:

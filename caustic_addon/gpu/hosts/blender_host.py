@@ -26,6 +26,8 @@ from ..host import (
     ShaderSpec,
     Texture,
     as_image,
+    check_draw_modes,
+    check_rect,
     check_uniforms,
 )
 
@@ -135,13 +137,22 @@ class BlenderHost(Host):
         fb = self._gpu.types.GPUFrameBuffer(depth_slot=d, color_slots=tuple(t.native for t in targets))
         return Framebuffer(fb, targets, d)
 
-    def clear(self, framebuffer, color=(0.0, 0.0, 0.0, 0.0), depth=1.0):
+    def clear(self, framebuffer, color=(0.0, 0.0, 0.0, 0.0), depth=1.0, rect=None):
+        rect = check_rect(framebuffer, rect)
+        gpu = self._gpu
         fb = framebuffer.native
         with fb.bind():
-            if framebuffer.depth is not None:
-                fb.clear(color=tuple(float(c) for c in color), depth=float(depth))
-            else:
-                fb.clear(color=tuple(float(c) for c in color))
+            if rect is not None:
+                gpu.state.scissor_test_set(True)
+                gpu.state.scissor_set(*rect)
+            try:
+                if framebuffer.depth is not None:
+                    fb.clear(color=tuple(float(c) for c in color), depth=float(depth))
+                else:
+                    fb.clear(color=tuple(float(c) for c in color))
+            finally:
+                if rect is not None:
+                    gpu.state.scissor_test_set(False)
 
     # programs ---------------------------------------------------------------------------
     def program(self, spec) -> Program:
@@ -217,9 +228,18 @@ class BlenderHost(Host):
         return Mesh(batch, n_vert)
 
     # drawing ----------------------------------------------------------------------------
-    def draw(self, framebuffer, program, mesh, uniforms=None, textures=None, blend="none", depth_test=False):
-        if blend not in ("none", "additive"):
-            raise ValueError(f"blend must be 'none' or 'additive', not {blend!r}")
+    def draw(
+        self,
+        framebuffer,
+        program,
+        mesh,
+        uniforms=None,
+        textures=None,
+        blend="none",
+        depth_test=False,
+        cull="none",
+    ):
+        check_draw_modes(blend, cull)
         gpu = self._gpu
         values = check_uniforms(program, uniforms or {})
         textures = dict(textures or {})
@@ -231,7 +251,8 @@ class BlenderHost(Host):
         fb = framebuffer.native
         with fb.bind():
             gpu.state.viewport_set(0, 0, framebuffer.width, framebuffer.height)
-            gpu.state.face_culling_set("NONE")
+            gpu.state.front_facing_set(False)  # counter-clockwise is front, as GL's default
+            gpu.state.face_culling_set(cull.upper())
             # ADDITIVE_PREMULT is dst = src + dst on all channels; plain ADDITIVE weights by alpha.
             gpu.state.blend_set("ADDITIVE_PREMULT" if blend == "additive" else "NONE")
             if depth_test:
@@ -249,6 +270,7 @@ class BlenderHost(Host):
                     shader.uniform_sampler(name, textures[name].native)
                 mesh.native.draw(shader)
             finally:
+                gpu.state.face_culling_set("NONE")
                 gpu.state.blend_set("NONE")
                 gpu.state.depth_test_set("NONE")
                 gpu.state.depth_mask_set(False)

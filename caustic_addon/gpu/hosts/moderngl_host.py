@@ -24,6 +24,8 @@ from ..host import (
     ShaderSpec,
     Texture,
     as_image,
+    check_draw_modes,
+    check_rect,
     check_uniforms,
 )
 
@@ -153,11 +155,12 @@ class ModernGLHost(Host):
             fbo = self.ctx.framebuffer(color_attachments=[t.native for t in targets], depth_attachment=d)
         return self._keep(Framebuffer(fbo, targets, d))
 
-    def clear(self, framebuffer, color=(0.0, 0.0, 0.0, 0.0), depth=1.0):
+    def clear(self, framebuffer, color=(0.0, 0.0, 0.0, 0.0), depth=1.0, rect=None):
+        rect = check_rect(framebuffer, rect)
         with self._current():
             framebuffer.native.use()
             framebuffer.native.scissor = None
-            framebuffer.native.clear(*[float(c) for c in color], depth=float(depth))
+            framebuffer.native.clear(*[float(c) for c in color], depth=float(depth), viewport=rect)
 
     def program(self, spec) -> Program:
         lib = spec.library_source()
@@ -203,9 +206,18 @@ class ModernGLHost(Host):
             vao = self.ctx.vertex_array(program.native, content, index_buffer=ibo, index_element_size=4)
         return self._keep(Mesh((vao, bufs), count))
 
-    def draw(self, framebuffer, program, mesh, uniforms=None, textures=None, blend="none", depth_test=False):
-        if blend not in ("none", "additive"):
-            raise ValueError(f"blend must be 'none' or 'additive', not {blend!r}")
+    def draw(
+        self,
+        framebuffer,
+        program,
+        mesh,
+        uniforms=None,
+        textures=None,
+        blend="none",
+        depth_test=False,
+        cull="none",
+    ):
+        check_draw_modes(blend, cull)
         values = check_uniforms(program, uniforms or {})
         textures = dict(textures or {})
         if set(textures) != set(program.spec.samplers):
@@ -218,7 +230,12 @@ class ModernGLHost(Host):
             fbo = framebuffer.native
             fbo.use()
             self.ctx.viewport = (0, 0, framebuffer.width, framebuffer.height)
-            self.ctx.disable(mgl.CULL_FACE)
+            if cull == "none":
+                self.ctx.disable(mgl.CULL_FACE)
+            else:
+                self.ctx.enable(mgl.CULL_FACE)
+                self.ctx.front_face = "ccw"
+                self.ctx.cull_face = cull
             fbo.scissor = None
             for name, v in values.items():
                 if name in prog:
@@ -240,7 +257,7 @@ class ModernGLHost(Host):
                 self.ctx.disable(mgl.DEPTH_TEST)
             vao, _ = mesh.native
             vao.render(mgl.TRIANGLES, vertices=mesh.count)
-            self.ctx.disable(mgl.BLEND | mgl.DEPTH_TEST)
+            self.ctx.disable(mgl.BLEND | mgl.DEPTH_TEST | mgl.CULL_FACE)
 
     def read(self, framebuffer, slot=0) -> np.ndarray:
         with self._current():
