@@ -197,3 +197,5 @@ class BakeResult:
     size: int = 0
     backend: str = "numpy"
     extra: dict = field(default_factory=dict)
+    #: W reflected away (Fresnel) or absorbed inside: received + dropped + lost = emitted
+    flux_lost: float = 0.0

@@ -1,0 +1,211 @@
+"""Exact ray-triangle-mesh intersection for the CPU bake, float64 results.
+
+Embree (the ``embreex`` package) finds the hit triangle in float32; the hit is then recomputed
+in float64 on that triangle (Moeller-Trumbore), so positions and barycentrics are float64 exact
+up to the choice of triangle at an edge, where the smooth normal is continuous anyway. Without
+embreex a chunked numpy Moeller-Trumbore over all triangles does the same (small meshes only).
+
+Shading follows Cycles: flat triangles, the smooth normal interpolated barycentrically from the
+vertex normals and normalised.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["MeshTracer", "vertex_normals", "face_components", "have_embree"]
+
+try:  # pragma: no cover - depends on the environment
+    from embreex import rtcore_scene as _rtcs
+    from embreex.mesh_construction import TriangleMesh as _EmbreeMesh
+except Exception:  # noqa: BLE001
+    _rtcs = None
+
+
+def have_embree() -> bool:
+    return _rtcs is not None
+
+
+def vertex_normals(vertices, faces) -> np.ndarray:
+    """Angle-weighted vertex normals (unit; zero-area faces add nothing)."""
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.int64)
+    p = v[f]
+    fn = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+    ln = np.linalg.norm(fn, axis=1, keepdims=True)
+    fn = np.where(ln > 0, fn / np.where(ln > 0, ln, 1), 0)
+    out = np.zeros_like(v)
+    for k in range(3):
+        e1 = p[:, (k + 1) % 3] - p[:, k]
+        e2 = p[:, (k + 2) % 3] - p[:, k]
+        c = np.sum(e1 * e2, axis=1) / np.maximum(
+            np.linalg.norm(e1, axis=1) * np.linalg.norm(e2, axis=1), 1e-300
+        )
+        ang = np.arccos(np.clip(c, -1, 1))
+        np.add.at(out, f[:, k], fn * ang[:, None])
+    ln = np.linalg.norm(out, axis=1, keepdims=True)
+    return np.where(ln > 0, out / np.where(ln > 0, ln, 1), 0)
+
+
+def face_components(faces, same=None) -> np.ndarray:
+    """Label faces by connected component through shared edges (vertex index pairs).
+
+    ``same(f1, f2, edge)`` may veto an adjacency (vectorised: arrays of face ids and the edge's
+    two vertex ids, returns a boolean mask), e.g. for UV seams. Labels are 0..k-1.
+    """
+    f = np.asarray(faces, dtype=np.int64)
+    m = f.shape[0]
+    e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
+    owner = np.tile(np.arange(m), 3)
+    key = np.sort(e, axis=1)
+    order = np.lexsort((key[:, 1], key[:, 0]))
+    ks = key[order]
+    dup = np.all(ks[1:] == ks[:-1], axis=1)
+    fa = owner[order][:-1][dup]
+    fb = owner[order][1:][dup]
+    if same is not None and fa.size:
+        ok = same(fa, fb, ks[:-1][dup])
+        fa, fb = fa[ok], fb[ok]
+    parent = np.arange(m)
+    while True:
+        pa, pb = parent[fa], parent[fb]
+        lo = np.minimum(pa, pb)
+        new = parent.copy()
+        np.minimum.at(new, pa, lo)
+        np.minimum.at(new, pb, lo)
+        while True:  # pointer jumping
+            nn = new[new]
+            if np.array_equal(nn, new):
+                break
+            new = nn
+        if np.array_equal(new, parent):
+            break
+        parent = new
+    _, labels = np.unique(parent, return_inverse=True)
+    return labels
+
+
+class MeshTracer:
+    """Closest-hit queries against one triangle mesh (several glasses merged are fine)."""
+
+    def __init__(self, vertices, faces, normals=None, use_embree: bool | None = None):
+        self.v = np.asarray(vertices, dtype=np.float64)
+        self.f = np.asarray(faces, dtype=np.int64)
+        self.n = vertex_normals(self.v, self.f) if normals is None else np.asarray(normals, np.float64)
+        p = self.v[self.f]
+        self.p0 = p[:, 0]
+        self.e1 = p[:, 1] - p[:, 0]
+        self.e2 = p[:, 2] - p[:, 0]
+        ng = np.cross(self.e1, self.e2)
+        self.ng = ng / np.linalg.norm(ng, axis=1, keepdims=True).clip(1e-300)
+        lo, hi = self.v.min(axis=0), self.v.max(axis=0)
+        self.scale = float(np.linalg.norm(hi - lo)) or 1.0
+        self.embree = have_embree() if use_embree is None else bool(use_embree and have_embree())
+        if self.embree:
+            self._scene = _rtcs.EmbreeScene()
+            self._mesh = _EmbreeMesh(self._scene, self.v.astype(np.float32), self.f.astype(np.int32))
+
+    # ------------------------------------------------------------------------------------------
+    def _candidates(self, o, d):
+        """Triangle index of the first hit (or -1) for rays o + t d, t > 0."""
+        if self.embree:
+            out = np.full(o.shape[0], -1, dtype=np.int64)
+            step = 2_000_000
+            for s in range(0, o.shape[0], step):
+                r = self._scene.run(
+                    np.ascontiguousarray(o[s : s + step], dtype=np.float32),
+                    np.ascontiguousarray(d[s : s + step], dtype=np.float32),
+                    output=1,
+                )
+                out[s : s + step] = r["primID"]
+            return out
+        return self._brute(o, d)
+
+    def _brute(self, o, d):
+        out = np.full(o.shape[0], -1, dtype=np.int64)
+        best = np.full(o.shape[0], np.inf)
+        nt = self.f.shape[0]
+        step = max(1, 4_000_000 // max(nt, 1))
+        for s in range(0, o.shape[0], step):
+            oo = o[s : s + step, None, :]
+            dd = d[s : s + step, None, :]
+            pv = np.cross(dd, self.e2[None])
+            det = np.sum(self.e1[None] * pv, axis=-1)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                inv = 1.0 / det
+                tv = oo - self.p0[None]
+                u = np.sum(tv * pv, axis=-1) * inv
+                qv = np.cross(tv, self.e1[None])
+                v = np.sum(dd * qv, axis=-1) * inv
+                t = np.sum(self.e2[None] * qv, axis=-1) * inv
+            ok = (det != 0) & (u >= 0) & (v >= 0) & (u + v <= 1) & (t > 0)
+            t = np.where(ok, t, np.inf)
+            j = np.argmin(t, axis=1)
+            tb = t[np.arange(t.shape[0]), j]
+            out[s : s + step] = np.where(np.isfinite(tb), j, -1)
+            best[s : s + step] = tb
+        return out
+
+    def intersect(self, o, d, offset: float = 0.0, exclude=None):
+        """First hit of rays ``o + t d`` (d unit, float64) with t > offset * scale.
+
+        ``exclude`` (n,) triangle ids that may not be hit (the face a ray starts on). Returns a
+        dict: ``hit`` (bool), ``t``, ``prim``, ``b`` (barycentrics (n, 3)), ``p`` (point),
+        ``ns`` (smooth unit normal), ``ng`` (geometric unit normal, the faces' winding).
+        """
+        o = np.asarray(o, dtype=np.float64)
+        d = np.asarray(d, dtype=np.float64)
+        n = o.shape[0]
+        delta = offset * self.scale
+        start = o + delta * d
+        prim = self._candidates(start, d)
+        if exclude is not None:
+            again = (prim >= 0) & (prim == exclude)
+            for _ in range(3):
+                if not again.any():
+                    break
+                idx = np.nonzero(again)[0]
+                p2 = self._candidates(start[idx] + 4 * delta * d[idx], d[idx])
+                prim[idx] = p2
+                again = np.zeros(n, bool)
+                again[idx] = (p2 >= 0) & (p2 == exclude[idx])
+            prim[again] = -1
+        hit = prim >= 0
+        t = np.full(n, np.inf)
+        b = np.zeros((n, 3))
+        i = np.nonzero(hit)[0]
+        if i.size:
+            pr = prim[i]
+            oo, dd = o[i], d[i]
+            e1, e2 = self.e1[pr], self.e2[pr]
+            pv = np.cross(dd, e2)
+            det = np.sum(e1 * pv, axis=1)
+            tv = oo - self.p0[pr]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                inv = 1.0 / det
+                u = np.sum(tv * pv, axis=1) * inv
+                qv = np.cross(tv, e1)
+                v = np.sum(dd * qv, axis=1) * inv
+                tt = np.sum(e2 * qv, axis=1) * inv
+            good = np.isfinite(tt) & (det != 0)
+            # parallel to the triangle (grazing): fall back to the closest point of the ray's plane
+            u = np.where(good, u, 1 / 3)
+            v = np.where(good, v, 1 / 3)
+            u = np.clip(u, 0, 1)
+            v = np.clip(v, 0, 1)
+            s = u + v
+            over = s > 1
+            u = np.where(over, u / s, u)
+            v = np.where(over, v / s, v)
+            pnt = self.p0[pr] + u[:, None] * e1 + v[:, None] * e2
+            tt = np.where(good, tt, np.sum((pnt - oo) * dd, axis=1))
+            t[i] = tt
+            b[i] = np.stack([1 - u - v, u, v], axis=1)
+        prim_safe = np.where(hit, prim, 0)
+        fv = self.f[prim_safe]
+        p = o + np.where(hit, t, 0)[:, None] * d
+        ns = np.einsum("nk,nkj->nj", b, self.n[fv])
+        ln = np.linalg.norm(ns, axis=1, keepdims=True)
+        ng = self.ng[prim_safe]
+        ns = np.where(ln > 0, ns / np.where(ln > 0, ln, 1), ng)
+        return {"hit": hit, "t": t, "prim": np.where(hit, prim, -1), "b": b, "p": p, "ns": ns, "ng": ng}
