@@ -200,7 +200,13 @@ def uv_rows(cases, repeat: int, notes: list, quick: bool = False, host_names=HOS
 
 def gpu_rows(cases, rows, repeat: int, notes: list, quick: bool = False, host_names=HOSTS):
     """``rows`` with the GPU rows (UV bake, and the overlay's where ``gpu_overlay`` exists) placed
-    right after each mesh's own rows."""
+    right after each mesh's own rows.
+
+    The overlay hook's contract: ``caustic_addon.bench.gpu_overlay.overlay_rows(cases, *, repeat,
+    notes, quick)`` returns :class:`caustic_addon.bench.curvature.Row` objects whose ``mesh`` is a
+    case's ``label`` (they are sorted in next to that mesh); it may append to ``notes``. A missing
+    module is skipped silently, a failing call becomes a note.
+    """
     extra = uv_rows(cases, repeat, notes, quick=quick, host_names=host_names)
     try:
         from .gpu_overlay import overlay_rows
