@@ -603,8 +603,17 @@ def bake_caustics(scene: CausticScene, settings: BakeSettings, coverage: str = "
     area = texel_world_area(sc.receiver, size)
     typical = area[area > 0].mean() if (area > 0).any() else 1.0
     on = area > 1e-9 * typical
-    image = np.where(on[..., None], flux_img / np.where(on, area, 1)[..., None], 0.0)
-    got = (flux_img * on[..., None]).sum(axis=(0, 1))
+    if rc.affine is not None:
+        # the affine chart extends the plane past the receiver's outline, so a texel on the
+        # outline holds the flux over its whole world area: divide by that, and count as
+        # received only the part over the receiver
+        j = rc.affine[:3].T  # d(uv)/d(world), (2, 3)
+        full = 1.0 / (np.sqrt(max(np.linalg.det(j @ j.T), 1e-300)) * size * size)
+        image = np.where(on[..., None], flux_img / full, 0.0)
+        got = (image * area[..., None]).sum(axis=(0, 1))
+    else:
+        image = np.where(on[..., None], flux_img / np.where(on, area, 1)[..., None], 0.0)
+        got = (flux_img * on[..., None]).sum(axis=(0, 1))
     landed_total = emitted.sum(axis=0) - lost - dropped
     dropped += landed_total - got  # landed off the texture or on texels with no receiver
     received = got
@@ -625,7 +634,7 @@ def bake_caustics(scene: CausticScene, settings: BakeSettings, coverage: str = "
             "triangles": int(tris.shape[0]),
             "dropped_triangles": n_dropped,
             "eq8_irradiance": eq8.astype(np.float32),
-            "texel_area": area.astype(np.float32),
+            "texel_area": area,
             "timings": timings,
             "light_frame": frame,
             "origin": sc.origin,

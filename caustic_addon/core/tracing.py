@@ -195,8 +195,9 @@ class MeshTracer:
             v = np.clip(v, 0, 1)
             s = u + v
             over = s > 1
-            u = np.where(over, u / s, u)
-            v = np.where(over, v / s, v)
+            s = np.where(over, s, 1.0)
+            u = u / s
+            v = v / s
             pnt = self.p0[pr] + u[:, None] * e1 + v[:, None] * e2
             tt = np.where(good, tt, np.sum((pnt - oo) * dd, axis=1))
             t[i] = tt
