@@ -2,7 +2,7 @@
 
 import bpy
 
-from . import operators, panels, properties
+from . import operators, overlay, panels, properties
 
 _classes = (
     properties.CausticSettings,
@@ -18,9 +18,11 @@ def register():
     for cls in _classes:
         bpy.utils.register_class(cls)
     bpy.types.Scene.caustic = bpy.props.PointerProperty(type=properties.CausticSettings)
+    overlay.register()  # after the panels: its sub-panel sits in CAUSTIC_PT_curvature
 
 
 def unregister():
+    overlay.unregister()
     if hasattr(bpy.types.Scene, "caustic"):
         del bpy.types.Scene.caustic
     for cls in reversed(_classes):

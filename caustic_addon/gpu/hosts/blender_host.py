@@ -47,11 +47,14 @@ _warmed_up = False
 
 
 def _can_draw(gpu) -> bool:
+    # A texture, not an offscreen buffer: making a GPUOffScreen binds and unbinds a framebuffer,
+    # which inside a draw handler (or another offscreen's bind()) leaves the caller's framebuffer
+    # unbound and its viewport at 0 x 0.
     try:
-        off = gpu.types.GPUOffScreen(4, 4)
+        tex = gpu.types.GPUTexture((1, 1), format="RGBA8")
     except SystemError:
         return False
-    off.free()
+    del tex
     return True
 
 
