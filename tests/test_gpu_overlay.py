@@ -475,3 +475,25 @@ def test_draw_overlay_into_an_offscreen_buffer(blender_overlay):
         assert overlay._state.overlay is None and not overlay._state.cache
     finally:
         bpy.data.objects.remove(obj)
+
+
+def test_benchmark_rows():
+    """``bench curvature --gpu``'s overlay rows: one per host and mesh, finite times, sphere error
+    columns from the analytic truth."""
+    host_or_skip("moderngl")
+    from caustic_addon.bench.curvature import Case
+    from caustic_addon.bench.gpu_overlay import overlay_rows
+
+    m = S.sphere(32, 16)
+    cases = [
+        Case("sphere 32x32", m.vertices, m.faces, truth=m),
+        Case("lump", m.vertices * [1, 1, 0.5], m.faces),
+    ]
+    notes = []
+    rows = overlay_rows(cases, repeat=1, notes=notes, quick=True, host_names=("moderngl",))
+    assert [r.mesh for r in rows] == ["sphere 32x32", "lump"]
+    assert all(np.isfinite(r.ms) and r.ms > 0 and r.method == "ovl270p mgl" for r in rows)
+    # the flat faces of 32 x 16 lie up to 1 - cos(0.139) = 9.6e-3 R inside the sphere (check_sphere)
+    assert rows[0].H is not None and rows[0].H[0] < 1e-2 and rows[1].H is None
+    assert rows[0].invalid > 0 and "cull back" in rows[0].note
+    assert any("overlay rows" in n for n in notes)
