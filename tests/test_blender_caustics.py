@@ -392,6 +392,7 @@ def test_operator_writes_exr_and_reports(empty, fake_bake, tmp_path):
 
     _sample_in_addon()
     try:
+        bpy.context.scene.caustic.caustic_output = "EXR"
         bpy.context.scene.caustic.caustic_exr_path = str(tmp_path / "floor.exr")
         fake = _FakeOperator(rays=16, size=4)
         assert Op.execute(fake, bpy.context) == {"FINISHED"}

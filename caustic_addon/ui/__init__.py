@@ -2,15 +2,16 @@
 
 import bpy
 
-from . import operators, overlay, panels, properties
+from . import caustic_operators, caustic_panels, operators, overlay, panels, preferences, properties
 
 _classes = (
+    preferences.CausticPreferences,
     properties.CausticSettings,
     operators.CAUSTIC_OT_bake_curvature_attributes,
     operators.CAUSTIC_OT_bake_curvature,
-    operators.CAUSTIC_OT_bake_caustics,
+    *caustic_operators.CLASSES,
+    *caustic_panels.CLASSES,  # the Caustics panel (and its sub-panels) first in the tab
     panels.CAUSTIC_PT_curvature,
-    panels.CAUSTIC_PT_caustics,
 )
 
 

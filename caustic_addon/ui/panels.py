@@ -39,27 +39,4 @@ class CAUSTIC_PT_curvature(bpy.types.Panel):
                 box.label(text=part)
 
 
-class CAUSTIC_PT_caustics(bpy.types.Panel):
-    bl_idname = "CAUSTIC_PT_caustics"
-    bl_label = "Caustics"
-    bl_space_type = "VIEW_3D"
-    bl_region_type = "UI"
-    bl_category = "Caustics"
-
-    def draw(self, context):
-        layout = self.layout
-        settings = getattr(context.scene, "caustic", None)
-        if settings is None:
-            layout.label(text="Caustic add-on settings are missing", icon="ERROR")
-            return
-        col = layout.column()
-        col.label(text="Select glass and a light; the receiver active", icon="INFO")
-        col.prop(settings, "caustic_rays")
-        col.prop(settings, "caustic_size")
-        col.prop(settings, "caustic_backend")
-        col.prop(settings, "caustic_exr_path")
-        col.operator("caustic.bake_caustics", icon="LIGHT_SUN")
-        if settings.caustic_last_result:
-            box = layout.box()
-            for part in settings.caustic_last_result.split("\n"):
-                box.label(text=part)
+# The Caustics panel itself is in caustic_panels.py.

@@ -2,6 +2,18 @@
 
 import bpy
 
+#: String options of a path relative to the .blend ('//'): the option exists from Blender 4.5 on;
+#: 4.2 LTS refuses to register a property that names it (and then the whole settings group).
+PATH_OPTIONS = {"PATH_SUPPORTS_BLEND_RELATIVE"} if bpy.app.version >= (4, 5, 0) else set()
+
+
+def _poll_mesh(self, obj):
+    return obj.type == "MESH"
+
+
+def _poll_light(self, obj):
+    return obj.type == "LIGHT"
+
 
 class CausticSettings(bpy.types.PropertyGroup):
     curvature_space: bpy.props.EnumProperty(
@@ -76,13 +88,41 @@ class CausticSettings(bpy.types.PropertyGroup):
         ),
         default="",
         subtype="FILE_PATH",
-        options={"PATH_SUPPORTS_BLEND_RELATIVE"},
+        options=PATH_OPTIONS,
     )
 
-    # --- caustics (a simple version; the full role UI is the next issue) ---
+    # --- caustics: roles (object fields filled from the selection, editable by hand) ---
+    glass: bpy.props.PointerProperty(
+        name="Glass",
+        type=bpy.types.Object,
+        poll=_poll_mesh,
+        description="The refracting or reflecting mesh (Glass BSDF, transmissive or metallic Principled)",
+    )
+    glass_collection: bpy.props.PointerProperty(
+        name="Glass Collection",
+        type=bpy.types.Collection,
+        description="Several glass objects: every mesh in this collection (used instead of Glass when set)",
+    )
+    light: bpy.props.PointerProperty(
+        name="Light",
+        type=bpy.types.Object,
+        poll=_poll_light,
+        description="The point, spot or sun light whose rays the glass bends",
+    )
+    receiver: bpy.props.PointerProperty(
+        name="Receiver",
+        type=bpy.types.Object,
+        poll=_poll_mesh,
+        description="The mesh the caustic falls on; it is baked into its active UV map",
+    )
+
+    # --- caustics: the paper's settings ---
     caustic_rays: bpy.props.IntProperty(
-        name="Rays",
-        description="The light's ray grid is Rays x Rays (the paper's resolution of the caustic map)",
+        name="Ray Grid",
+        description=(
+            "The light's ray grid is N x N rays over the glass (the paper's caustic-map resolution); "
+            "neighbouring rays form the triplets whose A, B, C give the flux density (eq. 5-10)"
+        ),
         default=512,
         min=2,
         soft_max=2048,
@@ -94,26 +134,119 @@ class CausticSettings(bpy.types.PropertyGroup):
         min=1,
         soft_max=4096,
     )
+    caustic_margin: bpy.props.IntProperty(
+        name="Margin",
+        description="Bake margin: texels the caustic is extended by beyond the receiver's UV islands",
+        default=2,
+        min=0,
+        soft_max=64,
+    )
+    use_ior_override: bpy.props.BoolProperty(
+        name="Override IOR",
+        description="Use one IOR for all glass instead of the one its material gives",
+        default=False,
+    )
+    ior: bpy.props.FloatProperty(
+        name="IOR",
+        description="Index of refraction of the glass (Snell's law at both interfaces)",
+        default=1.5,
+        min=0.01,
+        soft_min=1.0,
+        soft_max=3.0,
+        precision=3,
+    )
+    use_absorption_override: bpy.props.BoolProperty(
+        name="Absorption",
+        description="Beer-Lambert absorption inside the glass, E = E0 exp(-Ka d) (the material's otherwise)",
+        default=False,
+    )
+    absorption: bpy.props.FloatVectorProperty(
+        name="Ka",
+        description="Absorption coefficient Ka [1/m] for red, green and blue",
+        size=3,
+        default=(0.0, 0.0, 0.0),
+        min=0.0,
+        soft_max=10.0,
+    )
+    dispersion: bpy.props.BoolProperty(
+        name="Dispersion",
+        description=(
+            "Trace red, green and blue with their own IOR (three passes): from the Abbe number, "
+            "or from a three-valued caustic_ior custom property on the glass"
+        ),
+        default=False,
+    )
+    abbe_number: bpy.props.FloatProperty(
+        name="Abbe Number",
+        description=(
+            "V = (n_d - 1) / (n_F - n_C): crown glass ~ 60, flint ~ 30, water ~ 56; lower spreads more"
+        ),
+        default=40.0,
+        min=1.0,
+        soft_max=100.0,
+    )
+    epsilon: bpy.props.FloatProperty(
+        name="Epsilon (eq. 10)",
+        description=(
+            "Regulariser of eq. 10's E / (area + eps), relative to a ray cell's area on the light "
+            "grid; it only bounds the per-ray density at a cusp (the texture is the exact flux per "
+            "texel, which eps does not touch)"
+        ),
+        default=1e-6,
+        min=0.0,
+        soft_max=1e-2,
+        precision=8,
+    )
+    energy_scale: bpy.props.FloatProperty(
+        name="Energy Scale",
+        description="Multiplies the baked irradiance (1 = physical: the light's power as Blender renders it)",
+        default=1.0,
+        min=0.0,
+        soft_max=100.0,
+    )
     caustic_backend: bpy.props.EnumProperty(
         name="Backend",
         description="Where the caustic bake runs",
         items=(
+            ("PREFERENCES", "Preferences", "The backend chosen in the add-on preferences"),
             ("auto", "Automatic", "Blender's GPU module when it can draw, else moderngl, else numpy"),
             ("blender", "Blender GPU", "Blender's gpu module"),
             ("moderngl", "moderngl", "A headless OpenGL context (EGL)"),
             ("numpy", "NumPy", "The reference on the CPU"),
         ),
-        default="auto",
+        default="PREFERENCES",
+    )
+
+    # --- caustics: results ---
+    caustic_output: bpy.props.EnumProperty(
+        name="Output",
+        description="Where the baked float image goes",
+        items=(
+            ("PACK", "Packed", "A float image <receiver>_caustics packed into the .blend"),
+            ("EXR", "EXR File", "An OpenEXR file at the EXR path (frame ranges always write files)"),
+        ),
+        default="PACK",
     )
     caustic_exr_path: bpy.props.StringProperty(
         name="EXR",
-        description="Also write the irradiance [W/m^2] as an OpenEXR file (empty: only the Blender image)",
-        default="",
+        description=(
+            "OpenEXR file or folder for the irradiance [W/m^2] ('//' = next to the .blend); a folder "
+            "gets <receiver>_caustics.exr, a frame range <receiver>_caustics.####.exr"
+        ),
+        default="//caustics/",
         subtype="FILE_PATH",
+        options=PATH_OPTIONS,
+    )
+    add_to_material: bpy.props.BoolProperty(
+        name="Add to Material",
+        description=(
+            "Extend the receiver's material: an Image Texture of the caustic added as light "
+            "(Emission + Add Shader) in a frame 'Caustic Bake'; Remove Bake takes it out again"
+        ),
+        default=True,
     )
     caustic_last_result: bpy.props.StringProperty(
         name="Last Caustic Bake",
         description="Summary of the last caustic bake in this scene",
         default="",
-        options={"SKIP_SAVE"},
     )

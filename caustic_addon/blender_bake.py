@@ -1,0 +1,730 @@
+"""The artist's caustic bake, Blender side: roles on the scene, settings, results in the material.
+
+``blender_scene`` reads objects into a :class:`~caustic_addon.core.scene.CausticScene`; this module
+is what the panel and its operators do around that:
+
+- **Roles** live on ``scene.caustic`` as object fields (``glass`` or ``glass_collection``,
+  ``light``, ``receiver``). :func:`resolve_roles` takes them from there, or from the selection
+  when a field is empty, and :func:`check_roles` says in one sentence what is wrong. Nothing is
+  written to the file until a bake has succeeded: a failing bake leaves the .blend as it was.
+- **Settings** (:func:`effective_settings`): the paper's knobs (ray grid, texture size, IOR, Ka,
+  dispersion, eq. 10's epsilon, energy scale, margin) from the scene, the backend from the add-on
+  preferences unless the scene names one.
+- **Results** (:func:`bake`): a float image ``<receiver>_caustics`` packed in the .blend or
+  written as EXR (through a temporary name, then renamed, so no half-written file is ever seen),
+  and the receiver's material *extended*: an Image Texture and an Emission added to what was
+  there with an Add Shader, inside one node frame (:func:`extend_material`);
+  :func:`remove_bake` takes exactly those nodes out again and relinks what was there.
+- **Frame ranges** (:class:`FrameBake`): one EXR per frame, ``<receiver>_caustics.####.exr``,
+  stepped by the modal operator (or in a loop headless); cancelling keeps the finished frames.
+
+Emission strength: Blender renders a diffuse surface of albedo rho under irradiance E [W/m^2]
+with radiance rho E / pi (Cycles and EEVEE, every light type; checked against a Cycles render of a
+plane under a point and a sun light). An Emission of strength S shows as radiance S, so the baked
+irradiance is added with strength rho / pi (rho = the mean of the Principled Base Color, or 0.8),
+times the energy scale.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import blender_scene
+from .core.scene import BakeSettings, SceneError
+
+__all__ = [
+    "SceneError",
+    "Roles",
+    "glass_objects",
+    "resolve_roles",
+    "check_roles",
+    "effective_settings",
+    "dispersive_ior",
+    "output_path",
+    "bake",
+    "extend_material",
+    "remove_bake",
+    "set_glass_shadow",
+    "FrameBake",
+    "status",
+    "set_status",
+]
+
+Roles = blender_scene.Roles
+
+#: Names of the nodes this add-on puts into a receiver's material (all inside FRAME).
+FRAME = "Caustic Bake"
+NODE_UV = "Caustic UV"
+NODE_IMAGE = "Caustic Image"
+NODE_EMISSION = "Caustic Emission"
+NODE_ADD = "Caustic Add"
+NODE_NAMES = (FRAME, NODE_UV, NODE_IMAGE, NODE_EMISSION, NODE_ADD)
+#: Custom property set on every node the add-on adds (what remove_bake removes).
+TAG = "caustic_bake"
+#: Custom property on a receiver whose material the add-on created (remove_bake deletes it).
+CREATED = "caustic_created_material"
+
+# --- status for the panel (runtime only: never saved, so a failing bake changes nothing) ----------
+
+_STATUS: dict[str, tuple[str, str]] = {}
+
+
+def set_status(scene, level: str, text: str) -> None:
+    """Remember the last message of ``scene`` for the panel ('ERROR', 'INFO'); not saved in the file."""
+    _STATUS[scene.name_full if hasattr(scene, "name_full") else scene.name] = (level, text)
+
+
+def status(scene) -> tuple[str, str] | None:
+    return _STATUS.get(scene.name_full if hasattr(scene, "name_full") else scene.name)
+
+
+# --- roles ---------------------------------------------------------------------------------------------
+
+
+def glass_objects(settings) -> list:
+    """The glass of the scene settings: the meshes of ``glass_collection`` if set, else ``glass``."""
+    if settings.glass_collection is not None:
+        return [o for o in settings.glass_collection.all_objects if o.type == "MESH"]
+    return [settings.glass] if settings.glass is not None else []
+
+
+def resolve_roles(context, settings) -> Roles:
+    """Roles from the settings' fields; empty fields are filled from the selection (not written).
+
+    With every field empty the selection decides alone (``blender_scene.roles_from_selection``:
+    the selected light, the selected glass meshes, the active mesh as receiver). Raises
+    :class:`SceneError` with one sentence.
+    """
+    glass = glass_objects(settings)
+    light = settings.light
+    receiver = settings.receiver
+    if not glass or light is None or receiver is None:
+        try:
+            picked = blender_scene.roles_from_selection(context)
+        except SceneError:
+            if not glass:
+                raise  # the selection's own sentence says what to select
+            picked = None
+        if picked is not None:
+            glass = glass or picked.glass
+            light = light or picked.light
+            receiver = receiver or picked.receiver
+        if light is None:
+            lights = [o for o in context.scene.objects if o.type == "LIGHT"]
+            if len(lights) == 1:
+                light = lights[0]
+        if receiver is None:
+            raise SceneError("No receiver set: pick the mesh the caustic falls on (it needs a UV map).")
+        if light is None:
+            raise SceneError("No light set: pick a point, spot or sun light.")
+    roles = Roles(list(glass), light, receiver)
+    check_roles(roles, context.scene)
+    if settings.glass_collection is None and len(roles.glass) > 1:
+        raise SceneError(
+            f"{len(roles.glass)} glass objects are selected: put them in one collection "
+            "and pick it as Glass Collection."
+        )
+    return roles
+
+
+def _lower_first(text: str) -> str:
+    return text[:1].lower() + text[1:] if text else text
+
+
+def _mesh_problem(obj, what: str) -> str | None:
+    if obj.type != "MESH":
+        return f"The {what} '{obj.name}' is a {obj.type.lower()} object, not a mesh."
+    if len(obj.data.polygons) == 0:
+        return f"The {what} '{obj.name}' has no faces."
+    return None
+
+
+def check_roles(roles: Roles, scene=None) -> None:
+    """Cheap checks of the roles (the panel runs them on every redraw); raises SceneError.
+
+    NaN coordinates and an evaluated mesh that comes out empty are found when the bake reads the
+    meshes (``blender_scene``), with the same kind of sentence.
+    """
+    if not roles.glass:
+        raise SceneError("No glass set: pick a mesh with a glass, transmissive or mirror material.")
+    if roles.light is None:
+        raise SceneError("No light set: pick a point, spot or sun light.")
+    if roles.receiver is None:
+        raise SceneError("No receiver set: pick the mesh the caustic falls on (it needs a UV map).")
+    in_scene = set(scene.objects) if scene is not None else None
+    for obj, what in [(g, "glass") for g in roles.glass] + [
+        (roles.light, "light"),
+        (roles.receiver, "receiver"),
+    ]:
+        if in_scene is not None and obj not in in_scene:
+            raise SceneError(f"The {what} '{obj.name}' is not in the scene '{scene.name}'.")
+    if roles.receiver in roles.glass:
+        raise SceneError(f"'{roles.receiver.name}' cannot be both the glass and the receiver.")
+    light = roles.light
+    if light.type != "LIGHT":
+        raise SceneError(f"The light '{light.name}' is a {light.type.lower()} object, not a light.")
+    if light.data.type not in blender_scene.LIGHT_TYPES:
+        kind = light.data.type.lower()
+        article = "an" if kind[0] in "aeiou" else "a"
+        raise SceneError(
+            f"The light '{light.name}' is {article} {kind} light; caustics need a point, spot or sun light."
+        )
+    for g in roles.glass:
+        problem = _mesh_problem(g, "glass")
+        if problem:
+            raise SceneError(problem)
+        if not blender_scene.is_glass_object(g):
+            raise SceneError(
+                f"The glass '{g.name}' has no transmissive or mirror material "
+                "(use a Glass BSDF, a Principled BSDF with Transmission, or a metallic one)."
+            )
+    problem = _mesh_problem(roles.receiver, "receiver")
+    if problem:
+        raise SceneError(problem)
+    if not roles.receiver.data.uv_layers:
+        raise SceneError(
+            f"The receiver '{roles.receiver.name}' has no UV map: add one (UV > Unwrap) to bake into."
+        )
+
+
+def store_roles(settings, roles: Roles) -> None:
+    """Write the roles into the settings' fields (after a successful bake or on 'Use Selection')."""
+    if settings.glass_collection is None:
+        if len(roles.glass) > 1:
+            raise SceneError(
+                f"{len(roles.glass)} glass objects are selected: put them in one collection "
+                "and pick it as Glass Collection."
+            )
+        if settings.glass != roles.glass[0]:
+            settings.glass = roles.glass[0]
+    if settings.light != roles.light:
+        settings.light = roles.light
+    if settings.receiver != roles.receiver:
+        settings.receiver = roles.receiver
+
+
+# --- settings ------------------------------------------------------------------------------------------
+
+
+@dataclass
+class Effective:
+    """What a bake runs with, the scene's settings resolved against the add-on preferences."""
+
+    rays: int = 512
+    size: int = 256
+    backend: str = "auto"
+    ior: float | None = None  #: overrides every (non-mirror) glass's IOR
+    absorption: tuple | None = None  #: Ka [1/m] per channel, overriding the material's
+    dispersion: bool = False
+    abbe: float = 40.0
+    epsilon: float = 1e-6
+    energy_scale: float = 1.0
+    margin: int = 2
+    output: str = "PACK"  #: PACK (image in the .blend) or EXR (file at exr_path)
+    exr_path: str = "//caustics/"
+    add_to_material: bool = True
+    extra: dict = field(default_factory=dict)
+
+    def bake_settings(self) -> BakeSettings:
+        return BakeSettings(
+            rays=self.rays,
+            size=self.size,
+            epsilon=self.epsilon,
+            dispersion=self.dispersion,
+            margin=self.margin,
+        )
+
+
+def effective_settings(settings, prefs=None) -> Effective:
+    backend = settings.caustic_backend
+    if backend == "PREFERENCES":
+        backend = prefs.backend if prefs is not None else "auto"
+    return Effective(
+        rays=int(settings.caustic_rays),
+        size=int(settings.caustic_size),
+        backend=backend,
+        ior=float(settings.ior) if settings.use_ior_override else None,
+        absorption=tuple(float(x) for x in settings.absorption) if settings.use_absorption_override else None,
+        dispersion=bool(settings.dispersion),
+        abbe=float(settings.abbe_number),
+        epsilon=float(settings.epsilon),
+        energy_scale=float(settings.energy_scale),
+        margin=int(settings.caustic_margin),
+        output=settings.caustic_output,
+        exr_path=settings.caustic_exr_path,
+        add_to_material=bool(settings.add_to_material),
+    )
+
+
+#: Wavelengths [nm] of the R, G, B passes of a dispersive bake and of the Abbe number's lines.
+WAVELENGTHS = (610.0, 550.0, 465.0)
+_LINE_D, _LINE_F, _LINE_C = 587.6, 486.1, 656.3
+
+
+def dispersive_ior(n_d: float, abbe: float) -> tuple[float, float, float]:
+    """R, G, B indices from an IOR at the d line and an Abbe number (Cauchy's n = A + B / lambda^2).
+
+    V = (n_d - 1) / (n_F - n_C); crown glass is V ~ 60, flint ~ 30, water ~ 56.
+    """
+    if abbe <= 0:
+        raise SceneError("The Abbe number must be positive (crown glass ~ 60, flint ~ 30).")
+    b = (n_d - 1.0) / abbe / (1.0 / _LINE_F**2 - 1.0 / _LINE_C**2)
+    a = n_d - b / _LINE_D**2
+    return tuple(float(a + b / lam**2) for lam in WAVELENGTHS)
+
+
+def apply_overrides(cs, eff: Effective) -> None:
+    """Scene-wide IOR, absorption and dispersion onto the extracted glass (in place)."""
+    for g in cs.glasses:
+        if g.model == "MIRROR":
+            continue
+        if eff.ior is not None:
+            if eff.ior <= 0:
+                raise SceneError("The IOR override must be positive.")
+            g.ior = np.full(3, eff.ior)
+        if eff.absorption is not None:
+            g.absorption = np.asarray(eff.absorption, dtype=np.float64)
+        if eff.dispersion and not g.dispersive:
+            g.ior = np.asarray(dispersive_ior(float(g.ior[1]), eff.abbe))
+
+
+# --- outputs ---------------------------------------------------------------------------------------------
+
+
+def image_name(receiver_name: str) -> str:
+    return blender_scene.caustic_image_name(receiver_name)
+
+
+def output_path(path: str, receiver_name: str, frame: int | None = None) -> str:
+    """The EXR file of a bake: ``path`` as typed (``//`` = the .blend's folder), a folder getting
+    ``<receiver>_caustics.exr``; with ``frame`` the file is ``<name>.####.exr`` (4 digits)."""
+    import bpy
+
+    if not path:
+        raise SceneError("Give an EXR path (a folder or a file name) to write the caustic to.")
+    if path.startswith("//") and not bpy.data.filepath:
+        raise SceneError(f"Save the .blend first: the EXR path '{path}' is relative to its folder.")
+    full = bpy.path.abspath(path)
+    if path.endswith(("/", "\\")) or os.path.isdir(full) or not os.path.splitext(full)[1]:
+        full = os.path.join(full, image_name(receiver_name) + ".exr")
+    if frame is not None:
+        stem, ext = os.path.splitext(full)
+        stem = stem.rstrip("#").rstrip(".")
+        full = f"{stem}.{frame:04d}{ext or '.exr'}"
+    return os.path.normpath(full)
+
+
+def write_exr_atomic(path: str, image: np.ndarray) -> str:
+    """Write through ``.<name>.partial`` in the same folder and rename: never a half-written file."""
+    from . import imageio
+
+    imageio._check_writable(path)
+    folder, name = os.path.split(path)
+    tmp = os.path.join(folder, f".{name}.partial")
+    try:
+        imageio.write_exr(tmp, image, ("R", "G", "B"), attributes={"units": "W/m^2"})
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+    return path
+
+
+def dilate(image: np.ndarray, covered: np.ndarray, margin: int) -> np.ndarray:
+    """Extend the values of covered texels by ``margin`` texels into uncovered ones (bake margin)."""
+    if margin <= 0 or covered.all() or not covered.any():
+        return image
+    img = image.copy()
+    cov = covered.copy()
+    for _ in range(int(margin)):
+        acc = np.zeros_like(img)
+        cnt = np.zeros(cov.shape)
+        for dy, dx in ((0, 1), (0, -1), (1, 0), (-1, 0)):
+            src = np.roll(cov, (dy, dx), axis=(0, 1))
+            val = np.roll(img, (dy, dx), axis=(0, 1))
+            # np.roll wraps around: drop what came across the border.
+            if dy == 1:
+                src[0] = False
+            if dy == -1:
+                src[-1] = False
+            if dx == 1:
+                src[:, 0] = False
+            if dx == -1:
+                src[:, -1] = False
+            acc += val * src[..., None]
+            cnt += src
+        grow = (~cov) & (cnt > 0)
+        if not grow.any():
+            break
+        img[grow] = acc[grow] / cnt[grow][:, None]
+        cov = cov | grow
+    return img
+
+
+def _load_file_image(name: str, path: str, sequence: bool = False):
+    """The image ``name`` showing the file ``path`` (reused, or a fresh one remapped onto the old)."""
+    import bpy
+
+    old = bpy.data.images.get(name)
+    if old is not None and old.source in {"FILE", "SEQUENCE"} and not old.packed_file:
+        if bpy.path.abspath(old.filepath) != path:
+            old.filepath = path
+        old.source = "SEQUENCE" if sequence else "FILE"
+        old.reload()
+        img = old
+    else:
+        img = bpy.data.images.load(path)
+        if old is not None:
+            old.user_remap(img)
+            bpy.data.images.remove(old)
+        img.name = name
+        img.source = "SEQUENCE" if sequence else "FILE"
+    if img.colorspace_settings.name != "Non-Color":
+        img.colorspace_settings.name = "Non-Color"
+    if img.alpha_mode != "NONE":
+        img.alpha_mode = "NONE"
+    return img
+
+
+# --- the material -------------------------------------------------------------------------------------------
+
+
+def _albedo(mat) -> float:
+    for node in blender_scene._output_surface_nodes(mat.node_tree):
+        if node.type == "BSDF_PRINCIPLED":
+            sock = node.inputs.get("Base Color")
+            if sock is not None and not sock.is_linked:
+                return float(np.mean(sock.default_value[:3]))
+    return 0.8
+
+
+def emission_strength(mat, energy_scale: float = 1.0) -> float:
+    """Strength that makes 1 W/m^2 of baked irradiance look as Blender's own light would: rho / pi."""
+    return float(energy_scale) * _albedo(mat) / np.pi
+
+
+def _output(tree):
+    outs = [n for n in tree.nodes if n.type == "OUTPUT_MATERIAL"]
+    if not outs:
+        return None
+    return next((n for n in outs if getattr(n, "is_active_output", False)), outs[0])
+
+
+def _ours(tree, name):
+    node = tree.nodes.get(name)
+    return node if node is not None and node.get(TAG) else None
+
+
+def _receiver_materials(receiver, create: bool):
+    import bpy
+
+    mats = []
+    for slot in receiver.material_slots:
+        if slot.material is not None and slot.material not in mats:
+            mats.append(slot.material)
+    if not mats and create:
+        mat = bpy.data.materials.new(f"{receiver.name} Caustics")
+        if mat.node_tree is None:
+            mat.use_nodes = True
+        receiver.data.materials.append(mat)
+        receiver[CREATED] = mat.name
+        mats.append(mat)
+    return mats
+
+
+def extend_material(mat, image, uv_map: str, strength: float, frames: tuple[int, int] | None = None) -> None:
+    """Add the caustic to ``mat``: Image Texture -> Emission, added to the old surface (Add Shader).
+
+    The nodes sit in one frame labelled 'Caustic Bake'; a second call updates them (image, UV map,
+    strength) instead of adding more. ``frames`` (start, count) makes the texture play an image
+    sequence.
+    """
+    tree = mat.node_tree
+    out = _output(tree)
+    if out is None:
+        out = tree.nodes.new("ShaderNodeOutputMaterial")
+        out[TAG] = True
+    nodes = {name: _ours(tree, name) for name in NODE_NAMES}
+    if nodes[NODE_ADD] is None:
+        surface = out.inputs["Surface"]
+        previous = surface.links[0].from_socket if surface.is_linked else None
+        frame = tree.nodes.new("NodeFrame")
+        frame.name = FRAME
+        frame.label = "Caustic Bake (caustic_addon)"
+        uv = tree.nodes.new("ShaderNodeUVMap")
+        uv.name = NODE_UV
+        tex = tree.nodes.new("ShaderNodeTexImage")
+        tex.name = NODE_IMAGE
+        tex.interpolation = "Linear"
+        emit = tree.nodes.new("ShaderNodeEmission")
+        emit.name = NODE_EMISSION
+        add = tree.nodes.new("ShaderNodeAddShader")
+        add.name = NODE_ADD
+        x, y = out.location
+        for node, dx, dy in ((uv, -900, -350), (tex, -700, -350), (emit, -400, -350), (add, -200, -150)):
+            node[TAG] = True
+            node.location = (x + dx, y + dy)
+        frame[TAG] = True
+        for node in (uv, tex, emit, add):
+            node.parent = frame
+        tree.links.new(uv.outputs["UV"], tex.inputs["Vector"])
+        tree.links.new(tex.outputs["Color"], emit.inputs["Color"])
+        if previous is not None:
+            tree.links.new(previous, add.inputs[0])
+        tree.links.new(emit.outputs["Emission"], add.inputs[1])
+        tree.links.new(add.outputs["Shader"], surface)
+        nodes = {name: _ours(tree, name) for name in NODE_NAMES}
+    tex = nodes[NODE_IMAGE]
+    if tex.image != image:
+        tex.image = image
+    if frames is not None:
+        tex.image_user.frame_start = frames[0]
+        tex.image_user.frame_duration = frames[1]
+        tex.image_user.frame_offset = frames[0] - 1
+        tex.image_user.use_auto_refresh = True
+    if nodes[NODE_UV].uv_map != uv_map:
+        nodes[NODE_UV].uv_map = uv_map
+    strength_socket = nodes[NODE_EMISSION].inputs["Strength"]
+    if abs(strength_socket.default_value - strength) > 1e-12 * max(1.0, abs(strength)):
+        strength_socket.default_value = strength
+
+
+def remove_from_material(mat) -> bool:
+    """Take the add-on's nodes out of ``mat`` and relink what fed the Add Shader; True if any were there."""
+    tree = mat.node_tree
+    if tree is None:
+        return False
+    ours = [n for n in tree.nodes if n.get(TAG)]
+    if not ours:
+        return False
+    add = _ours(tree, NODE_ADD)
+    previous, targets = None, []
+    if add is not None:
+        if add.inputs[0].is_linked:
+            previous = add.inputs[0].links[0].from_socket
+        targets = [link.to_socket for link in add.outputs[0].links if not link.to_node.get(TAG)]
+    for node in ours:
+        if node.type != "FRAME":
+            tree.nodes.remove(node)
+    for node in [n for n in tree.nodes if n.get(TAG)]:
+        tree.nodes.remove(node)
+    if previous is not None:
+        for sock in targets:
+            tree.links.new(previous, sock)
+    return True
+
+
+def remove_bake(receiver, remove_image: bool = True) -> bool:
+    """Undo what the bake did to ``receiver``'s materials (and drop its image if nothing else uses it)."""
+    import bpy
+
+    changed = False
+    created = receiver.get(CREATED)
+    for mat in _receiver_materials(receiver, create=False):
+        if created and mat.name == created:
+            continue
+        changed |= remove_from_material(mat)
+    if created:
+        idx = next(
+            (i for i, s in enumerate(receiver.material_slots) if s.material and s.material.name == created),
+            None,
+        )
+        mat = bpy.data.materials.get(created)
+        if idx is not None:
+            receiver.data.materials.pop(index=idx)
+        if mat is not None and mat.users == 0:
+            bpy.data.materials.remove(mat)
+        del receiver[CREATED]
+        changed = True
+    img = bpy.data.images.get(image_name(receiver.name))
+    if remove_image and img is not None:
+        bpy.data.images.remove(img)
+        changed = True
+    return changed
+
+
+def set_glass_shadow(glass_objects, cast: bool) -> int:
+    """Let the glass cast a shadow (Blender's default) or not (Object > Visibility > Shadow)."""
+    n = 0
+    for g in glass_objects:
+        if g.visible_shadow != cast:
+            g.visible_shadow = cast
+            n += 1
+    return n
+
+
+# --- the bake --------------------------------------------------------------------------------------------
+
+
+@dataclass
+class BakeInfo:
+    result: object
+    image: object
+    path: str | None
+    receiver: str
+    seconds: float
+    warnings: list = field(default_factory=list)
+
+    def summary(self) -> str:
+        text = blender_scene.result_summary(self.result, self.receiver)
+        text += f"; total {self.seconds:.2f} s"
+        if self.path:
+            text += f"; wrote {self.path}"
+        return text
+
+    def lines(self) -> list[str]:
+        r = self.result
+        return [
+            f"{self.image.name}: {r.size}x{r.size}, {r.rays}x{r.rays} rays",
+            f"{self.seconds:.2f} s ({r.backend})",
+            f"emitted {r.flux_emitted:.4g} W, received {r.flux_received:.4g} W",
+        ]
+
+
+def compute(context, roles: Roles, eff: Effective):
+    """Extract, override, bake; returns (result, image array (size, size, 3), covered mask)."""
+    cs = blender_scene.scene_from_objects(
+        roles.glass, roles.light, roles.receiver, context.evaluated_depsgraph_get()
+    )
+    apply_overrides(cs, eff)
+    result = blender_scene.run_bake(cs, eff.bake_settings(), eff.backend)
+    img = np.asarray(result.image, dtype=np.float32)[:, :, :3] * np.float32(eff.energy_scale)
+    area = result.extra.get("texel_area") if isinstance(result.extra, dict) else None
+    if area is not None and eff.margin > 0:
+        img = dilate(img, np.asarray(area) > 0, eff.margin)
+    if not np.isfinite(img).all():
+        raise SceneError("The caustic bake produced NaN or infinite texels; nothing was stored.")
+    return result, img
+
+
+def store_result(roles: Roles, eff: Effective, img: np.ndarray, path: str | None, frames=None):
+    """Put the baked pixels into the image (packed, or the EXR just written) and the material."""
+    from . import imageio
+
+    name = image_name(roles.receiver.name)
+    if path is None:
+        image = imageio.to_blender_image(name, img)
+    else:
+        image = _load_file_image(name, path, sequence=frames is not None)
+    if eff.add_to_material:
+        uv = roles.receiver.data.uv_layers.active.name
+        for mat in _receiver_materials(roles.receiver, create=True):
+            extend_material(mat, image, uv, emission_strength(mat, 1.0), frames=frames)
+    return image
+
+
+def bake(context, settings, prefs=None, rays: int = 0, size: int = 0) -> BakeInfo:
+    """One bake of the current frame, as the 'Bake Caustics' button does it. Raises SceneError.
+
+    Every check and the computation come before any change to the file: on an error the .blend is
+    left as it was (no image, no node, no role written).
+    """
+    from . import imageio
+
+    t0 = time.perf_counter()
+    roles = resolve_roles(context, settings)
+    eff = effective_settings(settings, prefs)
+    eff.rays = int(rays) or eff.rays
+    eff.size = int(size) or eff.size
+    path = None
+    if eff.output == "EXR":
+        path = output_path(eff.exr_path, roles.receiver.name)
+        try:
+            imageio._check_writable(path)
+        except imageio.ImageIOError as exc:
+            raise SceneError(str(exc)) from exc
+    result, img = compute(context, roles, eff)
+    if path is not None:
+        try:
+            write_exr_atomic(path, img)
+        except imageio.ImageIOError as exc:
+            raise SceneError(str(exc)) from exc
+    image = store_result(roles, eff, img, path)
+    store_roles(settings, roles)
+    return BakeInfo(result, image, path, roles.receiver.name, time.perf_counter() - t0)
+
+
+class FrameBake:
+    """A frame-range bake, one :meth:`step` per frame (the modal operator calls it on a timer).
+
+    Each frame sets the scene's frame (so animated glass, lights and water move), bakes, and writes
+    ``<receiver>_caustics.####.exr`` atomically. :meth:`cancel` stops after the frame in hand:
+    the finished frames stay on disk, no partial file is left, and the scene's frame is restored.
+    """
+
+    def __init__(self, context, settings, prefs=None, frame_start=None, frame_end=None):
+        self.context = context
+        self.scene = context.scene
+        self.settings = settings
+        self.roles = resolve_roles(context, settings)
+        self.eff = effective_settings(settings, prefs)
+        start = self.scene.frame_start if frame_start is None else int(frame_start)
+        end = self.scene.frame_end if frame_end is None else int(frame_end)
+        if end < start:
+            raise SceneError(f"The frame range {start}-{end} is empty.")
+        self.frames = list(range(start, end + 1))
+        self.paths = [
+            output_path(self.eff.exr_path or "//caustics/", self.roles.receiver.name, f) for f in self.frames
+        ]
+        from . import imageio
+
+        try:
+            imageio._check_writable(self.paths[0])
+        except imageio.ImageIOError as exc:
+            raise SceneError(str(exc)) from exc
+        self.done: list[str] = []
+        self.original_frame = self.scene.frame_current
+        self.t0 = time.perf_counter()
+        self.rays = 0
+        self.finished = False
+
+    @property
+    def progress(self) -> float:
+        return len(self.done) / len(self.frames)
+
+    def step(self) -> bool:
+        """Bake the next frame; returns True while frames remain."""
+        if self.finished:
+            return False
+        i = len(self.done)
+        frame = self.frames[i]
+        self.scene.frame_set(frame)
+        result, img = compute(self.context, self.roles, self.eff)
+        from . import imageio
+
+        try:
+            write_exr_atomic(self.paths[i], img)
+        except imageio.ImageIOError as exc:
+            raise SceneError(str(exc)) from exc
+        self.rays += int(result.rays) ** 2
+        self.done.append(self.paths[i])
+        if len(self.done) == len(self.frames):
+            self.finish()
+            return False
+        return True
+
+    def finish(self) -> None:
+        """Restore the frame and point the material at the frames written so far."""
+        if self.finished:
+            return
+        self.finished = True
+        self.scene.frame_set(self.original_frame)
+        if self.done:
+            store_result(self.roles, self.eff, None, self.done[0], frames=(self.frames[0], len(self.done)))
+            store_roles(self.settings, self.roles)
+
+    def cancel(self) -> None:
+        self.finish()
+
+    def summary(self) -> str:
+        seconds = time.perf_counter() - self.t0
+        state = "" if len(self.done) == len(self.frames) else " (cancelled)"
+        first = os.path.basename(self.done[0]) if self.done else "nothing"
+        return (
+            f"Baked {len(self.done)} of {len(self.frames)} frames{state} of '{self.roles.receiver.name}' "
+            f"in {seconds:.1f} s, {self.rays} rays in all; first file {first}"
+        )
