@@ -469,12 +469,30 @@ def test_draw_overlay_into_an_offscreen_buffer(blender_overlay):
         dg = bpy.context.evaluated_depsgraph_get()
         dg.update()
         overlay.draw_overlay(dg, [obj], view, P, 64, 64, settings)
-        assert overlay._state.cache[key][0] is not first
-        # loading a file frees the GPU state
-        overlay._on_load_pre()
-        assert overlay._state.overlay is None and not overlay._state.cache
+        moved = overlay._state.cache[key][0]
+        assert moved is not first
+        # an edit of the geometry alone (same matrix): the depsgraph handler marks it dirty
+        obj.data.vertices[0].co.z += 0.01
+        obj.data.update()
+        bpy.context.view_layer.update()
+        assert key in overlay._state.dirty
+        overlay.draw_overlay(bpy.context.evaluated_depsgraph_get(), [obj], view, P, 64, 64, settings)
+        assert overlay._state.cache[key][0] is not moved and key not in overlay._state.dirty
+        # an object that is no longer drawn leaves the cache
+        overlay.draw_overlay(bpy.context.evaluated_depsgraph_get(), [], view, P, 64, 64, settings)
+        assert not overlay._state.cache
+        overlay.draw_overlay(bpy.context.evaluated_depsgraph_get(), [obj], view, P, 64, 64, settings)
+        # loading a file frees the GPU state, and the handlers stay for the next file
+        assert overlay._state.overlay is not None and overlay._state.cache
+        name = obj.name
+        bpy.ops.wm.read_homefile(use_empty=True)
+        obj = bpy.data.objects.get(name)  # None: the old file's objects are gone
+        assert overlay._state.overlay is None and not overlay._state.cache and overlay._state.host is None
+        assert _ours(bpy.app.handlers.load_pre, overlay._on_load_pre)
+        assert _ours(bpy.app.handlers.depsgraph_update_post, overlay._on_depsgraph_update)
     finally:
-        bpy.data.objects.remove(obj)
+        if obj is not None:
+            bpy.data.objects.remove(obj)
 
 
 def test_benchmark_rows():

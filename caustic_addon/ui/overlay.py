@@ -11,8 +11,8 @@ front of a mesh is covered by the overlay.
 Uploaded meshes are cached per object (``session_uid``) until a depsgraph update says the object's
 geometry or transform changed (or its world matrix or vertex count differs). The programs, targets,
 cached meshes and the host are freed on unregister and when a file is loaded (``load_pre``); the
-handlers are added at most once however often :func:`register` runs. ``gpu`` is imported only
-when the overlay first draws.
+handlers are added at most once however often :func:`register` runs. ``gpu`` (and the add-on's
+GPU package) is imported only when the overlay first draws.
 """
 
 from __future__ import annotations
@@ -22,8 +22,6 @@ import sys
 import bpy
 import numpy as np
 from bpy.app.handlers import persistent
-
-from ..gpu.passes.overlay import MeanCurvatureOverlay
 
 
 def _toggled(self, context):
@@ -254,6 +252,7 @@ def draw_overlay(depsgraph, objects, view_matrix, projection_matrix, width, heig
     import gpu
 
     from ..gpu.host import get_host
+    from ..gpu.passes.overlay import MeanCurvatureOverlay
 
     viewport = gpu.state.viewport_get()  # the passes bind their own framebuffers and viewports
     if _state.host is None:
