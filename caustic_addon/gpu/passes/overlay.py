@@ -4,10 +4,12 @@
    (float32, relative to that mesh's own local origin, so a mesh far from the world origin keeps
    its precision; ``gl_Position`` comes from ``P V T(origin)`` formed in float64), the mesh's id,
    the interpolated and normalised vertex normal, and the pixel's world footprint on the surface
-   (``max(|dFdx p|, |dFdy p|)``: the world step to the next pixel along the surface).
-2. **Curvature**, a full-screen pass: the four normal-ray triplets (p, right, up), (p, up, left),
-   (p, left, down), (p, down, right) of each pixel, from the neighbours that are continuous with
-   it on the surface: same mesh, 3D step within ``max_step`` footprints, normals within
+   (``max(|dFdx p|, |dFdy p|)``: the world step to the next pixel along the surface). Closed,
+   consistently wound meshes (:func:`hidden_side`) are drawn without their hidden side when the
+   near plane clips none of their bounding box: the same image for half the triangle set-up.
+2. **Curvature of a pixel** (``curvature_at`` in GLSL): the four normal-ray triplets (p, right,
+   up), (p, up, left), (p, left, down), (p, down, right), from the neighbours that are continuous
+   with it on the surface: same mesh, 3D step within ``max_step`` footprints, normals within
    ``acos(min_cos)``. Background, other meshes, depth jumps at silhouettes and occlusion edges
    fail that test, so no triplet straddles a discontinuity. A, B, C (``rs_triplet_coefficients_
    from_rays``) and H = B / 2C (``rs_curvature_from_coefficients``, eq. 13: no roots) of each
@@ -15,13 +17,15 @@
    four) are: so with the default a pixel next to a silhouette or occlusion edge is masked, not
    estimated one-sidedly.
 3. **Range**: fixed, or automatic: the ``percentile`` (default 95) of |H| over the valid pixels
-   of a strided sample (at most ``sample`` x ``sample`` pixels, spread over the screen rectangle
-   the meshes' bounding boxes project to, so a small object is sampled densely), rendered on the
-   GPU into a small target and read back (at most 128 x 128 x 16 bytes); the percentile itself is
-   numpy's.
-4. **Colour**: H / range through a diverging map (ColorBrewer RdBu: blue < 0, white 0, red > 0,
-   sRGB values, clamped at +-1) with alpha ``opacity`` on valid pixels, 0 elsewhere (straight
-   alpha, for ``src * a + dst * (1 - a)`` blending over the view).
+   of a strided sample (at most ``sample`` x ``sample`` pixels, default 128, spread over the
+   screen rectangle the meshes' bounding boxes project to, so a small object is sampled densely):
+   a small pass evaluates ``curvature_at`` at those pixels only, it is read back (at most
+   128 x 128 x 16 bytes) and numpy takes the percentile. So the range is this frame's.
+4. **Curvature and colour**, one pass over that screen rectangle: H / range through a diverging
+   map (ColorBrewer RdBu: blue < 0, white 0, red > 0, sRGB values, clamped at +-1) with alpha
+   ``opacity`` on valid pixels, 0 elsewhere (straight alpha, for ``src * a + dst * (1 - a)``
+   blending over the view); with ``keep_h`` also (H, valid, triplets, mesh id + 1) in a second
+   target.
 
 H is signed by the mesh's normals (H > 0 on a sphere whose normals point out), whichever side
 the camera sees. :class:`MeanCurvatureOverlay` keeps programs, targets and uploaded meshes
