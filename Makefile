@@ -2,7 +2,10 @@
 VENV ?= .venv
 PY := $(VENV)/bin/python
 
-.PHONY: setup demo test lint bench validate extension
+VENV42 ?= .venv42
+PY42 := $(VENV42)/bin/python
+
+.PHONY: setup setup42 demo test test42 test-all lint bench validate extension samples
 
 setup:
 	@bash tools/setup.sh
@@ -12,6 +15,19 @@ demo: setup
 
 test: setup
 	$(PY) -m pytest -q
+
+# The same suite under Blender 4.2 LTS (bpy 4.2.23), the manifest's minimum version.
+setup42:
+	@VENV=$(VENV42) REQUIREMENTS=requirements-blender42.txt bash tools/setup.sh
+
+test42: setup42
+	$(PY42) -m pytest -q
+
+test-all: test test42
+
+# Sample .blend files are written by bpy 4.2 so that Blender 4.2 and later can open them.
+samples: setup42
+	$(PY42) sample_blends/make_samples.py
 
 lint: setup
 	$(VENV)/bin/ruff check .

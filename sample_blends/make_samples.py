@@ -1,8 +1,15 @@
 """Build the bundled sample scenes and save them as small compressed .blend files.
 
-Run from the repository root:  .venv/bin/python sample_blends/make_samples.py
-The same scene-building code lives in caustic_addon/samples.py, so the command line can build the
-scene in memory when these files are not shipped (an installed extension).
+Run from the repository root with the Blender 4.2 LTS venv (``make samples``):
+
+    .venv42/bin/python sample_blends/make_samples.py
+
+Files saved by Blender 5.0 cannot be opened by 4.2 ("not a blend file"), while 4.2 files open in
+every later version, so the committed samples are written by bpy 4.2 (the script refuses newer
+bpy unless --any-version is given). The add-on is registered while building, so the scenes carry
+their roles and settings in ``scene.caustic``. The same scene-building code lives in
+caustic_addon/samples.py and caustic_addon/sample_scenes.py, so the command line can build the
+scenes in memory when these files are not shipped (an installed extension).
 """
 
 import os
@@ -13,11 +20,13 @@ sys.path.insert(0, os.path.dirname(HERE))
 
 import bpy  # noqa: E402
 
-from caustic_addon import samples  # noqa: E402
+import caustic_addon  # noqa: E402
+from caustic_addon import sample_scenes, samples  # noqa: E402
 
 
 def _save(build, filename):
     bpy.ops.wm.read_factory_settings(use_empty=True)
+    bpy.context.preferences.filepaths.save_version = 0  # no .blend1 backups next to the samples
     build(bpy.context.scene)
     out = os.path.join(HERE, filename)
     bpy.ops.wm.save_as_mainfile(filepath=out, compress=True)
@@ -25,8 +34,26 @@ def _save(build, filename):
 
 
 def main():
-    _save(samples.build_curvature_scene, samples.SAMPLE_FILE)
-    _save(samples.build_caustics_scene, samples.CAUSTICS_FILE)
+    if bpy.app.version[:2] != (4, 2) and "--any-version" not in sys.argv:
+        raise SystemExit(
+            f"make_samples: bpy {bpy.app.version_string} would write files Blender 4.2 cannot open; "
+            "run it with .venv42/bin/python (make samples) or pass --any-version"
+        )
+    caustic_addon.register()
+    try:
+        _save(samples.build_curvature_scene, samples.SAMPLE_FILE)
+        _save(samples.build_caustics_scene, samples.CAUSTICS_FILE)
+        _save(sample_scenes.build_water_scene, sample_scenes.WATER_FILE)
+        _save(sample_scenes.build_ring_scene, sample_scenes.RING_FILE)
+        _save(sample_scenes.build_dispersion_scene, sample_scenes.DISPERSION_FILE)
+        if sample_scenes.find_dragon() is not None:
+            _save(sample_scenes.build_dragon_scene, sample_scenes.DRAGON_FILE)
+        else:
+            print(
+                "make_samples: no dragon model found (../shared/models); curvature_dragon.blend not rebuilt"
+            )
+    finally:
+        caustic_addon.unregister()
 
 
 if __name__ == "__main__":

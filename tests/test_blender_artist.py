@@ -482,3 +482,57 @@ def test_real_bake_into_the_material(scene):
     px = imageio.blender_image_pixels(bpy.data.images["Floor_caustics"])
     assert np.isfinite(px).all() and px[:, :, :3].max() > 0
     assert bpy.data.materials["Floor"].node_tree.nodes["Caustic Image"].image.name == "Floor_caustics"
+
+
+# --- the bundled samples -------------------------------------------------------------------------------
+
+SAMPLES = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "sample_blends")
+CAUSTIC_SAMPLES = {
+    "caustics_sphere.blend": "Floor",
+    "caustics_water.blend": "PoolFloor",
+    "caustics_ring.blend": "Table",
+    "caustics_dispersion.blend": "Floor",
+}
+
+
+@pytest.mark.parametrize("filename", sorted(CAUSTIC_SAMPLES))
+def test_each_caustic_sample_opens_and_bakes_through_the_operators(filename):
+    """Written by bpy 4.2 (make samples), opened by whichever bpy runs the suite; the roles come
+    from the selection saved in the file, the bake is the real numpy one on a small grid."""
+    path = os.path.join(SAMPLES, filename)
+    assert os.path.getsize(path) < 2_000_000
+    bpy.ops.wm.open_mainfile(filepath=path)
+    caustic_addon.register()
+    try:
+        assert bpy.ops.caustic.roles_from_selection() == {"FINISHED"}
+        s = bpy.context.scene.caustic
+        assert s.receiver.name == CAUSTIC_SAMPLES[filename]
+        s.caustic_backend = "numpy"
+        assert bpy.ops.caustic.bake_caustics(rays=40, size=16) == {"FINISHED"}
+        px = imageio.blender_image_pixels(bpy.data.images[f"{s.receiver.name}_caustics"])[:, :, :3]
+        assert np.isfinite(px).all() and px.max() > 0
+        if filename == "caustics_dispersion.blend":
+            assert s.dispersion and len(s.glass["caustic_ior"]) == 3
+            assert not np.allclose(px[..., 0], px[..., 2])  # red and blue focus apart
+        if filename == "caustics_ring.blend":
+            from caustic_addon import blender_scene
+
+            assert blender_scene.read_glass(s.glass).model == "MIRROR"
+    finally:
+        caustic_addon.unregister()
+
+
+def test_dragon_sample_is_small_credited_and_bakes_curvature():
+    path = os.path.join(SAMPLES, "curvature_dragon.blend")
+    assert os.path.getsize(path) < 2_000_000
+    bpy.ops.wm.open_mainfile(filepath=path)
+    dragon = bpy.data.objects["Dragon"]
+    assert "Stanford Computer Graphics Laboratory" in dragon["credit"]
+    assert "Stanford Computer Graphics Laboratory" in bpy.data.texts["CREDITS"].as_string()
+    assert 10_000 < len(dragon.data.polygons) < 30_000
+    caustic_addon.register()
+    try:
+        assert bpy.ops.caustic.bake_curvature_attributes() == {"FINISHED"}
+        assert "mean_curvature" in dragon.data.attributes
+    finally:
+        caustic_addon.unregister()

@@ -1,0 +1,279 @@
+"""More sample scenes for artists (issue 5): water, a polished ring, a dispersive sphere, the dragon.
+
+Each ``build_*`` fills a scene and selects the roles the way the panel's *Use Selection* reads them
+(glass and light selected, receiver active), and fills ``scene.caustic``'s role fields when the
+add-on is registered. ``sample_blends/make_samples.py`` saves them (with bpy 4.2, so that Blender
+4.2 LTS and later open them).
+"""
+
+from __future__ import annotations
+
+import gzip
+import os
+
+import numpy as np
+
+from . import samples
+
+WATER_FILE = "caustics_water.blend"
+RING_FILE = "caustics_ring.blend"
+DISPERSION_FILE = "caustics_dispersion.blend"
+DRAGON_FILE = "curvature_dragon.blend"
+
+#: The Stanford dragon as shipped next to the repository (../shared/models, see its SOURCES.md).
+DRAGON_SOURCES = ("dragon.ply", "dragon_vrip_res2.ply.gz")
+DRAGON_CREDIT = (
+    "Stanford dragon: Stanford 3D Scanning Repository, Stanford Computer Graphics Laboratory "
+    "(graphics.stanford.edu/data/3Dscanrep). Research use; credit the Stanford Computer Graphics "
+    "Laboratory; not for commercial use without their permission. Decimated for this sample."
+)
+
+
+def _link(scene, obj):
+    scene.collection.objects.link(obj)
+    return obj
+
+
+def _floor(scene, name, size, z=0.0, color=(0.8, 0.8, 0.8, 1.0)):
+    import bpy
+
+    half = 0.5 * size
+    me = bpy.data.meshes.new(name)
+    me.from_pydata(
+        [(-half, -half, z), (half, -half, z), (half, half, z), (-half, half, z)], [], [(0, 1, 2, 3)]
+    )
+    uv = me.uv_layers.new(name="UVMap")
+    uv.uv.foreach_set("vector", np.array([0, 0, 1, 0, 1, 1, 0, 1], dtype=np.float32))
+    mat = samples.floor_material(f"{name} Material")
+    bsdf = next(n for n in mat.node_tree.nodes if n.type == "BSDF_PRINCIPLED")
+    bsdf.inputs["Base Color"].default_value = color
+    me.materials.append(mat)
+    return _link(scene, bpy.data.objects.new(name, me))
+
+
+def _camera(scene, location, rotation_deg):
+    import bpy
+
+    cam = _link(scene, bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera")))
+    cam.location = location
+    cam.rotation_euler = tuple(np.radians(a) for a in rotation_deg)
+    scene.camera = cam
+    return cam
+
+
+def _light(scene, kind, energy, location, rotation_deg=(0.0, 0.0, 0.0)):
+    import bpy
+
+    data = bpy.data.lights.new("Light", kind)
+    data.energy = energy
+    if kind == "SUN":
+        data.angle = 0.0
+    else:
+        data.shadow_soft_size = 0.0
+    obj = _link(scene, bpy.data.objects.new("Light", data))
+    obj.location = location
+    obj.rotation_euler = tuple(np.radians(a) for a in rotation_deg)
+    return obj
+
+
+def _roles(scene, glass, light, receiver):
+    import bpy
+
+    view_layer = bpy.context.view_layer
+    for o in view_layer.objects:
+        o.select_set(o in (glass, light, receiver))
+    view_layer.objects.active = receiver
+    settings = getattr(scene, "caustic", None)
+    if settings is not None:
+        settings.glass, settings.light, settings.receiver = glass, light, receiver
+    return {"glass": glass, "light": light, "receiver": receiver}
+
+
+def _principled(name, **values):
+    import bpy
+
+    mat = bpy.data.materials.new(name)
+    if mat.node_tree is None:
+        mat.use_nodes = True
+    bsdf = next(n for n in mat.node_tree.nodes if n.type == "BSDF_PRINCIPLED")
+    for key, value in values.items():
+        bsdf.inputs[key].default_value = value
+    return mat
+
+
+def build_water_scene(scene=None, n: int = 96, size: float = 2.0, depth: float = 1.0):
+    """An open water surface (a grid with a few waves, Glass BSDF IOR 1.33: one interface, SHEET)
+    ``depth`` m above a pool floor, under a sun slightly off vertical."""
+    import bpy
+
+    scene = scene or bpy.context.scene
+    x = np.linspace(-0.5 * size, 0.5 * size, n + 1)
+    X, Y = np.meshgrid(x, x)
+    waves = ((0.02, 6.0, 3.0, 0.0), (0.015, -4.0, 7.0, 1.3), (0.01, 9.0, -5.0, 0.4))
+    Z = sum(a * np.sin(kx * X + ky * Y + p) for a, kx, ky, p in waves)
+    verts = np.column_stack([X.ravel(), Y.ravel(), depth + Z.ravel()])
+    i = np.arange(n)
+    a = (i[None, :] + (n + 1) * i[:, None]).ravel()
+    quads = np.column_stack([a, a + 1, a + n + 2, a + n + 1])
+    me = samples.mesh_from_arrays("Water", verts, quads)
+    me.materials.append(samples.glass_material("Water", ior=1.33))
+    water = _link(scene, bpy.data.objects.new("Water", me))
+    floor = _floor(scene, "PoolFloor", size, color=(0.55, 0.75, 0.85, 1.0))
+    sun = _light(scene, "SUN", 4.0, (0.0, 0.0, 3.0), (8.0, 4.0, 0.0))
+    _camera(scene, (2.3, -2.3, 2.2), (55.0, 0.0, 45.0))
+    return _roles(scene, water, sun, floor)
+
+
+def build_ring_scene(scene=None, radius: float = 0.5, height: float = 0.12, segments: int = 128):
+    """A polished ring (an open cylinder band, metallic Principled: a mirror) on a floor, lit from
+    low at the side: the reflected rays inside the band fold into the cardioid (the coffee-cup
+    caustic)."""
+    import bpy
+
+    scene = scene or bpy.context.scene
+    t = np.linspace(0.0, 2.0 * np.pi, segments, endpoint=False)
+    ring = np.column_stack([radius * np.cos(t), radius * np.sin(t)])
+    verts = np.concatenate(
+        [
+            np.column_stack([ring, np.full(segments, 0.002)]),
+            np.column_stack([ring, np.full(segments, height)]),
+        ]
+    )
+    j = np.arange(segments)
+    quads = np.column_stack([j, (j + 1) % segments, (j + 1) % segments + segments, j + segments])
+    me = samples.mesh_from_arrays("Ring", verts, quads)
+    me.materials.append(
+        _principled("Polished Metal", Metallic=1.0, Roughness=0.05, **{"Base Color": (0.95, 0.8, 0.5, 1.0)})
+    )
+    ring_obj = _link(scene, bpy.data.objects.new("Ring", me))
+    floor = _floor(scene, "Table", 1.6, color=(0.7, 0.7, 0.7, 1.0))
+    # A point light far to the side and low: its rays enter over the near rim and reflect off the
+    # far inside of the band onto the table.
+    light = _light(scene, "POINT", 20000.0, (-4.0, 0.0, 0.9))
+    _camera(scene, (0.0, -1.9, 1.7), (42.0, 0.0, 0.0))
+    return _roles(scene, ring_obj, light, floor)
+
+
+def build_dispersion_scene(scene=None):
+    """The glass-on-floor demo with a flint-like sphere whose R, G, B bend apart: the custom
+    property ``caustic_ior`` = (1.60, 1.62, 1.65) on the glass and Dispersion on in the scene."""
+    import bpy
+
+    scene = scene or bpy.context.scene
+    objs = samples.build_caustics_scene(scene, {"ior": 1.62})
+    objs["glass"]["caustic_ior"] = (1.60, 1.62, 1.65)
+    settings = getattr(scene, "caustic", None)
+    if settings is not None:
+        settings.dispersion = True
+        settings.abbe_number = 20.0
+    return _roles(scene, objs["glass"], objs["light"], objs["receiver"])
+
+
+# --- the dragon ----------------------------------------------------------------------------------------
+
+
+def find_dragon() -> str | None:
+    """The dragon next to the repository (``../shared/models``) or in $CAUSTIC_MODELS, if there."""
+    here = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    folders = [os.environ.get("CAUSTIC_MODELS", ""), os.path.join(os.path.dirname(here), "shared", "models")]
+    for folder in folders:
+        for name in DRAGON_SOURCES:
+            path = os.path.join(folder, name)
+            if folder and os.path.isfile(path):
+                return path
+    return None
+
+
+def read_ply(path: str) -> tuple[np.ndarray, np.ndarray]:
+    """Vertices (n, 3) and triangles (m, 3) of a binary little-endian or ASCII PLY (gzip allowed)."""
+    opener = gzip.open if path.endswith(".gz") else open
+    with opener(path, "rb") as f:
+        data = f.read()
+    end = data.index(b"end_header") + len(b"end_header")
+    end = data.index(b"\n", end) + 1
+    header = data[:end].decode("ascii").splitlines()
+    fmt = next(line.split()[1] for line in header if line.startswith("format"))
+    elements, current = [], None
+    for line in header:
+        parts = line.split()
+        if parts[0] == "element":
+            current = {"name": parts[1], "count": int(parts[2]), "props": []}
+            elements.append(current)
+        elif parts[0] == "property":
+            current["props"].append(parts[1:])
+    types = {"float": "f4", "float32": "f4", "double": "f8", "uchar": "u1", "uint8": "u1", "int": "i4",
+             "int32": "i4", "uint": "u4", "short": "i2", "ushort": "u2", "char": "i1"}  # fmt: skip
+    body = data[end:]
+    if fmt == "ascii":
+        rows = iter(body.decode("ascii").split("\n"))
+        verts = faces = None
+        for el in elements:
+            vals = [next(rows).split() for _ in range(el["count"])]
+            if el["name"] == "vertex":
+                verts = np.array([[float(v) for v in r[:3]] for r in vals])
+            elif el["name"] == "face":
+                faces = np.array([[int(v) for v in r[1:4]] for r in vals if r and r[0] == "3"])
+        return verts, faces
+    offset, verts, faces = 0, None, None
+    for el in elements:
+        if el["props"] and el["props"][0][0] == "list":
+            count_t, index_t = types[el["props"][0][1]], types[el["props"][0][2]]
+            dt = np.dtype([("n", "<" + count_t), ("i", "<" + index_t, (3,))])
+            arr = np.frombuffer(body, dtype=dt, count=el["count"], offset=offset)
+            if not (arr["n"] == 3).all():
+                raise ValueError(f"{path}: only triangle faces are read")
+            offset += arr.nbytes
+            if el["name"] == "face":
+                faces = arr["i"].astype(np.int64)
+        else:
+            dt = np.dtype([(p[1], "<" + types[p[0]]) for p in el["props"]])
+            arr = np.frombuffer(body, dtype=dt, count=el["count"], offset=offset)
+            offset += arr.nbytes
+            if el["name"] == "vertex":
+                verts = np.column_stack([arr["x"], arr["y"], arr["z"]]).astype(np.float64)
+    return verts, faces
+
+
+def build_dragon_scene(scene=None, path: str | None = None, faces: int = 20000):
+    """The Stanford dragon, decimated to about ``faces`` triangles, scaled to ~1.5 m, with the
+    curvature material (mean curvature attribute): the curvature sample. Credit in the object's
+    ``credit`` property and a text block 'CREDITS'."""
+    import bpy
+
+    scene = scene or bpy.context.scene
+    path = path or find_dragon()
+    if path is None:
+        raise FileNotFoundError("The Stanford dragon (../shared/models/dragon.ply) is not here.")
+    v, f = read_ply(path)
+    lo, hi = v.min(axis=0), v.max(axis=0)
+    v = (v - 0.5 * (lo + hi)) * (1.5 / float((hi - lo).max()))
+    v = v[:, [0, 2, 1]] * np.array([1.0, -1.0, 1.0])  # PLY y-up to Blender z-up
+    v[:, 2] -= v[:, 2].min()
+    f = f[:, ::-1]  # the axis swap mirrors: keep the winding outward
+    me = samples.mesh_from_arrays("Dragon", v, f)
+    obj = _link(scene, bpy.data.objects.new("Dragon", me))
+    ratio = min(1.0, faces / max(1, len(me.polygons)))
+    if ratio < 1.0:
+        mod = obj.modifiers.new("Decimate", "DECIMATE")
+        mod.ratio = ratio
+        dg = bpy.context.evaluated_depsgraph_get()
+        small = bpy.data.meshes.new_from_object(obj.evaluated_get(dg))
+        obj.modifiers.remove(mod)
+        old = obj.data
+        obj.data = small
+        bpy.data.meshes.remove(old)
+        small.name = "Dragon"
+        small.shade_smooth()
+    obj.data.materials.append(samples.curvature_material(lo=-20.0, hi=20.0))
+    obj["credit"] = DRAGON_CREDIT
+    obj["source_file"] = os.path.basename(path)
+    text = bpy.data.texts.get("CREDITS") or bpy.data.texts.new("CREDITS")
+    text.from_string(DRAGON_CREDIT + "\n")
+    _camera(scene, (2.6, -2.6, 1.9), (68.0, 0.0, 45.0))
+    sun = _link(scene, bpy.data.objects.new("Sun", bpy.data.lights.new("Sun", "SUN")))
+    sun.rotation_euler = (np.radians(40.0), 0.0, np.radians(30.0))
+    view_layer = bpy.context.view_layer
+    for o in view_layer.objects:
+        o.select_set(o == obj)
+    view_layer.objects.active = obj
+    return {"Dragon": obj}
