@@ -289,7 +289,10 @@ def _draw_callback():
         return
     if not getattr(space.overlay, "show_overlays", True):
         return
-    objects = [o for o in context.visible_objects if o.type == "MESH" and o.visible_get(viewport=space)]
+    candidates = getattr(context, "visible_objects", None)
+    if candidates is None:
+        candidates = context.view_layer.objects
+    objects = [o for o in candidates if o.type == "MESH" and o.visible_get(viewport=space)]
     try:
         rng = draw_overlay(
             context.evaluated_depsgraph_get(),
