@@ -178,7 +178,10 @@ class Reference:
         k = ~tir1
         i, p, t1, T1, ior = i[k], p[k], t1[k], T1[k], ior[k]
         gi = self.gid[prim[i]]
-        o2 = p + t1 * (1e-6 * self.r)
+        # start inside: a refracted ray running almost along the surface (IOR < 1 near TIR)
+        # would otherwise start outside after float32 rounding and miss the far side
+        inward = np.where((np.sum(d[i] * ng[k], axis=1) < 0)[:, None], -ng[k], ng[k])
+        o2 = p + t1 * (1e-6 * self.r) + inward * (1e-6 * self.r)
         ok2, prim2, u2, w2, tt2 = self.glass.hit(o2, t1)
         # photons grazing an edge of the silhouette leave at once: straight on
         path = np.where(ok2, tt2 + 1e-6 * self.r, 0.0)

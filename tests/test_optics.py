@@ -137,3 +137,12 @@ def test_abbe_cauchy_fit():
     assert np.allclose(optics.ior_from_abbe(1.45, np.inf), 1.45)
     with pytest.raises(ValueError):
         optics.cauchy_from_abbe(1.5, 0.0)
+
+
+def test_index_matched_interface_transmits_everything_even_at_grazing():
+    cos_i = np.array([1.0, 0.5, 1e-4, 1e-9, 1e-15, 0.0])
+    r, t, tir = optics.fresnel_cos(cos_i, 1.0)
+    assert (r[:-1] == 0).all() and not tir[:-1].any()
+    d = np.stack([np.sqrt(1 - cos_i**2), np.zeros(6), -cos_i], 1)
+    tt, tir2 = optics.refract(d, np.array([0.0, 0.0, 1.0]), 1.0)
+    assert np.abs(tt - d).max() < 1e-15 and not tir2[:-1].any()

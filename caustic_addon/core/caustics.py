@@ -60,10 +60,12 @@ __all__ = [
 MODEL_CODES = {"SOLID": 0, "SHEET": 1, "MIRROR": 2}
 
 # per-ray status after a trace
-OK, MISS_GLASS, TIR, LOST_INSIDE, MISS_RECEIVER = 0, 1, 2, 3, 4
+OK, MISS_GLASS, TIR, LOST_INSIDE, MISS_RECEIVER, TIR_IN = 0, 1, 2, 3, 4, 5
 
 #: ray start offsets (second interface), relative to the glass's size
 _OFFSET = 1e-7
+#: inward shift of the second interface's float32 search start, relative to the glass's size
+_NUDGE = 1e-6
 
 
 def glass_bounds(glasses):
@@ -291,11 +293,14 @@ def trace_paths(gl: _Glass, rc: _Receiver, o, d, first, channel: int):
     # SOLID: in, through, out
     solid = hit & (model == 0)
     tir_in = solid & tir1
-    status[tir_in | (sheet & tir1)] = TIR  # reflected at entry: T1 = 0, nothing travels on
+    status[tir_in | (sheet & tir1)] = TIR_IN  # reflected at entry: T1 = 0, nothing travels on
     go = solid & ~tir1
     idx = np.nonzero(go)[0]
     if idx.size:
-        sec = gl.tracer.intersect(S[idx], t1[idx], offset=_OFFSET, exclude=first["prim"][idx])
+        # start the search a little inside: a ray refracted almost along the surface (IOR < 1
+        # near TIR) must not begin outside the glass after float32 rounding
+        inward = np.where(entering[idx, None], -ng1[idx], ng1[idx]) * (_NUDGE * gl.tracer.scale)
+        sec = gl.tracer.intersect(S[idx], t1[idx], offset=_OFFSET, exclude=first["prim"][idx], nudge=inward)
         h2 = sec["hit"]
         # no second hit: in a closed mesh only a ray grazing the silhouette does that (it touched
         # the mesh at an edge and left within the start offset: inside path 0), so it goes on
@@ -398,61 +403,107 @@ def _grid_triangles(n: int) -> np.ndarray:
     return np.concatenate([np.stack([v00, v10, v11], 1), np.stack([v00, v11, v01], 1)])
 
 
-def _bisect_silhouette(frame, tracer, s, t, h, m, iters=40):
-    """Grid parameters of the silhouette point on segments from hit ray h to missed ray m."""
-    lo = np.zeros(h.size)
-    hi = np.ones(h.size)
-    for _ in range(iters):
-        mid = 0.5 * (lo + hi)
-        ss = s[h] + mid * (s[m] - s[h])
-        tt = t[h] + mid * (t[m] - t[h])
-        o, d = frame.rays(ss, tt)
-        got = tracer.intersect(o, d)["hit"]
-        lo = np.where(got, mid, lo)
-        hi = np.where(got, hi, mid)
-    return s[h] + lo * (s[m] - s[h]), t[h] + lo * (t[m] - t[h])
+def _class_key(path):
+    """One integer per ray naming everything that must agree across a landing triangle: the
+    fate (status), the smooth patches it entered and left by, the receiver's UV island."""
+    st = path["status"].astype(np.int64)
+    pin = path["patch_in"].astype(np.int64) + 1
+    pout = path["patch_out"].astype(np.int64) + 1
+    isl = path["island"].astype(np.int64)
+    return ((st * 1_000_003 + pin) * 1_000_003 + pout) * 1_000_003 + isl
 
 
-def _clip_to_silhouette(frame, tracer, s, t, tris, hit):
-    """Split triangles straddling the silhouette; returns new (s, t, first-hit) rays appended and
-    the triangles on the glass (indices into the extended ray arrays)."""
-    nh = hit[tris].sum(axis=1)
-    full = tris[nh == 3]
-    mixed = tris[(nh > 0) & (nh < 3)]
+class _Tracer:
+    """Traces grid rays (s, t) of the frame all the way, for one channel."""
+
+    def __init__(self, frame, gl, rc, channel):
+        self.frame, self.gl, self.rc, self.channel = frame, gl, rc, channel
+
+    def __call__(self, s, t):
+        o, d = self.frame.rays(s, t)
+        first = self.gl.tracer.intersect(o, d)
+        return o, d, trace_paths(self.gl, self.rc, o, d, first, self.channel)
+
+
+def _clip_by_class(key_fn, s, t, tris, key, iters=36):
+    """Split ray-grid triangles whose corners differ in class (missed the glass, TIR, another
+    smooth patch or UV island) along the boundary between the classes.
+
+    The boundary on each crossing grid edge is found by bisection with full traces; the two
+    rays that bracket it (2^-iters of the edge apart) become corners of the two parts, each on
+    its own side. A triangle with two classes becomes a triangle and a quad (two triangles);
+    with three classes it is left whole (and so dropped). Returns the new rays' (s, t) and the
+    triangles as indices into the extended ray arrays, with a flag for unresolved ones.
+    """
+    k = key[tris]
+    n_cls = 1 + (k[:, 0] != k[:, 1]) + ((k[:, 2] != k[:, 0]) & (k[:, 2] != k[:, 1]))
+    same = (k[:, 0] == k[:, 1]) & (k[:, 1] == k[:, 2])
+    two = ~same & (n_cls == 2)
+    keep = tris[same | (n_cls == 3)]
+    unresolved = np.concatenate([np.zeros((same).sum(), bool), np.ones((n_cls == 3).sum(), bool)])
+    keep = np.concatenate([tris[same], tris[n_cls == 3]])
+    mixed = tris[two]
     if mixed.size == 0:
-        return s, t, full, None
+        return s, t, keep, unresolved
     a = mixed.reshape(-1)
     b = np.roll(mixed, -1, axis=1).reshape(-1)
-    cross = hit[a] != hit[b]
-    hh = np.where(hit[a], a, b)[cross]
-    mm = np.where(hit[a], b, a)[cross]
-    pair = np.unique(np.stack([hh, mm], 1), axis=0)
-    ss, tt = _bisect_silhouette(frame, tracer, s, t, pair[:, 0], pair[:, 1])
+    cross = key[a] != key[b]
+    pair = np.unique(np.sort(np.stack([a[cross], b[cross]], 1), axis=1), axis=0)
+    pa, pb = pair[:, 0], pair[:, 1]
+    lo = np.zeros(pa.size)
+    hi = np.ones(pa.size)
+    for _ in range(iters):
+        mid = 0.5 * (lo + hi)
+        on_a = key_fn(s[pa] + mid * (s[pb] - s[pa]), t[pa] + mid * (t[pb] - t[pa])) == key[pa]
+        lo = np.where(on_a, mid, lo)
+        hi = np.where(on_a, hi, mid)
     base = s.size
-    s2 = np.concatenate([s, ss])
-    t2 = np.concatenate([t, tt])
-    key = pair[:, 0] * (base + 1) + pair[:, 1]
-    order = np.argsort(key)
-    key_sorted = key[order]
+    npair = pa.size
+    # new rays: index base + i is pair i's ray on a's side, base + npair + i on b's side
+    s2 = np.concatenate([s, s[pa] + lo * (s[pb] - s[pa]), s[pa] + hi * (s[pb] - s[pa])])
+    t2 = np.concatenate([t, t[pa] + lo * (t[pb] - t[pa]), t[pa] + hi * (t[pb] - t[pa])])
+    code = pa * (base + 1) + pb
+    order = np.argsort(code)
+    code_sorted = code[order]
 
-    def sil(hh_, mm_):
-        k = hh_ * (base + 1) + mm_
-        return base + order[np.searchsorted(key_sorted, k)]
+    def boundary(ci, cj, side_of):
+        """Ray on ``side_of``'s side of the boundary on edge (ci, cj)."""
+        x, y = np.minimum(ci, cj), np.maximum(ci, cj)
+        # (edges that do not cross get a meaningless index; the caller masks them)
+        i = order[np.minimum(np.searchsorted(code_sorted, x * (base + 1) + y), npair - 1)]
+        return np.where(side_of == x, base + i, base + npair + i)
 
     out = []
-    for tri in mixed:
-        poly = []
-        for k in range(3):
-            ci, cj = tri[k], tri[(k + 1) % 3]
-            if hit[ci]:
-                poly.append(ci)
-            if hit[ci] != hit[cj]:
-                hh_, mm_ = (ci, cj) if hit[ci] else (cj, ci)
-                poly.append(int(sil(np.array([hh_]), np.array([mm_]))[0]))
-        for k in range(1, len(poly) - 1):
-            out.append((poly[0], poly[k], poly[k + 1]))
-    clipped = np.array(out, dtype=np.int64).reshape(-1, 3)
-    return s2, t2, np.concatenate([full, clipped]), (base, s2.size)
+    km = key[mixed]
+    for cls_pick in (0, 1):
+        # class X: that of corner 0, then the other one
+        if cls_pick == 0:
+            X = km[:, 0]
+        else:
+            X = np.where(km[:, 1] != km[:, 0], km[:, 1], km[:, 2])
+        poly = np.full((mixed.shape[0], 4), -1, dtype=np.int64)
+        cnt = np.zeros(mixed.shape[0], dtype=np.int64)
+        rows = np.arange(mixed.shape[0])
+        for e in range(3):
+            ci, cj = mixed[:, e], mixed[:, (e + 1) % 3]
+            in_i = km[:, e] == X
+            in_j = km[:, (e + 1) % 3] == X
+            m1 = in_i
+            poly[rows[m1], cnt[m1]] = ci[m1]
+            cnt += m1
+            m2 = in_i != in_j
+            side = np.where(in_i, ci, cj)
+            br = boundary(ci, cj, side)
+            poly[rows[m2], cnt[m2]] = br[m2]
+            cnt += m2
+        for j in (1, 2):
+            ok = cnt > j + 0
+            ok &= cnt >= j + 2
+            out.append(np.stack([poly[ok, 0], poly[ok, j], poly[ok, j + 1]], 1))
+    clipped = np.concatenate(out) if out else np.zeros((0, 3), np.int64)
+    tris_all = np.concatenate([keep, clipped])
+    unresolved = np.concatenate([unresolved, np.zeros(clipped.shape[0], bool)])
+    return s2, t2, tris_all, unresolved
 
 
 def _emitted(frame, light, o, d, tris):
@@ -541,49 +592,72 @@ def bake_caustics(scene: CausticScene, settings: BakeSettings, coverage: str = "
     frame = fit_light_frame(sc.light, sc.glasses, gl.tracer)
     timings["prepare"] = time.perf_counter() - t0
 
-    t1 = time.perf_counter()
-    s, t = _grid(frame, n)
-    o, d = frame.rays(s, t)
-    first = gl.tracer.intersect(o, d)
-    tris = _grid_triangles(n)
-    frustum_flux = _emitted(frame, sc.light, o, d, tris).sum(axis=0)
-    s, t, tris, new = _clip_to_silhouette(frame, gl.tracer, s, t, tris, first["hit"])
-    if new is not None:
-        o_new, d_new = frame.rays(s[new[0] :], t[new[0] :])
-        f_new = gl.tracer.intersect(o_new, d_new)
-        o = np.concatenate([o, o_new])
-        d = np.concatenate([d, d_new])
-        first = {k: np.concatenate([first[k], f_new[k]]) for k in first}
-    hit = first["hit"]
-    tris = tris[hit[tris].all(axis=1)]  # bisection keeps the hitting end, so this is a no-op guard
-    emitted = _emitted(frame, sc.light, o, d, tris)
-    timings["first_hit"] = time.perf_counter() - t1
-
     dispersive = settings.dispersion and any(g.dispersive for g in sc.glasses)
     passes = [(0, [0]), (1, [1]), (2, [2])] if dispersive else [(1, [0, 1, 2])]
     flux_img = np.zeros((size, size, 3))
-    received = np.zeros(3)
+    emitted_tot = np.zeros(3)
     dropped = np.zeros(3)
     lost = np.zeros(3)
     eq8 = None
     n_dropped = 0
+    n_tris = 0
+    grid_tris = _grid_triangles(n)
+    s0, t0_ = _grid(frame, n)
+    o0, d0 = frame.rays(s0, t0_)
+    frustum_flux = _emitted(frame, sc.light, o0, d0, grid_tris).sum(axis=0)
+
+    # the silhouette first (it does not depend on the IOR): triangles on the glass's edge keep
+    # their part on the glass
+    def hits(s_, t_):
+        o_, d_ = frame.rays(s_, t_)
+        return gl.tracer.intersect(o_, d_)["hit"].astype(np.int64)
+
+    tt = time.perf_counter()
+    s1, t1, tris1, _ = _clip_by_class(hits, s0, t0_, grid_tris, hits(s0, t0_))
+    tris1 = tris1[hits(s1, t1)[tris1].all(axis=1)]
+    timings["silhouette"] = time.perf_counter() - tt
     t2 = time.perf_counter()
     for ior_ch, chans in passes:
-        path = trace_paths(gl, rc, o, d, first, ior_ch)
+        trace = _Tracer(frame, gl, rc, ior_ch)
+        o, d, path = trace(s1, t1)
+        if eq8 is None:
+            eq8 = _eq8(frame, sc.light, o, d, path, n, settings.epsilon)
+        tt = time.perf_counter()
+
+        def classes(s_, t_, trace=trace):
+            return _class_key(trace(s_, t_)[2])
+
+        s, t, tris, unresolved = _clip_by_class(classes, s1, t1, tris1, _class_key(path))
+        if s.size > s1.size:
+            o2, d2, p2 = trace(s[s1.size :], t[s1.size :])
+            o = np.concatenate([o, o2])
+            d = np.concatenate([d, d2])
+            path = {k: np.concatenate([path[k], p2[k]]) for k in path}
+        timings["clip"] = timings.get("clip", 0) + time.perf_counter() - tt
         st = path["status"][tris]
-        valid = (st == OK).all(axis=1)
+        on_glass = ~(st == MISS_GLASS).all(axis=1)
+        tris, st, unresolved = tris[on_glass], st[on_glass], unresolved[on_glass]
+        valid = (st == OK).all(axis=1) & ~unresolved
         for key in ("patch_in", "patch_out", "island"):
             v = path[key][tris]
             valid &= (v[:, 0] == v[:, 1]) & (v[:, 1] == v[:, 2])
         mask = np.zeros(3)
         mask[chans] = 1
-        em = emitted * mask
+        em = _emitted(frame, sc.light, o, d, tris) * mask
+        # a triangle left whole where three classes meet may still have a corner off the glass:
+        # only its corners on the glass count toward the glass (a share each), and only they
+        # say what it carried
+        on = (st != MISS_GLASS)[..., None]
+        share = on.sum(axis=1) / 3.0
+        em = em * share
         tr = path["trans"][tris].mean(axis=1)
-        ca = path["carried"][tris].mean(axis=1)
+        ca = (path["carried"][tris] * on).sum(axis=1) / np.maximum(on.sum(axis=1), 1)
         w = em[valid] * tr[valid]
+        emitted_tot += em.sum(axis=0)
         lost += (em[valid] * (1 - tr[valid])).sum(axis=0) + (em[~valid] * (1 - ca[~valid])).sum(axis=0)
         dropped += (em[~valid] * ca[~valid]).sum(axis=0)
-        n_dropped = max(n_dropped, int((~valid).sum()))
+        n_dropped = max(n_dropped, int((~valid & (ca.sum(axis=1) > 0)).sum()))
+        n_tris = max(n_tris, int(tris.shape[0]))
         uv = path["uv"][tris[valid]] * size
         tt = time.perf_counter()
         if coverage == "exact":
@@ -593,11 +667,7 @@ def bake_caustics(scene: CausticScene, settings: BakeSettings, coverage: str = "
         else:
             raise ValueError(f"unknown coverage {coverage!r}")
         timings["deposit"] = timings.get("deposit", 0) + time.perf_counter() - tt
-        landed = w.sum(axis=0)
         flux_img += dep * mask
-        if eq8 is None:
-            eq8 = _eq8(frame, sc.light, o, d, path, n, settings.epsilon)
-        del landed
     timings["trace_and_bake"] = time.perf_counter() - t2
 
     area = texel_world_area(sc.receiver, size)
@@ -614,10 +684,10 @@ def bake_caustics(scene: CausticScene, settings: BakeSettings, coverage: str = "
     else:
         image = np.where(on[..., None], flux_img / np.where(on, area, 1)[..., None], 0.0)
         got = (flux_img * on[..., None]).sum(axis=(0, 1))
-    landed_total = emitted.sum(axis=0) - lost - dropped
+    landed_total = emitted_tot - lost - dropped
     dropped += landed_total - got  # landed off the texture or on texels with no receiver
     received = got
-    em_tot = emitted.sum(axis=0)
+    em_tot = emitted_tot
     result = BakeResult(
         image=image.astype(np.float32),
         flux_emitted=float(em_tot.mean()),
@@ -631,7 +701,7 @@ def bake_caustics(scene: CausticScene, settings: BakeSettings, coverage: str = "
         extra={
             "flux_rgb": {"emitted": em_tot, "received": received, "dropped": dropped, "lost": lost},
             "flux_frustum": float(frustum_flux.mean()),
-            "triangles": int(tris.shape[0]),
+            "triangles": n_tris,
             "dropped_triangles": n_dropped,
             "eq8_irradiance": eq8.astype(np.float32),
             "texel_area": area,

@@ -73,7 +73,8 @@ def refract(d, n, eta):
     cos_i = -_dot(d, n)
     n = np.where((cos_i < 0)[..., None], -n, n)
     cos_i = np.abs(cos_i)
-    k = 1 - eta * eta * (1 - cos_i * cos_i)
+    # 1 - eta^2 sin^2_i written so that eta = 1 gives cos_i^2 exactly (no cancellation at grazing)
+    k = (1 - eta * eta) + eta * eta * (cos_i * cos_i)
     tir = k < 0
     cos_t = np.sqrt(np.maximum(k, 0))
     t = eta[..., None] * d + (eta * cos_i - cos_t)[..., None] * n
@@ -92,9 +93,9 @@ def fresnel_cos(cos_i, eta):
     cos_i = np.abs(_float(cos_i))
     eta = np.asarray(eta, dtype=cos_i.dtype)
     cos_i = np.minimum(cos_i, 1)
-    sin2_t = eta * eta * (1 - cos_i * cos_i)
-    tir = sin2_t >= 1
-    cos_t = np.sqrt(np.maximum(1 - sin2_t, 0))
+    cos2_t = (1 - eta * eta) + eta * eta * (cos_i * cos_i)  # 1 - sin^2_t without cancellation
+    tir = cos2_t <= 0
+    cos_t = np.sqrt(np.maximum(cos2_t, 0))
     # n1 cos_i vs n2 cos_t with n1/n2 = eta:   rs = (eta cos_i - cos_t) / (eta cos_i + cos_t)
     with np.errstate(divide="ignore", invalid="ignore"):
         den_s = eta * cos_i + cos_t

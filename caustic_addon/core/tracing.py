@@ -146,10 +146,13 @@ class MeshTracer:
             best[s : s + step] = tb
         return out
 
-    def intersect(self, o, d, offset: float = 0.0, exclude=None):
+    def intersect(self, o, d, offset: float = 0.0, exclude=None, nudge=None):
         """First hit of rays ``o + t d`` (d unit, float64) with t > offset * scale.
 
-        ``exclude`` (n,) triangle ids that may not be hit (the face a ray starts on). Returns a
+        ``exclude`` (n,) triangle ids that may not be hit (the face a ray starts on). ``nudge``
+        (n, 3) moves the start of the float32 candidate search only (e.g. a little inside the
+        surface a ray leaves, so that a ray running almost along the surface cannot start on its
+        wrong side after rounding); the hit itself is recomputed from ``o``. Returns a
         dict: ``hit`` (bool), ``t``, ``prim``, ``b`` (barycentrics (n, 3)), ``p`` (point),
         ``ns`` (smooth unit normal), ``ng`` (geometric unit normal, the faces' winding).
         """
@@ -158,6 +161,8 @@ class MeshTracer:
         n = o.shape[0]
         delta = offset * self.scale
         start = o + delta * d
+        if nudge is not None:
+            start = start + nudge
         prim = self._candidates(start, d)
         if exclude is not None:
             again = (prim >= 0) & (prim == exclude)
