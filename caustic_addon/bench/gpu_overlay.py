@@ -7,8 +7,11 @@ that can be made here, :class:`caustic_addon.gpu.passes.overlay.MeanCurvatureOve
 automatic range's 128 x 128 sample read back, curvature and colour in one pass over the meshes'
 screen rectangle). The time is the median over ``repeat`` frames after one warm-up frame, each
 frame ending with a 1 x 1 read of a pass that samples the overlay texture, so the GPU work is
-finished; the upload of the mesh (once per object in the viewport) is in the note. Blending the
-overlay over the view (one textured quad in Blender) is not included.
+finished; the note gives the process's CPU time per frame too (llvmpipe draws on this process's
+threads, so on a machine shared with other work it is the steadier figure: wall time on an idle
+machine lies between it and it divided by the cores), and the upload of the mesh (once per object
+in the viewport). Blending the overlay over the view (one textured quad in Blender) is not
+included.
 
 Camera: 50 degrees vertical field of view, the mesh's bounding sphere filling 90 % of the frame
 height, seen from the front and a little above and to the side (models: y up, as the files are;
@@ -141,15 +144,20 @@ def measure(host, vertices, normals, faces, width, height, repeat, z_up, truth_m
         mesh = ov.upload(vertices, normals, faces)
         upload_ms = 1e3 * (time.perf_counter() - t0)
         view, proj = camera(vertices, width, height, z_up)
-        times = []
+        times, cpu = [], []
         for i in range(max(1, repeat) + 1):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             tex = ov.render([mesh], view, proj, width, height)
             host.draw(fb, probe, quad, textures={"tex": tex})
             host.read(fb)
             if i:  # the first frame allocates targets and compiles on first use
                 times.append(time.perf_counter() - t0)
-        info = {"range": ov.last_range, "cull": ov._cull_mode(mesh, proj @ view, False)}
+                cpu.append(time.process_time() - c0)
+        info = {
+            "range": ov.last_range,
+            "cull": ov._cull_mode(mesh, proj @ view, False),
+            "cpu_ms": 1e3 * float(np.median(cpu)),
+        }
     finally:
         ov.close()
         host.release(fb, px, quad, probe)
@@ -198,8 +206,9 @@ def overlay_rows(cases, *, repeat: int, notes: list, quick: bool = False, host_n
                     continue
                 row = Row(case.label, len(F), method, ms, H=info.get("H"), invalid=info["masked"])
                 row.note = (
-                    f"{1e3 / ms:.0f} fps; upload {up_ms:.0f} ms; covered {100 * info['covered']:.1f}%, "
-                    f"valid {100 * info['valid']:.1f}%; range {info['range']:.3g}; cull {info['cull']}"
+                    f"{1e3 / ms:.0f} fps, cpu {info['cpu_ms']:.0f} ms; upload {up_ms:.0f} ms; "
+                    f"covered {100 * info['covered']:.1f}%, valid {100 * info['valid']:.1f}%; "
+                    f"range {info['range']:.3g}; cull {info['cull']}"
                 )
                 rows.append(row)
     finally:
