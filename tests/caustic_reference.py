@@ -116,14 +116,18 @@ class Reference:
         self.ka = np.array([g.absorption for g in scene.glasses])
 
     # photons ----------------------------------------------------------------------------------
-    def _photons(self, m, rng, chunk):
+    def _photons(self, m, rng, chunk, stratified=True):
         L = self.sc.light
         jj, ii = np.divmod(np.arange(m * m), m)
         for s in range(0, m * m, chunk):
             i = ii[s : s + chunk]
             j = jj[s : s + chunk]
-            a = (i + rng.random(i.size)) / m
-            b = (j + rng.random(j.size)) / m
+            if stratified:
+                a = (i + rng.random(i.size)) / m
+                b = (j + rng.random(j.size)) / m
+            else:  # plain photon mapping: independent uniform samples
+                a = rng.random(i.size)
+                b = rng.random(j.size)
             if L.kind == "SUN":
                 w = L.direction
                 e1 = np.cross(w, [1.0, 0, 0] if abs(w[0]) < 0.9 else [0, 1.0, 0])
@@ -205,8 +209,10 @@ class Reference:
         tr[i] = tr_i
         return i, uv, tr, fate
 
-    def image(self, photons_per_axis, seed=0, chunk=1 << 21, channels=(1,)):
-        """Texel-averaged irradiance (size, size) per channel, and the flux books."""
+    def image(self, photons_per_axis, seed=0, chunk=1 << 21, channels=(1,), stratified=True):
+        """Texel-averaged irradiance (size, size) per channel, and the flux books.
+
+        ``stratified=False`` is the plain photon histogram (the benchmark's baseline)."""
         rng = np.random.default_rng(seed)
         s = self.size
         imgs = {}
@@ -214,7 +220,7 @@ class Reference:
         for ch in channels:
             acc = np.zeros(s * s)
             book = np.zeros(5)  # emitted toward glass, landed, tir, missed receiver, fresnel/abs
-            for o, d, flux in self._photons(photons_per_axis, rng, chunk):
+            for o, d, flux in self._photons(photons_per_axis, rng, chunk, stratified):
                 i, uv, tr, fate = self.trace(o, d, ch)
                 col = np.floor(uv[:, 0] * s).astype(np.int64)
                 row = np.floor(uv[:, 1] * s).astype(np.int64)

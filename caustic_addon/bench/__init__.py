@@ -12,6 +12,7 @@ __all__ = ["main", "BENCHMARKS"]
 
 BENCHMARKS = {
     "curvature": "mesh-space curvature (normal rays) vs cotangent Laplacian and angle defect",
+    "caustics": "caustic bake (flux per ray triangle) vs photon histograms, against an exact trace",
 }
 
 
@@ -29,5 +30,9 @@ def main(argv=None) -> int:
         from . import curvature
 
         return int(curvature.main(rest) or 0)
+    if name == "caustics":
+        from . import caustics
+
+        return int(caustics.main(rest) or 0)
     print(f"error: unknown benchmark {name!r} (known: {', '.join(BENCHMARKS)})", file=sys.stderr)
     return 2
