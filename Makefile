@@ -34,7 +34,7 @@ lint: setup
 	$(VENV)/bin/ruff format --check .
 
 bench: setup
-	$(PY) -m caustic_addon bench curvature
+	$(PY) -m caustic_addon bench all
 
 validate: setup
 	$(PY) $$($(PY) -c 'import bpy, os; print(os.path.join(os.path.dirname(bpy.__file__), "5.0", "scripts", "addons_core", "bl_pkg", "cli", "blender_ext.py"))') validate .

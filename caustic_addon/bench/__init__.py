@@ -13,6 +13,7 @@ __all__ = ["main", "BENCHMARKS"]
 BENCHMARKS = {
     "curvature": "mesh-space curvature (normal rays) vs cotangent Laplacian and angle defect",
     "caustics": "caustic bake (flux per ray triangle) vs photon histograms, against an exact trace",
+    "all": "every benchmark, written to docs/benchmarks.md with PNG plots (bench/report.py)",
 }
 
 
@@ -34,5 +35,9 @@ def main(argv=None) -> int:
         from . import caustics
 
         return int(caustics.main(rest) or 0)
+    if name == "all":
+        from . import report
+
+        return int(report.main(rest) or 0)
     print(f"error: unknown benchmark {name!r} (known: {', '.join(BENCHMARKS)})", file=sys.stderr)
     return 2

@@ -1,0 +1,90 @@
+"""Exact references and the photon-histogram baseline, both from the tests' photon tracer.
+
+The tracer is ``tests/caustic_reference.py`` (the caustics tests' independent exact trace:
+its own Embree scene, Snell and Fresnel, stratified jittered photons histogrammed into texels).
+It is loaded from the repository's ``tests/`` folder rather than copied, so the report, the tests
+and the caustics benchmark share one reference.
+
+* :func:`exact_reference` traces two independent halves of ``m x m`` photons each; the reference
+  image is their mean, and its noise is estimated from their difference:
+  ``noise(mean) = L1(a - b) / 2 / L1(mean)`` (each half's noise is ``L1(a - b) / sqrt 2``, and
+  the mean of two independent halves has ``1 / sqrt 2`` of that). The photon count doubles until
+  that is below the target (0.5 % by default) or the budget runs out; the report states the value.
+* :class:`PhotonHistogram` is the baseline an artist's light tracer computes: ``m x m`` photons
+  (one per cell of a stratified grid over the light's cone, jittered), traced exactly, binned per
+  texel. Its seconds are the whole :meth:`Reference.image` call (light sampling, two Embree
+  traversals, Snell/Fresnel, the histogram), after the Embree scene is built (as the bake's
+  timings include its own build, this favours the baseline slightly).
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["load_reference_module", "exact_reference", "PhotonHistogram", "rel_l1"]
+
+
+def load_reference_module():
+    """``tests/caustic_reference.py`` as a module (ImportError with the path if it is missing)."""
+    name = "caustic_reference"
+    if name in sys.modules:
+        return sys.modules[name]
+    path = Path(__file__).resolve().parents[2] / "tests" / "caustic_reference.py"
+    if not path.exists():
+        raise ImportError(f"the exact photon-trace reference {path} is missing")
+    spec = importlib.util.spec_from_file_location(name, path)
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[name] = mod
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def rel_l1(a, b) -> float:
+    """Relative L1 error ``sum |a - b| / sum |b|`` (b the reference)."""
+    a = np.asarray(a, np.float64)
+    b = np.asarray(b, np.float64)
+    return float(np.abs(a - b).sum() / max(np.abs(b).sum(), 1e-300))
+
+
+def exact_reference(scene, size, m=1024, target=0.005, max_m=4096, seed=1000, log=print):
+    """Reference image (size, size) [W/m^2] of the green channel, its noise, photons and seconds."""
+    cr = load_reference_module()
+    ref = cr.Reference(scene, size)
+    t0 = time.perf_counter()
+    while True:
+        a, _ = ref.image(m, seed=seed)
+        b, _ = ref.image(m, seed=seed + 1)
+        a, b = a[1], b[1]
+        mean = 0.5 * (a + b)
+        noise = float(np.abs(a - b).sum() / 2.0 / max(mean.sum(), 1e-300))
+        log(f"    reference: 2 x {m}^2 photons, noise {100 * noise:.2f}% L1")
+        if noise <= target or m * 1.5 > max_m:
+            break
+        m = int(min(max_m, round(m * np.sqrt(2.2))))
+    return {
+        "image": mean,
+        "noise": noise,
+        "photons": 2 * m * m,
+        "m": m,
+        "seconds": time.perf_counter() - t0,
+        "target": target,
+    }
+
+
+class PhotonHistogram:
+    """The photon-histogram baseline on ``scene`` at ``size`` x ``size`` texels."""
+
+    name = "photon histogram"
+
+    def __init__(self, scene, size):
+        self.ref = load_reference_module().Reference(scene, size)
+
+    def run(self, m, seed=0):
+        t0 = time.perf_counter()
+        imgs, _ = self.ref.image(m, seed=seed)
+        return imgs[1], time.perf_counter() - t0
