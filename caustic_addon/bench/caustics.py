@@ -185,10 +185,9 @@ def main(argv=None) -> int:
         ]
         N = np.array([p[0] for p in pts], float)
         E = np.array([p[1] for p in pts], float)
-        c = np.exp(np.mean(np.log(E) + 0.5 * np.log(N)))
-        slope = np.polyfit(np.log(N), np.log(E), 1)[0]
+        slope, icpt = np.polyfit(np.log(N), np.log(E), 1)
         ours256 = [rw[3] for rw in rows if rw[0] == name and rw[1] == 256][0]
-        need = (c / ours256) ** 2
+        need = float(np.exp((np.log(ours256) - icpt) / slope))  # on the fitted line, extrapolated
         eq = [rw for rw in rows if rw[0] == name and rw[1] == 256][0]
         print(
             f"  at 256^2 rays: ours {100 * ours256:.2f}% vs histogram {100 * eq[5]:.2f}% with the same "
