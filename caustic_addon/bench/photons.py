@@ -11,8 +11,10 @@ and the caustics benchmark share one reference.
   the mean of two independent halves has ``1 / sqrt 2`` of that). The photon count doubles until
   that is below the target (0.5 % by default) or the budget runs out; the report states the value.
 * :class:`PhotonHistogram` is the baseline an artist's light tracer computes: ``m x m`` photons
-  (one per cell of a stratified grid over the light's cone, jittered), traced exactly, binned per
-  texel. Its seconds are the whole :meth:`Reference.image` call (light sampling, two Embree
+  traced exactly and binned per texel; plain (independent random photons, the paper's photon
+  mapping without a gather filter, ``stratified=False``) or stratified (one jittered photon per
+  cell of an m x m grid over the light's cone: the stronger variant, noise ~ K^-3/4 per texel).
+  Its seconds are the whole :meth:`Reference.image` call (light sampling, two Embree
   traversals, Snell/Fresnel, the histogram), after the Embree scene is built (as the bake's
   timings include its own build, this favours the baseline slightly).
 """
@@ -79,12 +81,14 @@ def exact_reference(scene, size, m=1024, target=0.005, max_m=4096, seed=1000, lo
 class PhotonHistogram:
     """The photon-histogram baseline on ``scene`` at ``size`` x ``size`` texels."""
 
-    name = "photon histogram"
-
-    def __init__(self, scene, size):
+    def __init__(self, scene, size, stratified=False):
         self.ref = load_reference_module().Reference(scene, size)
+        self.stratified = bool(stratified)
 
     def run(self, m, seed=0):
         t0 = time.perf_counter()
-        imgs, _ = self.ref.image(m, seed=seed)
+        if self.stratified:
+            imgs, _ = self.ref.image(m, seed=seed)
+        else:
+            imgs, _ = self.ref.image(m, seed=seed, stratified=False)
         return imgs[1], time.perf_counter() - t0

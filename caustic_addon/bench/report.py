@@ -47,6 +47,7 @@ REPO = Path(__file__).resolve().parents[2]
 
 OURS = "ours"
 PHOTON = "photon histogram"
+PHOTON_S = "photon histogram (stratified)"
 MNEE = "Cycles MNEE"
 PT = "Cycles path tracing"
 
@@ -94,12 +95,13 @@ MODES = {
         ref_m=2048,
         ref_max_m=4096,
         tt_frames=48,
+        tt_ref_m=512,
         growth_rays=(64, 128, 256, 512, 1024, 2048),
         growth_tris=(1000, 4000, 16000, 64000, 256000, 1000000),
         growth_bunny_levels=2,
         growth_faces=(10000, 40000, 160000, 640000, 1000000),
         curvature_args=("--gpu",),
-        caustics_args=(),
+        caustics_args=("--quick",),
     ),
     "quick": Config(
         "quick",
@@ -322,8 +324,11 @@ def run_scene(name, cfg: Config, backends, log):
         for n in cfg.rays:
             runners[f"{OURS} ({b}) {n}^2"] = (f"{OURS} ({b})", n, fn)
     ph = photons.PhotonHistogram(scene, size)
+    phs = photons.PhotonHistogram(scene, size, stratified=True)
     for m in cfg.photons:
         runners[f"{PHOTON} {m}^2"] = (PHOTON, m, lambda m, rep=0: ph.run(m, seed=100 + rep))
+    for m in cfg.photons:
+        runners[f"{PHOTON_S} {m}^2"] = (PHOTON_S, m, lambda m, rep=0: phs.run(m, seed=300 + rep))
     cyc = None
     why = cycles_ref.available()
     if why is None:
@@ -522,19 +527,32 @@ def run_temporal(cfg: Config, backends, log):
 
 
 def _traced(fn):
-    """(result, seconds, peak traced MiB) of ``fn()``; the time comes from an untraced call."""
-    t0 = time.perf_counter()
-    fn()
-    dt = time.perf_counter() - t0
+    """(result, seconds, peak traced MiB) of one ``fn()`` call under ``tracemalloc``.
+
+    The bake's cost is in large numpy arrays (few allocations), so tracing adds little to the time
+    (measured at 256^2 rays: within the run-to-run spread); one call gives both numbers.
+    """
     tracemalloc.start()
     tracemalloc.reset_peak()
     base, _ = tracemalloc.get_traced_memory()
     try:
+        t0 = time.perf_counter()
         res = fn()
+        dt = time.perf_counter() - t0
         _, peak = tracemalloc.get_traced_memory()
     finally:
         tracemalloc.stop()
     return res, dt, (peak - base) / 2**20
+
+
+def _mem_available_gib():
+    try:
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemAvailable"):
+                return int(line.split()[1]) / 2**20
+    except OSError:
+        pass
+    return float("inf")
 
 
 def run_growth(cfg: Config, log):
@@ -543,11 +561,20 @@ def run_growth(cfg: Config, log):
     from ..core.curvature import vertex_curvature
     from ..core.scene import BakeSettings, CausticScene, Glass
 
-    out = {"rays": [], "tris": [], "faces": []}
+    out = {"rays": [], "tris": [], "faces": [], "notes": []}
     sc = S.make_scene("sphere-point")
+    per_ray = None
     for n in cfg.growth_rays:
+        if per_ray is not None and per_ray * n * n / 2**10 > 0.6 * _mem_available_gib():
+            out["notes"].append(
+                f"{n}^2 rays skipped: it would need about {per_ray * n * n / 2**10:.1f} GiB "
+                f"(measured {per_ray * 2**20:.0f} bytes per ray), more than 60% of the memory available now"
+            )
+            log("  " + out["notes"][-1])
+            continue
         _, dt, mb = _traced(lambda n=n: bake_caustics(sc, BakeSettings(rays=n, size=cfg.growth_rays_size)))
         out["rays"].append((n * n, dt, mb))
+        per_ray = mb / (n * n)
         log(f"  growth rays {n}^2: {dt:.2f} s, {mb:.0f} MiB")
     light, rec = sc.light, sc.receiver
     series = []
@@ -684,7 +711,7 @@ def run_bench_caustics(cfg: Config, log):
 # ---------------------------------------------------------------------------------------------
 # plots
 
-COLORS = {OURS: "tab:red", PHOTON: "tab:blue", MNEE: "tab:green", PT: "tab:olive"}
+COLORS = {OURS: "tab:red", PHOTON: "tab:blue", PHOTON_S: "tab:cyan", MNEE: "tab:green", PT: "tab:olive"}
 
 
 def _color(fam):
@@ -755,7 +782,7 @@ def image_row(sc, cfg):
             continue
         p = _closest(fams[f], op["t"])
         if p is not None:
-            lab = f"{p['param']}²" if f == PHOTON else f"{p['param']} spp"
+            lab = f"{p['param']} spp" if f.startswith("Cycles") else f"{p['param']}²"
             row.append((f"{f} {lab}", p["image"], p))
     return op, row
 
@@ -1008,9 +1035,11 @@ def write_markdown(path, cfg, ctx):
         f"{cfg.repeats} repeats; median and min–max):\n"
         "- **ours**: `bake_caustics(scene, BakeSettings(rays=n, size))` on each backend that runs here; "
         "seconds = the whole call (its own Embree build included).\n"
-        "- **photon histogram**: the exact photon tracer of `tests/caustic_reference.py` with m² stratified "
-        "jittered photons binned per texel (the paper's Figure 6 baseline; m² = our rays and 4×, 16×, 64× "
-        "more, within the budget listed); seconds = the trace and histogram after its Embree build.\n"
+        "- **photon histogram**: the exact photon tracer of `tests/caustic_reference.py` with m² "
+        "independent random photons binned per texel (the paper's Figure 6 baseline, photon mapping "
+        "without a gather filter; m² = our rays and 4×, 16×, 64× more, within the budget listed); "
+        "**(stratified)**: one jittered photon per cell of an m × m grid over the light's cone, the "
+        "stronger variant; seconds = the trace and histogram after the Embree build.\n"
         "- **Cycles** (`caustic_addon/bench/cycles_ref.py`): bpy Cycles on the CPU, all threads, an "
         "orthographic camera covering the floor's UV square, glass and light hidden from the camera, box "
         "filter of one pixel, no denoising or clamping, EXR float output; a point light of radius "
@@ -1126,6 +1155,8 @@ def write_markdown(path, cfg, ctx):
             f"\nslope: time {loglog_slope([x[0] for x in gr['faces']], [x[1] for x in gr['faces']]):.2f}, "
             f"memory {loglog_slope([x[0] for x in gr['faces']], [x[2] for x in gr['faces']]):.2f}\n"
         )
+        for n in gr.get("notes", []):
+            L.append(f"- note: {n}")
         for f in ctx["figs"].get("growth", []):
             L.append(f"![growth]({f})")
         L.append("")
@@ -1162,6 +1193,11 @@ def write_markdown(path, cfg, ctx):
                 f"({bc['seconds']:.0f} s)\n"
             )
             L.append("```\n" + bc["text"].rstrip() + "\n```\n")
+            if "--quick" in bc["args"] and cfg.mode == "full":
+                L.append(
+                    "(`--quick` inside the report: the full mode's 256² reference of 2 × 5792² photons takes "
+                    "minutes on two cores when it is not cached, which the 15-minute budget does not hold.)\n"
+                )
         else:
             L.append(f"Not run: {bc['note']}.\n")
     Path(path).write_text("\n".join(L) + "\n")
