@@ -27,12 +27,20 @@ def test_still_scene_baked_twice_is_bitwise_identical():
 
 def test_curve_interpolation_is_log_log():
     curve = [(1.0, 0.1), (4.0, 0.025), (16.0, 0.00625)]  # error ~ 1 / t
-    assert np.isclose(report.error_at_time(curve, 2.0), 0.05)
-    assert report.error_at_time(curve, 0.5) is None and report.error_at_time(curve, 20.0) is None
+    e, kind = report.error_at_time(curve, 2.0)
+    assert kind == "=" and np.isclose(e, 0.05)
+    assert report.error_at_time(curve, 0.5) == (None, "-")
+    e, kind = report.error_at_time(curve, 32.0)  # past the end: the tail's power law
+    assert kind == "~" and np.isclose(e, 0.003125)
     t, kind = report.time_to_error(curve, 0.05)
     assert kind == "=" and np.isclose(t, 2.0)
     assert report.time_to_error(curve, 0.2) == (1.0, "<=")
-    assert report.time_to_error(curve, 0.001) == (16.0, ">")
+    t, kind = report.time_to_error(curve, 0.001)
+    assert kind == "~" and np.isclose(t, 100.0)
+    # a stalled curve (a biased estimator) is not extrapolated: a lower bound only
+    flat = [(1.0, 0.5), (4.0, 0.48), (16.0, 0.47)]
+    assert report.time_to_error(flat, 0.01) == (16.0, ">")
+    assert report.error_at_time(flat, 100.0) == (None, "-")
     n = np.array([1e3, 1e4, 1e5, 1e6])
     assert np.isclose(report.loglog_slope(n, 3 * n**0.8), 0.8)
 

@@ -177,24 +177,51 @@ def _curve(points):
     return sorted(c)
 
 
+def _tail_slope(curve, k=3):
+    """Slope of log error against log seconds over the ``k`` slowest points of ``curve``."""
+    c = curve[-k:]
+    if len(c) < 2:
+        return float("nan")
+    t = np.log([x[0] for x in c])
+    e = np.log([x[1] for x in c])
+    if np.ptp(t) <= 0:
+        return float("nan")
+    return float(np.polyfit(t, e, 1)[0])
+
+
+#: a curve whose tail falls slower than this (log-log) has stalled: no extrapolation
+MIN_SLOPE = -0.15
+
+
 def error_at_time(curve, t):
-    """Log-log interpolated error of ``curve`` at ``t`` seconds; None outside its time range."""
-    if not curve or t < curve[0][0] or t > curve[-1][0]:
-        return None
+    """Error of ``curve`` at ``t`` seconds: (value, kind), log-log interpolated ('=').
+
+    Past its slowest point the tail's power law is extrapolated ('~') if it still falls (slope
+    below ``MIN_SLOPE``); before its fastest point, or past a stalled tail: (None, '-').
+    """
+    if not curve or t < curve[0][0]:
+        return None, "-"
     for (t0, e0), (t1, e1) in zip(curve, curve[1:], strict=False):
         if t0 <= t <= t1:
             if t1 == t0:
-                return min(e0, e1)
+                return min(e0, e1), "="
             w = np.log(t / t0) / np.log(t1 / t0)
-            return float(np.exp((1 - w) * np.log(e0) + w * np.log(e1)))
-    return curve[-1][1] if np.isclose(t, curve[-1][0]) else None
+            return float(np.exp((1 - w) * np.log(e0) + w * np.log(e1))), "="
+    if np.isclose(t, curve[-1][0]):
+        return curve[-1][1], "="
+    s = _tail_slope(curve)
+    if np.isfinite(s) and s < MIN_SLOPE:
+        return float(curve[-1][1] * (t / curve[-1][0]) ** s), "~"
+    return None, "-"
 
 
 def time_to_error(curve, e):
-    """Seconds at which ``curve`` first reaches error ``e`` (log-log interpolated).
+    """Seconds at which ``curve`` first reaches error ``e``: (seconds, kind).
 
-    Returns (seconds, kind): kind '=' interpolated, '<=' already at the fastest point, '>' not
-    reached (seconds = the slowest point measured).
+    kind '=': log-log interpolated; '<=': already at the fastest point (seconds = its time, an
+    upper bound); '~': extrapolated along the tail's power law (it still falls, slope below
+    ``MIN_SLOPE``); '>': not reached and stalled (seconds = the slowest point measured, a lower
+    bound).
     """
     if not curve:
         return None, ">"
@@ -204,6 +231,9 @@ def time_to_error(curve, e):
         if e0 > e >= e1:
             w = np.log(e / e0) / np.log(e1 / e0)
             return float(np.exp((1 - w) * np.log(t0) + w * np.log(t1))), "="
+    s = _tail_slope(curve)
+    if np.isfinite(s) and s < MIN_SLOPE:
+        return float(curve[-1][0] * (e / curve[-1][1]) ** (1.0 / s)), "~"
     return curve[-1][0], ">"
 
 
@@ -419,9 +449,9 @@ def comparisons(sc, cfg):
             row = {"method": of, "rays": p["param"], "t": p["t"], "e": p["e"], "vs": {}}
             for bf in bases:
                 c = _curve(fams[bf])
-                e_b = error_at_time(c, p["t"])
+                e_b, ekind = error_at_time(c, p["t"])
                 t_b, kind = time_to_error(c, p["e"])
-                row["vs"][bf] = {"e_at_t": e_b, "t_at_e": t_b, "kind": kind}
+                row["vs"][bf] = {"e_at_t": e_b, "ekind": ekind, "t_at_e": t_b, "kind": kind}
             rows.append(row)
     return rows
 
@@ -795,7 +825,7 @@ def plot_images(sc, cfg, path):
     R = sc["images"]["reference"]
     vmax = float(np.percentile(R, 99.5)) or 1.0
     k = len(row)
-    fig, axes = plt.subplots(2, k, figsize=(2.3 * k, 4.9))
+    fig, axes = plt.subplots(2, k, figsize=(2.3 * k, 5.4))
     axes = np.atleast_2d(axes)
     for j, (title, img, p) in enumerate(row):
         ax = axes[0, j]
@@ -942,14 +972,16 @@ def scene_markdown(sc, cfg, figs):
     bases = [f for f in sc["points"] if not f.startswith(OURS)]
     if rows and bases:
         L.append(
-            "Equal time (the baseline's error at our seconds, interpolated on its log–log curve) and "
-            "equal error (the baseline's seconds to reach our error; speed-up = that / ours). "
-            "'–': our time is outside the baseline's measured range; '>': the baseline never got "
-            "that low in the budget measured (the speed-up is then at least the figure shown)."
+            "**Equal time**: the baseline's error at our seconds, interpolated on its log–log curve. "
+            "**Equal error**: the baseline's seconds to reach our error, over ours (> 1: we are faster). "
+            "'≈': extrapolated along the power law of the baseline's three slowest points (it was still "
+            "falling); '>': the baseline stalled above our error (a lower bound: its slowest time); "
+            "'≤': its fastest setting already beat our error (an upper bound); '–': not defined (our time "
+            "is below the baseline's fastest, or its curve stalled)."
         )
         L.append("")
         head = "| ours | s | error |" + "".join(
-            f" {b}: error at equal time | {b}: speed-up at equal error |" for b in bases
+            f" {b}: error at equal time | {b}: equal-error speed-up |" for b in bases
         )
         L.append(head)
         L.append("|" + "---|" * (3 + 2 * len(bases)))
@@ -957,13 +989,8 @@ def scene_markdown(sc, cfg, figs):
             cells = [f"{r['method']} {r['rays']}²", _sec(r["t"]), _pct(r["e"])]
             for b in bases:
                 v = r["vs"][b]
-                cells.append(_pct(v["e_at_t"]))
-                if v["t_at_e"] is None:
-                    cells.append("–")
-                else:
-                    sp = v["t_at_e"] / r["t"]
-                    pre = {"=": "", ">": "> ", "<=": "≤ "}[v["kind"]]
-                    cells.append(f"{pre}{sp:.2g}× ({_sec(v['t_at_e'])})")
+                cells.append(_err_cell(v))
+                cells.append(_speedup_cell(v, r["t"]))
             L.append("| " + " | ".join(cells) + " |")
         L.append("")
     for f in figs:
@@ -975,24 +1002,39 @@ def scene_markdown(sc, cfg, figs):
     return "\n".join(L)
 
 
+_MARK = {"=": "", "~": "≈ ", ">": "> ", "<=": "≤ ", "-": ""}
+
+
+def _err_cell(v):
+    if v["e_at_t"] is None:
+        return "–"
+    return _MARK[v["ekind"]] + _pct(v["e_at_t"])
+
+
+def _speedup_cell(v, t_ours, with_time=True):
+    if v["t_at_e"] is None:
+        return "–"
+    sp = v["t_at_e"] / t_ours
+    txt = f"{_MARK[v['kind']]}{sp:.2g}×"
+    return txt + (f" ({_MARK[v['kind']]}{_sec(v['t_at_e'])})" if with_time else "")
+
+
 def headline(sc, cfg):
     """One sentence per scene from the interpolated curves, at the ours point shown in the images."""
     rows = [r for r in comparisons(sc, cfg) if r["method"].endswith("(numpy)")] or comparisons(sc, cfg)
     if not rows:
         return None
     r = min(rows, key=lambda r: abs(r["rays"] - cfg.image_rays))
-    parts = [f"ours {r['rays']}² rays: {_sec(r['t'])}, {_pct(r['e'])} L1"]
+    parts = [f"ours at {r['rays']}² rays: {_sec(r['t'])}, {_pct(r['e'])} L1"]
     for b, v in r["vs"].items():
         s = []
         if v["e_at_t"] is not None:
-            s.append(f"{_pct(v['e_at_t'])} at equal time")
+            s.append(f"{_err_cell(v)} at equal time")
         if v["t_at_e"] is not None:
-            sp = v["t_at_e"] / r["t"]
-            pre = {"=": "", ">": "> ", "<=": "≤ "}[v["kind"]]
-            s.append(f"{pre}{sp:.2g}× our time for our error")
+            s.append(f"needs {_speedup_cell(v, r['t'], with_time=False)} our time for our error")
         if s:
             parts.append(f"{b} " + ", ".join(s))
-    return f"**{sc['name']}**: " + "; ".join(parts) + "."
+    return f"**{sc['name']}** ({sc['size']}² texels): " + "; ".join(parts) + "."
 
 
 def write_markdown(path, cfg, ctx):
