@@ -45,7 +45,15 @@ from .blender_io import BakeError, check_mesh_object
 MEAN_IMAGE_SUFFIX = "_mean_curvature"
 GAUSSIAN_IMAGE_SUFFIX = "_gaussian_curvature"
 GENERATED_UV_MAP = "CausticUV"
-MAX_ID_NAME_BYTES = 255  # Blender 4.3+ (63 before)
+
+
+def _max_id_name_bytes() -> int:
+    """How long an ID name may be: 255 bytes from Blender 4.3 on, 63 before (4.2 LTS)."""
+    import bpy
+
+    return 255 if bpy.app.version >= (4, 3, 0) else 63
+
+
 MAX_SIZE = 16384
 BACKENDS = ("auto", "blender", "moderngl")
 
@@ -147,7 +155,7 @@ def _truncate_utf8(text: str, limit: int) -> str:
 def image_names(object_name: str) -> tuple[str, str]:
     """Names of the mean and Gaussian images of an object, short enough that Blender keeps them
     as given (a name Blender truncated would not be found again on re-bake, leaking an image)."""
-    room = MAX_ID_NAME_BYTES - len(GAUSSIAN_IMAGE_SUFFIX.encode())
+    room = _max_id_name_bytes() - len(GAUSSIAN_IMAGE_SUFFIX.encode())
     base = _truncate_utf8(object_name, room)
     return base + MEAN_IMAGE_SUFFIX, base + GAUSSIAN_IMAGE_SUFFIX
 

@@ -23,6 +23,8 @@ import bpy
 import numpy as np
 from bpy.app.handlers import persistent
 
+from .properties import ui_callback
+
 
 def _toggled(self, context):
     if not self.show:
@@ -46,7 +48,7 @@ class CausticOverlaySettings(bpy.types.PropertyGroup):
             "triplets (image space); silhouettes and occlusion edges are left out"
         ),
         default=False,
-        update=_toggled,
+        update=ui_callback(_toggled),
         options=set(),
     )
     range_mode: bpy.props.EnumProperty(
@@ -57,7 +59,7 @@ class CausticOverlaySettings(bpy.types.PropertyGroup):
             ("FIXED", "Fixed", "A fixed |H| (1/m), the same in every frame"),
         ),
         default="AUTO",
-        update=_redraw_views,
+        update=ui_callback(_redraw_views),
     )
     range: bpy.props.FloatProperty(
         name="|H| Range",
@@ -67,7 +69,7 @@ class CausticOverlaySettings(bpy.types.PropertyGroup):
         soft_min=1e-3,
         soft_max=1e3,
         precision=4,
-        update=_redraw_views,
+        update=ui_callback(_redraw_views),
     )
     opacity: bpy.props.FloatProperty(
         name="Opacity",
@@ -76,7 +78,7 @@ class CausticOverlaySettings(bpy.types.PropertyGroup):
         min=0.0,
         max=1.0,
         subtype="FACTOR",
-        update=_redraw_views,
+        update=ui_callback(_redraw_views),
     )
 
 
@@ -368,7 +370,7 @@ def register():
         overlay_panel.append(draw_popover)
 
 
-def unregister():
+def _remove_view_hooks():
     overlay_panel = getattr(bpy.types, "VIEW3D_PT_overlay", None)
     if overlay_panel is not None:
         funcs = getattr(overlay_panel.draw, "_draw_funcs", None)
@@ -381,6 +383,10 @@ def unregister():
         except ValueError:  # already gone
             pass
         _state.draw_handle = None
+
+
+def unregister():
+    _remove_view_hooks()
     _remove_app_handlers()
     _state.free()
     if hasattr(bpy.types.Scene, "caustic_overlay"):

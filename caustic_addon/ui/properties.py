@@ -7,6 +7,17 @@ import bpy
 PATH_OPTIONS = {"PATH_SUPPORTS_BLEND_RELATIVE"} if bpy.app.version >= (4, 5, 0) else set()
 
 
+def ui_callback(fn):
+    """``fn`` as a property's ``update``/``poll`` callback where Blender has a UI, else None.
+
+    Such callbacks only serve the interface (object pickers, viewport redraws); in background mode
+    (``blender -b`` and the bpy module) there is none. bpy 4.2 as a module also crashes (SIGSEGV)
+    at interpreter exit once any property with a Python callback was registered, even after
+    unregistering it, so a pipeline's exit status would be lost.
+    """
+    return None if bpy.app.background else fn
+
+
 def _poll_mesh(self, obj):
     return obj.type == "MESH"
 
@@ -95,7 +106,7 @@ class CausticSettings(bpy.types.PropertyGroup):
     glass: bpy.props.PointerProperty(
         name="Glass",
         type=bpy.types.Object,
-        poll=_poll_mesh,
+        poll=ui_callback(_poll_mesh),
         description="The refracting or reflecting mesh (Glass BSDF, transmissive or metallic Principled)",
     )
     glass_collection: bpy.props.PointerProperty(
@@ -106,13 +117,13 @@ class CausticSettings(bpy.types.PropertyGroup):
     light: bpy.props.PointerProperty(
         name="Light",
         type=bpy.types.Object,
-        poll=_poll_light,
+        poll=ui_callback(_poll_light),
         description="The point, spot or sun light whose rays the glass bends",
     )
     receiver: bpy.props.PointerProperty(
         name="Receiver",
         type=bpy.types.Object,
-        poll=_poll_mesh,
+        poll=ui_callback(_poll_mesh),
         description="The mesh the caustic falls on; it is baked into its active UV map",
     )
 
