@@ -1,0 +1,991 @@
+"""The caustic bake on a GPU host (DESIGN §3, issue 4): light-view maps, one pass per ray, a
+flux-conserving deposit into the receiver's UV space.
+
+For a planar receiver with an affine UV map (the common case) and SOLID / SHEET / MIRROR glass:
+
+1. **Light-view maps.** The glass is rasterised from the light with the bake's own
+   :class:`~caustic_addon.core.caustics.LightFrame` (perspective for point and spot, orthographic
+   for a sun) into ``rays x rays`` float32 targets whose pixel centres are exactly the rays of the
+   CPU bake's grid: pixel (i, j) is ray (s_i, t_j), s_i = -1 + 2 i / (rays - 1). Front map: the
+   nearest surface (any facing: a sheet may face away); back map: the nearest surface facing away
+   from the light (the ray depth map of Davis and Wyman). Each texel holds the world position
+   (relative to the local origin), the smooth normal and the face id.
+2. **One full-screen pass per ray.** The ray is rebuilt from the frame; the front map's face is
+   intersected exactly (Moller-Trumbore, smooth normal interpolated barycentrically as Cycles
+   does), Snell + Fresnel in (``glsl/optics.glsl``). The second interface is the depth-map search:
+   estimate a distance along the refracted ray, project that point into the light view, read the
+   back map there, correct the estimate (``search='plane'``, default: to the plane of the back
+   map's face under the point, then the exact hit on that face or on a face of the 3 x 3 texels
+   around it; ``search='classic'``: Davis and Wyman's d <- |P_back - P_entry| with the back map's
+   interpolated normal). Snell + Fresnel out with TIR marked (status, never NaN), Beer-Lambert
+   along the inside path, the analytic receiver-plane hit -> UV, carried flux fraction, status.
+3. **Deposit.** The ray-grid triangles (two per cell, in the CPU bake's order) are drawn with
+   gl_Position from their corners' hit UVs into a ``supersample x size`` texture with additive
+   float blending and no culling; a vertex shader reads the per-ray results, drops triangles
+   whose corners differ in status or entry / exit patch, and gives each kept triangle its own flux
+   (the CPU bake's exact per-triangle flux, uploaded once) over its |landing area|. A resolve pass
+   sums each texel's k x k samples and divides by the texel's world area.
+
+The flux books come from the small per-ray read-back (numpy), with the CPU bake's formulas.
+Silhouette triangles are dropped (the CPU bake clips them by bisection; see ``extra``).
+Other receivers fall back to the numpy bake with a note in ``BakeResult.extra['note']``.
+
+:class:`CausticPasses` keeps every GPU resource between runs (the live preview re-runs it).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ...core import caustics as cc
+from ...core.scene import BakeResult, BakeSettings, CausticScene, SceneError
+from ...core.tracing import face_components, vertex_normals
+from ..host import Host, ShaderSpec
+
+__all__ = ["CausticPasses", "bake_caustics_gpu", "supported", "RASTER", "RAYS", "DEPOSIT", "RESOLVE"]
+
+FACE_ROW = 2048  #: faces per row of the face texture (6 texels each)
+POINT_BELOW = 0.25  #: measured: 0.25 best at the point focus, 0 best for the sun (see tests)
+
+_FRAME_UNIFORMS = (
+    ("vec4", "frame_o"),
+    ("vec4", "frame_x"),
+    ("vec4", "frame_y"),
+    ("vec4", "frame_w"),
+    ("vec4", "frame_p"),  # half, kind (0 perspective, 1 orthographic), rays, 0
+)
+
+_FRAME_GLSL = """
+vec3 ray_dir(vec3 p)
+{
+  return frame_p.y > 0.5 ? frame_w.xyz : normalize(p - frame_o.xyz);
+}
+
+/* ray (origin, direction) of grid ray (i, j), in float32 */
+void grid_ray(ivec2 c, out vec3 o, out vec3 d)
+{
+  float n1 = frame_p.z - 1.0;
+  float s = -1.0 + 2.0 * float(c.x) / n1;
+  float t = -1.0 + 2.0 * float(c.y) / n1;
+  vec3 off = frame_p.x * (s * frame_x.xyz + t * frame_y.xyz);
+  if (frame_p.y > 0.5) {
+    o = frame_o.xyz + off;
+    d = frame_w.xyz;
+  } else {
+    o = frame_o.xyz;
+    d = normalize(frame_w.xyz + off);
+  }
+}
+
+/* grid coordinates (s, t) of a point */
+vec2 grid_st(vec3 p)
+{
+  vec3 q = p - frame_o.xyz;
+  vec2 st = vec2(dot(q, frame_x.xyz), dot(q, frame_y.xyz));
+  if (frame_p.y < 0.5) {
+    st /= max(dot(q, frame_w.xyz), 1e-30);
+  }
+  return st / frame_p.x;
+}
+"""
+
+RASTER = ShaderSpec(
+    name="caustic_light_raster",
+    vertex_source=_FRAME_GLSL
+    + """
+void main()
+{
+  v_pos = position;
+  v_nrm = normal;
+  v_fn = fnormal;
+  v_face = face;
+  vec3 q = position - frame_o.xyz;
+  float zc = dot(q, frame_w.xyz);
+  vec2 xy = vec2(dot(q, frame_x.xyz), dot(q, frame_y.xyz)) / frame_p.x * ((frame_p.z - 1.0) / frame_p.z);
+  if (frame_p.y > 0.5) {
+    gl_Position = vec4(xy, (zc - depth_range.x) * depth_range.y, 1.0);
+  } else {
+    gl_Position = vec4(xy, zc * depth_range.x + depth_range.y, zc);
+  }
+}
+""",
+    fragment_source=_FRAME_GLSL
+    + """
+void main()
+{
+  bool facing_light = dot(ray_dir(v_pos), v_fn) < 0.0;
+  if (want_back != 0 && facing_light) {
+    discard;
+  }
+  out_pos = vec4(v_pos, v_face + 1.0);
+  out_nrm = vec4(normalize(v_nrm), 0.0);
+}
+""",
+    vertex_in=(("vec3", "position"), ("vec3", "normal"), ("vec3", "fnormal"), ("float", "face")),
+    varyings=(
+        ("smooth", "vec3", "v_pos"),
+        ("smooth", "vec3", "v_nrm"),
+        ("flat", "vec3", "v_fn"),
+        ("flat", "float", "v_face"),
+    ),
+    fragment_out=("out_pos", "out_nrm"),
+    uniforms=_FRAME_UNIFORMS + (("vec4", "depth_range"), ("int", "want_back")),
+    libraries=(),
+)
+
+RAYS = ShaderSpec(
+    name="caustic_rays",
+    vertex_source="void main() { gl_Position = vec4(pos, 0.0, 1.0); }\n",
+    fragment_source=_FRAME_GLSL
+    + """
+const float OK = 0.0, MISS_GLASS = 1.0, TIR = 2.0, LOST_INSIDE = 3.0, MISS_RECEIVER = 4.0, TIR_IN = 5.0;
+
+vec4 face_texel(int f, int k)
+{
+  int r = f / face_row;
+  return texelFetch(tex_faces, ivec2((f - r * face_row) * 6 + k, r), 0);
+}
+
+/* the plane of face f: t along (o, d), geometric normal; false when parallel */
+bool face_plane(int f, vec3 o, vec3 d, out float t, out vec3 ng)
+{
+  vec3 a = face_texel(f, 0).xyz, b = face_texel(f, 1).xyz, c = face_texel(f, 2).xyz;
+  ng = normalize(cross(b - a, c - a));
+  float den = dot(d, ng);
+  t = dot(a - o, ng) / den;
+  return abs(den) > 0.0 && !(isinf(t) || isnan(t));
+}
+
+/* Moller-Trumbore on face f (unbounded): t, barycentrics, normals, patch, glass */
+bool face_hit(int f, vec3 o, vec3 d, out float t, out vec3 bary, out vec3 ng, out vec3 ns,
+              out float patch, out int glass)
+{
+  vec4 a = face_texel(f, 0), b = face_texel(f, 1), c = face_texel(f, 2);
+  vec3 e1 = b.xyz - a.xyz, e2 = c.xyz - a.xyz;
+  ng = normalize(cross(e1, e2));
+  glass = int(a.w);
+  patch = b.w;
+  vec3 pv = cross(d, e2);
+  float det = dot(e1, pv);
+  vec3 tv = o - a.xyz;
+  float u = dot(tv, pv) / det;
+  vec3 qv = cross(tv, e1);
+  float v = dot(d, qv) / det;
+  t = dot(e2, qv) / det;
+  bary = vec3(1.0 - u - v, u, v);
+  ns = bary.x * face_texel(f, 3).xyz + bary.y * face_texel(f, 4).xyz + bary.z * face_texel(f, 5).xyz;
+  ns = normalize(ns);
+  return abs(det) > 0.0 && !(isinf(t) || isnan(t));
+}
+
+vec3 orient_normal(vec3 d, vec3 ns, vec3 ng)
+{
+  return sign(dot(d, ns)) == sign(dot(d, ng)) ? ns : ng;
+}
+
+ivec2 grid_pixel(vec3 p)
+{
+  vec2 q = (grid_st(p) + 1.0) * 0.5 * (frame_p.z - 1.0);
+  return ivec2(floor(q + 0.5));
+}
+
+bool in_grid(ivec2 q)
+{
+  int n = int(frame_p.z);
+  return q.x >= 0 && q.y >= 0 && q.x < n && q.y < n;
+}
+
+float light_depth(vec3 p)
+{
+  return frame_p.y > 0.5 ? dot(p - frame_o.xyz, frame_w.xyz) : length(p - frame_o.xyz);
+}
+
+/* depth of p from the light minus the back map's depth where p projects (>= 0: behind it) */
+float back_gap(vec3 p)
+{
+  ivec2 q = grid_pixel(p);
+  if (!in_grid(q)) {
+    return 1.0;
+  }
+  vec4 b = texelFetch(tex_back, q, 0);
+  if (b.w <= 0.0) {
+    return 1.0;
+  }
+  return light_depth(p) - light_depth(b.xyz);
+}
+
+void main()
+{
+  ivec2 c = ivec2(gl_FragCoord.xy);
+  vec3 o, d;
+  grid_ray(c, o, d);
+  out_hit = vec4(0.0, 0.0, MISS_GLASS, 0.0);
+  out_carry = vec4(0.0);
+  out_exit = vec4(0.0);
+  out_dir = vec4(0.0);
+  vec4 fr = texelFetch(tex_front, c, 0);
+  if (fr.w <= 0.0) {
+    return;
+  }
+  int f1 = int(fr.w) - 1;
+  float t1, patch_in;
+  vec3 b1, ng1, ns1;
+  int g;
+  if (!face_hit(f1, o, d, t1, b1, ng1, ns1, patch_in, g)) {
+    t1 = dot(fr.xyz - o, d);
+    ns1 = normalize(texelFetch(tex_front_nrm, c, 0).xyz);
+    ng1 = ns1;
+  }
+  vec3 P1 = o + t1 * d;
+  vec4 m0 = texelFetch(tex_mat, ivec2(g, 0), 0);  // ior rgb, model
+  vec3 ka = texelFetch(tex_mat, ivec2(g, 1), 0).xyz;
+  vec3 color = texelFetch(tex_mat, ivec2(g, 2), 0).xyz;
+  float ior = m0[channel];
+  int model = int(m0.w + 0.5);
+  vec3 n1 = orient_normal(d, ns1, ng1);
+  bool entering = dot(d, ng1) < 0.0;
+  float eta1 = entering ? 1.0 / ior : ior;
+  bool tir1;
+  vec3 tdir = op_refract(d, n1, eta1, tir1);
+  float T1 = op_fresnel_dielectric(d, n1, eta1).y;
+  float status = OK;
+  vec3 S = P1, D = d, trans = vec3(0.0), carried = vec3(0.0);
+  float patch_out = patch_in;
+  float path = 0.0, iters = 0.0;
+  if (model == 2) {
+    D = op_reflect(d, n1);
+    trans = color;
+  } else if (model == 1) {
+    D = tdir;
+    trans = T1 * color;
+    if (tir1) {
+      status = TIR_IN;
+    }
+  } else if (tir1) {
+    status = TIR_IN;
+  } else {
+    // second interface: the ray-depth-map search on the back map
+    ivec2 q = c;
+    vec4 bk = texelFetch(tex_back, q, 0);
+    bool found = bk.w > 0.0;
+    float dist = 0.0;
+    int fb = -1;
+    if (found && search_mode == 1) {
+      dist = length(bk.xyz - P1);
+      for (int k = 0; k < max_iter; k++) {
+        iters += 1.0;
+        ivec2 q2 = grid_pixel(P1 + dist * tdir);
+        if (!in_grid(q2)) {
+          break;
+        }
+        vec4 b2 = texelFetch(tex_back, q2, 0);
+        if (b2.w <= 0.0) {
+          break;
+        }
+        bk = b2;
+        q = q2;
+        dist = length(bk.xyz - P1);
+      }
+      S = P1 + dist * tdir;
+      vec3 nb = normalize(texelFetch(tex_back_nrm, q, 0).xyz);
+      fb = int(bk.w) - 1;
+      vec3 d0, d1, d2;
+      float p0;
+      int g2;
+      float tt;
+      face_hit(fb, P1, tdir, tt, d0, d1, d2, patch_out, g2);
+      vec3 n2 = orient_normal(tdir, nb, nb);
+      bool leaving = true;
+      float eta2 = ior;
+      bool tir2;
+      D = op_refract(tdir, n2, eta2, tir2);
+      float T2 = op_fresnel_dielectric(tdir, n2, eta2).y;
+      path = dist;
+      vec3 absorb = op_beer_lambert(ka, path);
+      trans = T1 * T2 * absorb * color;
+      if (tir2) {
+        status = TIR;
+        carried = T1 * absorb * color;
+      }
+    } else if (found) {
+      // march along the refracted ray in the light's view until it passes behind the back map
+      // (estimate), then regula falsi on that bracket (correct), then the face under the point
+      float lo = 0.0, hi = -1.0;
+      float f_lo = back_gap(P1);
+      float f_hi = 0.0;
+      float dmax = 2.1 * frame_p.w;
+      for (int k = 1; k <= n_steps; k++) {
+        iters += 1.0;
+        float dk = dmax * float(k) / float(n_steps);
+        float fk = back_gap(P1 + dk * tdir);
+        if (fk >= 0.0) {
+          hi = dk;
+          f_hi = fk;
+          break;
+        }
+        lo = dk;
+        f_lo = fk;
+      }
+      found = hi > 0.0;
+      for (int k = 0; k < max_iter && found; k++) {
+        iters += 1.0;
+        float w = clamp(f_lo / (f_lo - f_hi), 0.1, 0.9);
+        float dm = lo + w * (hi - lo);
+        float fm = back_gap(P1 + dm * tdir);
+        if (fm >= 0.0) {
+          hi = dm;
+          f_hi = fm;
+        } else {
+          lo = dm;
+          f_lo = fm;
+        }
+      }
+      dist = 0.5 * (lo + hi);
+      q = grid_pixel(P1 + hi * tdir);
+      if (!in_grid(q) || texelFetch(tex_back, q, 0).w <= 0.0) {
+        q = grid_pixel(P1 + lo * tdir);
+      }
+      float tt;
+      vec3 ngb = vec3(0.0, 0.0, 1.0);
+      // exact hit on the face under the point, or on a face of the texels around it
+      float best = -1e30;
+      int walk_f = 0;
+      vec3 walk_b = vec3(0.0);
+      float t2 = dist;
+      vec3 ng2 = ngb, ns2 = ngb;
+      for (int dy = -1; dy <= 1; dy++) {
+        for (int dx = -1; dx <= 1; dx++) {
+          ivec2 q3 = q + ivec2(dx, dy);
+          if (!in_grid(q3)) {
+            continue;
+          }
+          vec4 b3 = texelFetch(tex_back, q3, 0);
+          if (b3.w <= 0.0) {
+            continue;
+          }
+          float tt3, pp;
+          vec3 bb, gg, ss;
+          int g3;
+          if (face_hit(int(b3.w) - 1, P1, tdir, tt3, bb, gg, ss, pp, g3) && tt3 > 0.0) {
+            float inside = min(bb.x, min(bb.y, bb.z));
+            if (inside > best) {
+              best = inside;
+              walk_f = int(b3.w) - 1;
+              walk_b = bb;
+              t2 = tt3;
+              ng2 = gg;
+              ns2 = ss;
+              patch_out = pp;
+            }
+          }
+        }
+      }
+      found = best > -1e29;
+      // a face too thin to cover a texel centre (a pole's fan) is reached by walking across the
+      // edge the hit lies beyond, over the mesh's adjacency
+      for (int k = 0; k < 16 && found && best < 0.0; k++) {
+        iters += 1.0;
+        int e = walk_b.x <= walk_b.y && walk_b.x <= walk_b.z ? 0 : (walk_b.y <= walk_b.z ? 1 : 2);
+        int nb = int(face_texel(walk_f, 3 + e).w) - 1;
+        if (nb < 0) {
+          break;
+        }
+        float tt3, pp;
+        vec3 bb, gg, ss;
+        int g3;
+        if (!face_hit(nb, P1, tdir, tt3, bb, gg, ss, pp, g3) || !(tt3 > 0.0)) {
+          break;
+        }
+        walk_f = nb;
+        walk_b = bb;
+        best = min(bb.x, min(bb.y, bb.z));
+        t2 = tt3;
+        ng2 = gg;
+        ns2 = ss;
+        patch_out = pp;
+      }
+      if (found) {
+        S = P1 + t2 * tdir;
+        path = t2;
+        vec3 n2 = orient_normal(tdir, ns2, ng2);
+        bool leaving = dot(tdir, ng2) > 0.0;
+        float eta2 = leaving ? ior : 1.0 / ior;
+        bool tir2;
+        D = op_refract(tdir, n2, eta2, tir2);
+        float T2 = op_fresnel_dielectric(tdir, n2, eta2).y;
+        vec3 absorb = op_beer_lambert(ka, path);
+        trans = T1 * T2 * absorb * color;
+        if (tir2) {
+          status = TIR;
+          carried = T1 * absorb * color;
+        }
+      }
+    }
+    if (!found) {
+      status = LOST_INSIDE;
+      carried = T1 * color;
+    }
+  }
+  vec2 uv = vec2(0.0);
+  if (status == OK) {
+    float den = dot(D, rec_n.xyz);
+    float tr = dot(rec_p0.xyz - S, rec_n.xyz) / den;
+    if (!(tr > 0.0) || isinf(tr) || isnan(tr)) {
+      status = MISS_RECEIVER;
+      carried = trans;
+    } else {
+      vec3 pr = S + tr * D;
+      uv = (rec_a * vec4(pr - rec_p0.xyz, 1.0)).xy;
+      if (!(abs(uv.x) < 1e6 && abs(uv.y) < 1e6)) {
+        status = MISS_RECEIVER;
+        carried = trans;
+        uv = vec2(0.0);
+      } else {
+        if (model == 1 && entering) {
+          trans *= op_beer_lambert(ka, tr);
+        }
+        carried = trans;
+      }
+    }
+  }
+  out_hit = vec4(uv, status, patch_in + 1.0);
+  out_carry = vec4(carried, iters);
+  out_exit = vec4(S, patch_out + 1.0);
+  out_dir = vec4(D, path);
+}
+""",
+    vertex_in=(("vec2", "pos"),),
+    fragment_out=("out_hit", "out_carry", "out_exit", "out_dir"),
+    uniforms=_FRAME_UNIFORMS
+    + (
+        ("mat4", "rec_a"),
+        ("vec4", "rec_p0"),
+        ("vec4", "rec_n"),
+        ("int", "channel"),
+        ("int", "face_row"),
+        ("int", "max_iter"),
+        ("int", "n_steps"),
+        ("int", "search_mode"),
+    ),
+    samplers=("tex_front", "tex_front_nrm", "tex_back", "tex_back_nrm", "tex_faces", "tex_mat"),
+    libraries=("optics",),
+)
+
+DEPOSIT = ShaderSpec(
+    name="caustic_deposit",
+    vertex_source="""
+void main()
+{
+  int id = int(vid + 0.5);
+  int tri = id / 3;
+  int k = id - 3 * tri;
+  int cells = n_rays - 1;
+  int per = cells * cells;
+  int h = tri >= per ? 1 : 0;
+  int cell = tri - h * per;
+  int j = cell / cells;
+  int i = cell - j * cells;
+  ivec2 c0 = ivec2(i, j);
+  ivec2 c1 = h == 0 ? ivec2(i + 1, j) : ivec2(i + 1, j + 1);
+  ivec2 c2 = h == 0 ? ivec2(i + 1, j + 1) : ivec2(i, j + 1);
+  vec4 a0 = texelFetch(tex_hit, c0, 0), a1 = texelFetch(tex_hit, c1, 0), a2 = texelFetch(tex_hit, c2, 0);
+  float p0 = texelFetch(tex_exit, c0, 0).w, p1 = texelFetch(tex_exit, c1, 0).w;
+  float p2 = texelFetch(tex_exit, c2, 0).w;
+  bool ok = a0.z == 0.0 && a1.z == 0.0 && a2.z == 0.0 && a0.w == a1.w && a1.w == a2.w
+            && p0 == p1 && p1 == p2;
+  vec2 e1 = a1.xy - a0.xy, e2 = a2.xy - a0.xy;
+  float area = 0.5 * abs(e1.x * e2.y - e1.y * e2.x);
+  v_w = vec4(0.0);
+  if (!ok || !(area > 0.0)) {
+    gl_Position = vec4(-2.0, -2.0, 0.0, 1.0);
+    return;
+  }
+  vec4 em = texelFetch(tex_em, c0, 0);
+  float flux = h == 0 ? em.x : em.y;
+  vec3 tr = (texelFetch(tex_carry, c0, 0).xyz + texelFetch(tex_carry, c1, 0).xyz
+             + texelFetch(tex_carry, c2, 0).xyz) / 3.0;
+  float ks = sqrt(samples_per_uv);
+  vec2 uv = k == 0 ? a0.xy : (k == 1 ? a1.xy : a2.xy);
+  if (area * samples_per_uv < point_below) {
+    // smaller than a sample: all its flux on the sample nearest its centroid (a tiny triangle
+    // around that sample centre covers it and no other), so no triangle falls between samples
+    vec2 cs = floor((a0.xy + a1.xy + a2.xy) / 3.0 * ks) + 0.5;
+    vec2 off = k == 0 ? vec2(-0.4, -0.4) : (k == 1 ? vec2(0.8, -0.4) : vec2(-0.4, 0.8));
+    uv = (cs + off) / ks;
+    v_w = vec4(flux * tr * light.xyz, 1.0);
+  } else {
+    v_w = vec4(flux * tr * light.xyz / (area * samples_per_uv), 1.0);
+  }
+  gl_Position = vec4(uv * 2.0 - 1.0, 0.0, 1.0);
+}
+""",
+    fragment_source="void main() { out_flux = v_w; }\n",
+    vertex_in=(("float", "vid"),),
+    varyings=(("flat", "vec4", "v_w"),),
+    fragment_out=("out_flux",),
+    uniforms=(("int", "n_rays"), ("vec4", "light"), ("float", "samples_per_uv"), ("float", "point_below")),
+    samplers=("tex_hit", "tex_carry", "tex_exit", "tex_em"),
+    libraries=(),
+)
+
+RESOLVE = ShaderSpec(
+    name="caustic_resolve",
+    vertex_source="void main() { gl_Position = vec4(pos, 0.0, 1.0); }\n",
+    fragment_source="""
+void main()
+{
+  ivec2 c = ivec2(gl_FragCoord.xy);
+  vec4 acc = vec4(0.0);
+  for (int b = 0; b < k_ss; b++) {
+    for (int a = 0; a < k_ss; a++) {
+      acc += texelFetch(tex_dep, c * k_ss + ivec2(a, b), 0);
+    }
+  }
+  out_color = vec4(acc.xyz * texelFetch(tex_scale, c, 0).x, acc.w);
+}
+""",
+    vertex_in=(("vec2", "pos"),),
+    fragment_out=("out_color",),
+    uniforms=(("int", "k_ss"),),
+    samplers=("tex_dep", "tex_scale"),
+    libraries=(),
+)
+
+
+def supported(scene: CausticScene) -> str | None:
+    """None when the GPU passes handle ``scene`` (already localised), else why not."""
+    try:
+        rc = cc._prepare_receiver(scene.receiver)
+    except SceneError:
+        raise
+    if rc.affine is None:
+        return "receiver is not a plane with an affine UV map"
+    return None
+
+
+def _v4(a, w=0.0):
+    return np.array([*np.asarray(a, float)[:3], w])
+
+
+@dataclass
+class _Geometry:
+    """What the passes need from a localised scene, in float64 before it is uploaded."""
+
+    frame: cc.LightFrame
+    corners: dict  #: attributes of the glass's corner mesh
+    faces_tex: np.ndarray
+    mat_tex: np.ndarray
+    rec_a: np.ndarray
+    rec_p0: np.ndarray
+    rec_n: np.ndarray
+    depth_range: np.ndarray
+    n_faces: int
+    scale_tex: np.ndarray = field(default=None)
+    texel_area: np.ndarray = field(default=None)
+    full_area: float = 1.0
+    radius: float = 1.0
+
+
+def _geometry(sc: CausticScene, size: int) -> _Geometry:
+    vs, fs, ns, gof = [], [], [], []
+    off = 0
+    for k, g in enumerate(sc.glasses):
+        vs.append(g.vertices)
+        fs.append(g.faces + off)
+        if g.normals is not None and g.normals.shape == g.vertices.shape:
+            ns.append(g.normals / np.linalg.norm(g.normals, axis=1, keepdims=True).clip(1e-300))
+        else:
+            ns.append(vertex_normals(g.vertices, g.faces))
+        gof.append(np.full(g.faces.shape[0], k))
+        off += g.vertices.shape[0]
+    v, f, n = np.concatenate(vs), np.concatenate(fs), np.concatenate(ns)
+    gof = np.concatenate(gof)
+    patch = face_components(f)
+    try:
+        frame = cc.fit_light_frame(sc.light, sc.glasses)
+    except SceneError:
+        from ...core.tracing import MeshTracer
+
+        frame = cc.fit_light_frame(sc.light, sc.glasses, MeshTracer(v, f, n))
+    p = v[f]  # (m, 3, 3)
+    fn = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+    fn = fn / np.linalg.norm(fn, axis=1, keepdims=True).clip(1e-300)
+    m = f.shape[0]
+    corners = {
+        "position": p.reshape(-1, 3).astype(np.float32),
+        "normal": n[f].reshape(-1, 3).astype(np.float32),
+        "fnormal": np.repeat(fn, 3, axis=0).astype(np.float32),
+        "face": np.repeat(np.arange(m, dtype=np.float64), 3).reshape(-1, 1).astype(np.float32),
+    }
+    rows = (m + FACE_ROW - 1) // FACE_ROW
+    width = 6 * min(m, FACE_ROW)
+    ft = np.zeros((rows * min(m, FACE_ROW), 6, 4))
+    ft[:m, :3, :3] = p
+    ft[:m, 0, 3] = gof
+    ft[:m, 1, 3] = patch
+    ft[:m, 3:, :3] = n[f]
+    ft[:m, 3:, 3] = face_neighbours(f) + 1
+    faces_tex = ft.reshape(rows, width, 4).astype(np.float32)
+    mat = np.zeros((3, len(sc.glasses), 4))
+    for k, g in enumerate(sc.glasses):
+        mat[0, k, :3] = g.ior
+        mat[0, k, 3] = cc.MODEL_CODES[g.model]
+        mat[1, k, :3] = g.absorption
+        mat[2, k, :3] = g.color
+    rc = cc._prepare_receiver(sc.receiver)
+    p0, nn = rc.plane
+    A = np.zeros((4, 4))
+    A[0] = rc.affine[:, 0]
+    A[1] = rc.affine[:, 1]
+    c, r = cc.glass_bounds(sc.glasses)
+    if frame.kind == "ORTHOGRAPHIC":
+        zc = float((c - frame.origin) @ frame.w)
+        depth_range = np.array([zc, 1.0 / (1.05 * r), 0, 0])
+    else:
+        dist = float(np.linalg.norm(c - frame.origin))
+        near = max(dist - 1.05 * r, 1e-4 * dist)
+        far = dist + 1.05 * r
+        depth_range = np.array([(far + near) / (far - near), -2 * far * near / (far - near), 0, 0])
+    area = cc.texel_world_area(sc.receiver, size)
+    typical = area[area > 0].mean() if (area > 0).any() else 1.0
+    on = area > 1e-9 * typical
+    j = rc.affine[:3].T
+    full = 1.0 / (np.sqrt(max(np.linalg.det(j @ j.T), 1e-300)) * size * size)
+    return _Geometry(
+        frame=frame,
+        corners=corners,
+        faces_tex=faces_tex,
+        mat_tex=mat.astype(np.float32),
+        rec_a=A,
+        rec_p0=_v4(p0),
+        rec_n=_v4(nn),
+        depth_range=depth_range,
+        n_faces=m,
+        scale_tex=np.where(on, 1.0 / full, 0.0).astype(np.float32),
+        texel_area=area,
+        full_area=full,
+        radius=r,
+    )
+
+
+def face_neighbours(faces) -> np.ndarray:
+    """(m, 3): the face across the edge opposite each corner, -1 on a border (or a non-manifold edge)."""
+    f = np.asarray(faces, dtype=np.int64)
+    m = f.shape[0]
+    out = np.full((m, 3), -1, dtype=np.int64)
+    a = np.concatenate([f[:, 1], f[:, 2], f[:, 0]])
+    b = np.concatenate([f[:, 2], f[:, 0], f[:, 1]])
+    key = np.minimum(a, b) * (f.max() + 1) + np.maximum(a, b)
+    owner = np.tile(np.arange(m), 3)
+    corner = np.repeat(np.arange(3), m)
+    order = np.argsort(key, kind="stable")
+    ks = key[order]
+    pair = np.nonzero(ks[1:] == ks[:-1])[0]
+    single = np.ones(pair.size, bool)
+    single[1:] = pair[1:] != pair[:-1] + 1
+    single &= np.append(pair[1:] != pair[:-1] + 1, True)  # exactly two faces share the edge
+    p, q = order[pair[single]], order[pair[single] + 1]
+    out[owner[p], corner[p]] = owner[q]
+    out[owner[q], corner[q]] = owner[p]
+    return out
+
+
+def grid_emitted(frame: cc.LightFrame, light, n: int) -> np.ndarray:
+    """Exact flux (W, before the light's colour) of each ray-grid triangle, as the CPU bake: (2, n-1, n-1)
+    for the (v00, v10, v11) and (v00, v11, v01) halves of each cell."""
+    s, t = cc._grid(frame, n)
+    o, d = frame.rays(s, t)
+    tris = cc._grid_triangles(n)
+    em = cc._emitted(frame, light, o, d, tris)
+    # _emitted multiplies by the light's colour: divide it out again per channel (the mean)
+    col = np.asarray(light.color, float)
+    mono = em.sum(axis=1) / max(col.sum(), 1e-300)
+    return mono.reshape(2, n - 1, n - 1)
+
+
+class CausticPasses:
+    """GPU resources of the caustic passes for one (rays, size, supersample), kept across runs.
+
+    ``set_scene(scene)`` uploads a localised scene (glass, light frame, receiver); ``run()`` draws
+    every pass (no read-back); ``image()``, ``per_ray()`` read back. ``release()`` frees all.
+    """
+
+    def __init__(self, host: Host, rays: int, size: int, supersample: int = 4):
+        self.host = host
+        self.n = int(rays)
+        self.size = int(size)
+        self.k = max(1, int(supersample))
+        #: triangles below this many samples' area deposit on one sample (see DEPOSIT)
+        self.point_below = POINT_BELOW
+        if self.n < 2 or self.size < 1:
+            raise SceneError(f"Need at least 2x2 rays and 1x1 texels (got rays={rays}, size={size}).")
+        h, n = host, self.n
+        self._made = []
+        mk = self._keep
+        self.t_front = mk(h.texture(n, n))
+        self.t_front_n = mk(h.texture(n, n))
+        self.t_back = mk(h.texture(n, n))
+        self.t_back_n = mk(h.texture(n, n))
+        self.fb_front = mk(h.framebuffer([self.t_front, self.t_front_n], depth=True))
+        self.fb_back = mk(h.framebuffer([self.t_back, self.t_back_n], depth=True))
+        self.t_rays = [mk(h.texture(n, n)) for _ in range(4)]
+        self.fb_rays = mk(h.framebuffer(self.t_rays))
+        ks = self.k * self.size
+        self.t_dep = mk(h.texture(ks, ks))
+        self.fb_dep = mk(h.framebuffer([self.t_dep]))
+        self.t_img = mk(h.texture(self.size, self.size))
+        self.fb_img = mk(h.framebuffer([self.t_img]))
+        self.p_raster = mk(h.program(RASTER))
+        self.p_rays = mk(h.program(RAYS))
+        self.p_dep = mk(h.program(DEPOSIT))
+        self.p_res = mk(h.program(RESOLVE))
+        self.q_rays = mk(h.fullscreen_mesh(self.p_rays))
+        self.q_res = mk(h.fullscreen_mesh(self.p_res))
+        vid = np.arange(6 * (n - 1) ** 2, dtype=np.float32).reshape(-1, 1)
+        self.m_dep = mk(h.mesh(self.p_dep, {"vid": vid}))
+        self._scene_objs = []
+        self.geometry = None
+        self.t_em = None
+
+    def _keep(self, obj):
+        self._made.append(obj)
+        return obj
+
+    def _scene_keep(self, obj):
+        self._scene_objs.append(obj)
+        return obj
+
+    def release(self):
+        self.host.release(*reversed(self._scene_objs))
+        self.host.release(*reversed(self._made))
+        self._scene_objs, self._made = [], []
+
+    def set_scene(self, sc: CausticScene, emitted: np.ndarray | None = None):
+        """Upload a localised scene. ``emitted``: :func:`grid_emitted` when already known."""
+        h = self.host
+        h.release(*reversed(self._scene_objs))
+        self._scene_objs = []
+        g = _geometry(sc, self.size)
+        self.geometry = g
+        self.light = sc.light
+        if emitted is None:
+            emitted = grid_emitted(g.frame, sc.light, self.n)
+        self.emitted = emitted
+        em = np.zeros((self.n - 1, self.n - 1, 4), np.float32)
+        em[..., 0] = emitted[0]
+        em[..., 1] = emitted[1]
+        keep = self._scene_keep
+        self.t_em = keep(h.texture(self.n - 1, self.n - 1, em))
+        self.t_faces = keep(h.texture(g.faces_tex.shape[1], g.faces_tex.shape[0], g.faces_tex))
+        self.t_mat = keep(h.texture(g.mat_tex.shape[1], 3, g.mat_tex))
+        self.t_scale = keep(h.texture(self.size, self.size, g.scale_tex[..., None]))
+        self.m_glass = keep(h.mesh(self.p_raster, g.corners))
+        fr = g.frame
+        self.frame_uniforms = {
+            "frame_o": _v4(fr.origin),
+            "frame_x": _v4(fr.x),
+            "frame_y": _v4(fr.y),
+            "frame_w": _v4(fr.w),
+            "frame_p": np.array([fr.half, 1.0 if fr.kind == "ORTHOGRAPHIC" else 0.0, self.n, g.radius]),
+        }
+
+    def run_light_maps(self):
+        h = self.host
+        for fb, back in ((self.fb_front, 0), (self.fb_back, 1)):
+            h.clear(fb, depth=1.0)
+            u = dict(self.frame_uniforms, depth_range=self.geometry.depth_range, want_back=back)
+            h.draw(fb, self.p_raster, self.m_glass, uniforms=u, depth_test=True)
+
+    def run_rays(self, channel: int = 1, search: str = "march", max_iter: int = 12, n_steps: int = 24):
+        g = self.geometry
+        u = dict(
+            self.frame_uniforms,
+            rec_a=g.rec_a,
+            rec_p0=g.rec_p0,
+            rec_n=g.rec_n,
+            channel=int(channel),
+            face_row=FACE_ROW,
+            max_iter=int(max_iter),
+            n_steps=int(n_steps),
+            search_mode={"march": 0, "classic": 1}[search],
+        )
+        tex = {
+            "tex_front": self.t_front,
+            "tex_front_nrm": self.t_front_n,
+            "tex_back": self.t_back,
+            "tex_back_nrm": self.t_back_n,
+            "tex_faces": self.t_faces,
+            "tex_mat": self.t_mat,
+        }
+        self.host.clear(self.fb_rays)
+        self.host.draw(self.fb_rays, self.p_rays, self.q_rays, uniforms=u, textures=tex)
+
+    def run_deposit(self, mask=(1.0, 1.0, 1.0), clear: bool = True):
+        h = self.host
+        if clear:
+            h.clear(self.fb_dep)
+        col = np.asarray(self.light.color, float) * np.asarray(mask, float)
+        h.draw(
+            self.fb_dep,
+            self.p_dep,
+            self.m_dep,
+            uniforms={
+                "n_rays": self.n,
+                "light": _v4(col),
+                "samples_per_uv": float(self.k * self.size) ** 2,
+                "point_below": self.point_below,
+            },
+            textures={
+                "tex_hit": self.t_rays[0],
+                "tex_carry": self.t_rays[1],
+                "tex_exit": self.t_rays[2],
+                "tex_em": self.t_em,
+            },
+            blend="additive",
+        )
+
+    def run_resolve(self):
+        self.host.clear(self.fb_img)
+        self.host.draw(
+            self.fb_img,
+            self.p_res,
+            self.q_res,
+            uniforms={"k_ss": self.k},
+            textures={"tex_dep": self.t_dep, "tex_scale": self.t_scale},
+        )
+
+    def run(self, passes=((1, (1.0, 1.0, 1.0)),), search: str = "march"):
+        """All passes; ``passes``: (IOR channel, colour mask) per ray pass (three with dispersion)."""
+        self.run_light_maps()
+        for k, (ch, mask) in enumerate(passes):
+            self.run_rays(ch, search=search)
+            self.run_deposit(mask, clear=k == 0)
+        self.run_resolve()
+
+    @property
+    def image_texture(self):
+        return self.t_img
+
+    def image(self) -> np.ndarray:
+        return self.host.read(self.fb_img)[..., :3]
+
+    def per_ray(self) -> dict:
+        """The last ray pass's per-ray results (n*n rows, ray index j*n + i)."""
+        n = self.n
+        hit, carry, ext, dr = (self.host.read(self.fb_rays, s).reshape(n * n, 4) for s in range(4))
+        return {
+            "uv": hit[:, :2],
+            "status": hit[:, 2].astype(np.int8),
+            "patch_in": hit[:, 3].astype(np.int64) - 1,
+            "carried": carry[:, :3],
+            "iterations": carry[:, 3],
+            "S": ext[:, :3],
+            "patch_out": ext[:, 3].astype(np.int64) - 1,
+            "D": dr[:, :3],
+            "path": dr[:, 3],
+        }
+
+
+def _books(per_rays: list, emitted, light_color, masks):
+    """Flux books from the per-ray read-back, with the CPU bake's formulas (W, per channel)."""
+    n = int(round(np.sqrt(per_rays[0]["status"].size)))
+    tris = cc._grid_triangles(n)
+    em_mono = np.concatenate([emitted[0].reshape(-1), emitted[1].reshape(-1)])
+    em_tot = np.zeros(3)
+    lost = np.zeros(3)
+    dropped = np.zeros(3)
+    n_dropped = 0
+    for pr, mask in zip(per_rays, masks, strict=True):
+        st = pr["status"][tris]
+        on = st != cc.MISS_GLASS
+        on_glass = on.any(axis=1)
+        valid = (st == cc.OK).all(axis=1)
+        for key in ("patch_in", "patch_out"):
+            v = pr[key][tris]
+            valid &= (v[:, 0] == v[:, 1]) & (v[:, 1] == v[:, 2])
+        share = on.sum(axis=1) / 3.0
+        em = (em_mono * share)[:, None] * (np.asarray(light_color) * np.asarray(mask))[None]
+        car = pr["carried"].astype(np.float64)[tris]
+        tr = car.mean(axis=1)
+        ca = (car * on[..., None]).sum(axis=1) / np.maximum(on.sum(axis=1), 1)[:, None]
+        em, tr, ca, valid = em[on_glass], tr[on_glass], ca[on_glass], valid[on_glass]
+        # what a kept triangle carries is already trans (Fresnel x absorption): lost = em (1 - tr)
+        em_tot += em.sum(axis=0)
+        lost += (em[valid] * (1 - tr[valid])).sum(axis=0) + (em[~valid] * (1 - ca[~valid])).sum(axis=0)
+        dropped += (em[~valid] * ca[~valid]).sum(axis=0)
+        n_dropped = max(n_dropped, int((~valid & (ca.sum(axis=1) > 0)).sum()))
+    return em_tot, lost, dropped, n_dropped
+
+
+def bake_caustics_gpu(
+    scene: CausticScene, settings: BakeSettings | None, host: Host, search: str = "march"
+) -> BakeResult:
+    """The caustic bake on ``host`` (see the module docstring); numpy for unsupported scenes."""
+    settings = settings or BakeSettings()
+    t0 = time.perf_counter()
+    if not scene.glasses:
+        raise SceneError("No glass to bake.")
+    sc = scene.localized()
+    why = supported(sc)
+    if why is not None:
+        r = cc.bake_caustics(scene, settings)
+        r.backend = "numpy"
+        r.extra["note"] = f"GPU passes skipped ({why}); baked with numpy instead"
+        return r
+    timings = {}
+    passes = CausticPasses(host, settings.rays, settings.size, settings.supersample)
+    try:
+        passes.set_scene(sc)
+        timings["prepare"] = time.perf_counter() - t0
+        dispersive = settings.dispersion and any(g.dispersive for g in sc.glasses)
+        plan = (
+            [(0, (1.0, 0, 0)), (1, (0, 1.0, 0)), (2, (0, 0, 1.0))] if dispersive else [(1, (1.0, 1.0, 1.0))]
+        )
+        tt = time.perf_counter()
+        per_rays = []
+        passes.run_light_maps()
+        for k, (ch, mask) in enumerate(plan):
+            passes.run_rays(ch, search=search)
+            passes.run_deposit(mask, clear=k == 0)
+            if len(plan) > 1:
+                per_rays.append(passes.per_ray())
+        passes.run_resolve()
+        image = passes.image()
+        timings["passes_and_read"] = time.perf_counter() - tt
+        if len(plan) == 1:
+            per_rays.append(passes.per_ray())
+        g = passes.geometry
+        emitted = passes.emitted
+    finally:
+        passes.release()
+    em_tot, lost, dropped, n_dropped = _books(per_rays, emitted, sc.light.color, [m for _, m in plan])
+    got = (image.astype(np.float64) * g.texel_area[..., None]).sum(axis=(0, 1))
+    dropped = dropped + (em_tot - lost - dropped - got)  # landed off the texture
+    last = per_rays[-1]
+    return BakeResult(
+        image=np.ascontiguousarray(image, dtype=np.float32),
+        flux_emitted=float(em_tot.mean()),
+        flux_received=float(got.mean()),
+        flux_dropped=float(dropped.mean()),
+        seconds=time.perf_counter() - t0,
+        rays=passes.n,
+        size=passes.size,
+        backend=host.name,
+        flux_lost=float(lost.mean()),
+        extra={
+            "flux_rgb": {"emitted": em_tot, "received": got, "dropped": dropped, "lost": lost},
+            "triangles": 2 * (passes.n - 1) ** 2,
+            "dropped_triangles": n_dropped,
+            "texel_area": g.texel_area,
+            "timings": timings,
+            "light_frame": g.frame,
+            "origin": sc.origin,
+            "coverage": f"supersample {passes.k}x{passes.k}",
+            "search": search,
+            "per_ray": last,
+            "note": "silhouette triangles dropped (not clipped as in the numpy bake)",
+        },
+    )
