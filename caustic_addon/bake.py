@@ -2,8 +2,11 @@
 
 ``backend``: ``'numpy'`` is the CPU bake with exact intersections and exact texel coverage
 (:mod:`caustic_addon.core.caustics`). ``'auto'``, ``'moderngl'`` and ``'blender'`` name the GPU
-passes (``caustic_addon.gpu.passes.caustics``); until those land, ``'auto'`` runs the numpy bake
-and the two GPU names raise :class:`NotImplementedError`.
+passes (``caustic_addon.gpu.passes.caustics``): ``'auto'`` runs them on the host
+:func:`caustic_addon.gpu.host.get_host` finds (Blender's gpu inside Blender, else moderngl) and the
+numpy bake where no host can draw; a scene the GPU passes do not handle (a receiver that is not a
+plane with an affine UV map) is baked with numpy, with a note in ``BakeResult.extra['note']``.
+Hosts are made once per process and kept.
 """
 
 from __future__ import annotations
@@ -22,15 +25,34 @@ def bake_caustics(
     settings = settings or BakeSettings()
     if backend not in BACKENDS:
         raise ValueError(f"unknown caustic backend {backend!r}: use one of {', '.join(BACKENDS)}")
-    if backend in ("moderngl", "blender"):
-        raise NotImplementedError(
-            f"the GPU caustic passes ({backend}) are not written yet; use backend='numpy'"
-        )
+    if backend != "numpy":
+        host = _host(backend)
+        if host is not None:
+            from .gpu.passes.caustics import bake_caustics_gpu
+
+            return bake_caustics_gpu(scene, settings, host)
     from .core import caustics
 
     result = caustics.bake_caustics(scene, settings)
     result.backend = "numpy"
     return result
+
+
+_HOSTS: dict = {}
+
+
+def _host(backend: str):
+    """The GPU host for ``backend`` (kept per process); None for 'auto' where none can draw."""
+    from .gpu.host import GPUUnavailable, get_host
+
+    if backend not in _HOSTS:
+        try:
+            _HOSTS[backend] = get_host(backend)
+        except GPUUnavailable:
+            if backend != "auto":
+                raise
+            _HOSTS[backend] = None
+    return _HOSTS[backend]
 
 
 __all__ += ["SceneError"]

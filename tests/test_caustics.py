@@ -347,9 +347,13 @@ def test_backends():
     sc = cs.sphere_scene(segments=16, rings=8)
     st = BakeSettings(rays=16, size=8)
     assert bake_caustics(sc, st, backend="numpy").backend == "numpy"
+    from caustic_addon.gpu.host import GPUUnavailable
+
     for b in ("moderngl", "blender"):
-        with pytest.raises(NotImplementedError):
-            bake_caustics(sc, st, backend=b)
+        try:
+            assert bake_caustics(sc, st, backend=b).backend == b  # the GPU passes
+        except GPUUnavailable:
+            pass
     with pytest.raises(ValueError):
         bake_caustics(sc, st, backend="cuda")
 

@@ -161,13 +161,13 @@ bool face_plane(int f, vec3 o, vec3 d, out float t, out vec3 ng)
 
 /* Moller-Trumbore on face f (unbounded): t, barycentrics, normals, patch, glass */
 bool face_hit(int f, vec3 o, vec3 d, out float t, out vec3 bary, out vec3 ng, out vec3 ns,
-              out float patch, out int glass)
+              out float patch_id, out int glass)
 {
   vec4 a = face_texel(f, 0), b = face_texel(f, 1), c = face_texel(f, 2);
   vec3 e1 = b.xyz - a.xyz, e2 = c.xyz - a.xyz;
   ng = normalize(cross(e1, e2));
   glass = int(a.w);
-  patch = b.w;
+  patch_id = b.w;
   vec3 pv = cross(d, e2);
   float det = dot(e1, pv);
   vec3 tv = o - a.xyz;

@@ -1,0 +1,185 @@
+"""GPU caustic passes (caustic_addon.gpu.passes.caustics) against the numpy bake and analytic truth.
+
+Figures quoted were measured on Mesa llvmpipe (moderngl and Blender 5.0's gpu module alike).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from gpu_hosts import HOST_NAMES, host_or_skip
+from test_caustics import books_balance, point_light_texel_average, rel_l1
+
+from caustic_addon.bake import bake_caustics
+from caustic_addon.core import caustic_scenes as cs
+from caustic_addon.core import caustics as cc
+from caustic_addon.core import optics
+from caustic_addon.core.scene import BakeSettings
+from caustic_addon.gpu.host import ShaderSpec
+from caustic_addon.gpu.passes.caustics import CausticPasses, bake_caustics_gpu
+
+
+@pytest.fixture(scope="module", params=HOST_NAMES)
+def host(request):
+    return host_or_skip(request.param)
+
+
+@pytest.fixture(scope="module")
+def mgl():
+    return host_or_skip("moderngl")
+
+
+_NUMPY = {}
+
+
+def numpy_bake(kind, rays, size):
+    key = (kind, rays, size)
+    if key not in _NUMPY:
+        _NUMPY[key] = cc.bake_caustics(cs.sphere_scene(kind), BakeSettings(rays=rays, size=size))
+    return _NUMPY[key]
+
+
+OPTICS = ShaderSpec(
+    name="caustic_test_optics",
+    vertex_source="void main() { gl_Position = vec4(pos, 0.0, 1.0); }\n",
+    fragment_source="""
+void main()
+{
+  ivec2 c = ivec2(gl_FragCoord.xy);
+  vec4 a = texelFetch(tex_in, c, 0);
+  vec3 d = normalize(vec3(a.x, a.y, -1.0));
+  vec3 n = vec3(0.0, 0.0, 1.0);
+  bool tir;
+  vec3 t = op_refract(d, n, a.z, tir);
+  out_t = vec4(t, tir ? 1.0 : 0.0);
+  out_f = vec4(op_fresnel_dielectric(d, n, a.z), op_reflect(d, n).xy);
+}
+""",
+    vertex_in=(("vec2", "pos"),),
+    fragment_out=("out_t", "out_f"),
+    samplers=("tex_in",),
+    libraries=("optics",),
+)
+
+
+def test_optics_glsl_matches_numpy(host):
+    rng = np.random.default_rng(3)
+    w = 32
+    a = np.zeros((w, w, 4), np.float32)
+    a[..., :2] = rng.uniform(-3, 3, (w, w, 2))
+    a[..., 2] = rng.uniform(0.5, 2.0, (w, w))  # eta: TIR for eta > 1 at steep angles
+    tin = host.texture(w, w, a)
+    to, tf = host.texture(w, w), host.texture(w, w)
+    fb = host.framebuffer([to, tf])
+    prog = host.program(OPTICS)
+    quad = host.fullscreen_mesh(prog)
+    host.draw(fb, prog, quad, textures={"tex_in": tin})
+    t_gpu, f_gpu = host.read(fb, 0), host.read(fb, 1)
+    host.release(quad, prog, fb, tf, to, tin)
+    d = np.stack([a[..., 0], a[..., 1], -np.ones((w, w), np.float32)], -1).astype(np.float64)
+    d /= np.linalg.norm(d, axis=-1, keepdims=True)
+    n = np.broadcast_to([0.0, 0.0, 1.0], d.shape)
+    t, tir = optics.refract(d, n, a[..., 2].astype(np.float64))
+    r, tt, _ = optics.fresnel_dielectric(d, n, a[..., 2].astype(np.float64))
+    assert 0.1 < tir.mean() < 0.9
+    assert np.array_equal(t_gpu[..., 3] > 0.5, tir)
+    assert np.abs(t_gpu[..., :3] - t).max() < 1e-5
+    assert np.abs(f_gpu[..., 0] - r).max() < 1e-5 and np.abs(f_gpu[..., 1] - tt).max() < 1e-5
+    assert np.abs(f_gpu[..., 2:4] - optics.reflect(d, n)[..., :2]).max() < 1e-5
+
+
+# measured GPU vs numpy relative L1 at 128^2 rays, 64^2 texels, 4x4 samples: point 1.09%,
+# sun 1.07% (the sun's disk edge and the point light's focus are where the sampled coverage
+# differs from the exact one; the per-ray paths agree to float32, see below)
+@pytest.mark.parametrize("kind,bound", [("POINT", 0.015), ("SUN", 0.015)])
+def test_gpu_matches_numpy_on_the_sphere(host, kind, bound):
+    ref = numpy_bake(kind, 128, 64)
+    r = bake_caustics_gpu(cs.sphere_scene(kind), BakeSettings(rays=128, size=64), host)
+    assert r.backend == host.name
+    err = rel_l1(r.image[..., 1], ref.image[..., 1])
+    assert err < bound, err
+    # books: same emitted flux (silhouette triangles share-counted, not clipped), received within 0.5%
+    assert abs(r.flux_emitted / ref.flux_emitted - 1) < 2e-3
+    assert abs(r.flux_received / ref.flux_received - 1) < 5e-3
+    assert books_balance(r) < 1e-6
+
+
+def test_second_interface_search_is_exact_to_float32(mgl):
+    """The depth-map march + exact face hit + mesh walk against embree's exact second hit."""
+    for kind in ("POINT", "SUN"):
+        sc = cs.sphere_scene(kind).localized()
+        n = 64
+        p = CausticPasses(mgl, n, 32, 1)
+        p.set_scene(sc)
+        p.run()
+        gpu = p.per_ray()
+        p.release()
+        gl = cc._prepare_glass(sc.glasses)
+        rc = cc._prepare_receiver(sc.receiver)
+        fr = cc.fit_light_frame(sc.light, sc.glasses, gl.tracer)
+        s, t = cc._grid(fr, n)
+        _, _, cpu = cc._Tracer(fr, gl, rc, 1)(s, t)
+        assert np.array_equal(cpu["status"], gpu["status"])
+        ok = cpu["status"] == cc.OK
+        e = np.linalg.norm(cpu["S"][ok] - gpu["S"][ok], axis=1)
+        # measured (sphere radius 0.5 m): p99 1e-6 m, max 1.7e-6 (point); the sun's rays near
+        # the axis that leave through the bottom pole vertex: 8 of 3096 off by up to 3.3e-4 m.
+        # The classic Davis-Wyman iteration errs by 1.6e-3 m median (test below).
+        assert np.percentile(e, 99) < 2e-6, np.percentile(e, 99)
+        assert (e > 1e-5).sum() <= 10 and e.max() < 1e-3, ((e > 1e-5).sum(), e.max())
+        assert np.median(np.linalg.norm(cpu["D"][ok] - gpu["D"][ok], axis=1)) < 1e-6
+
+
+def test_classic_davis_wyman_search_is_measurably_worse(mgl):
+    sc = cs.sphere_scene("SUN")
+    ref = numpy_bake("SUN", 128, 64)
+    good = bake_caustics_gpu(sc, BakeSettings(rays=128, size=64), mgl)
+    classic = bake_caustics_gpu(sc, BakeSettings(rays=128, size=64), mgl, search="classic")
+    e_good = rel_l1(good.image[..., 1], ref.image[..., 1])
+    e_classic = rel_l1(classic.image[..., 1], ref.image[..., 1])
+    assert e_classic > 3 * e_good, (e_classic, e_good)
+
+
+def test_ior_one_is_the_direct_irradiance(host):
+    sc = cs.sphere_scene("POINT", radius=0.5, height=3.0, light_height=4.0, ior=1.0, segments=48, rings=24)
+    size = 64
+    r = bake_caustics_gpu(sc, BakeSettings(rays=128, size=size), host)
+    truth = point_light_texel_average(sc.light.intensity, 4.0, 1.0, size)
+    err = rel_l1(r.image[..., 1], truth)
+    assert err < 0.01, err
+    assert r.flux_lost < 1e-6 * r.flux_emitted
+    assert books_balance(r) < 1e-6
+
+
+def test_deterministic(mgl):
+    sc = cs.sphere_scene("POINT")
+    a = bake_caustics_gpu(sc, BakeSettings(rays=96, size=48), mgl)
+    b = bake_caustics_gpu(sc, BakeSettings(rays=96, size=48), mgl)
+    assert np.array_equal(a.image, b.image)
+
+
+def test_hosts_agree():
+    m = host_or_skip("moderngl")
+    b = host_or_skip("blender")
+    sc = cs.sphere_scene("POINT")
+    st = BakeSettings(rays=96, size=48)
+    a = bake_caustics_gpu(sc, st, m).image
+    c = bake_caustics_gpu(sc, st, b).image
+    assert np.abs(a - c).max() <= 1e-5 * np.abs(a).max()
+
+
+def test_backend_dispatch(mgl):
+    sc = cs.sphere_scene(segments=16, rings=8)
+    st = BakeSettings(rays=16, size=8)
+    assert bake_caustics(sc, st, backend="moderngl").backend == "moderngl"
+    assert bake_caustics(sc, st, backend="auto").backend in ("moderngl", "blender")
+
+
+def test_curved_receiver_falls_back_to_numpy(mgl):
+    sc = cs.sphere_scene(segments=16, rings=8)
+    rec2 = cs.plane_receiver(half=(1.0, 1.0), nx=4, ny=4)
+    v = rec2.vertices.copy()
+    v[:, 2] = 0.1 * v[:, 0] ** 2
+    sc.receiver = type(rec2)(v, rec2.faces, rec2.uv)
+    r = bake_caustics_gpu(sc, BakeSettings(rays=16, size=8), mgl)
+    assert r.backend == "numpy" and "affine" in r.extra["note"]
