@@ -121,6 +121,7 @@ def main(argv=None) -> int:
         "--cache", metavar="DIR", default=str(ROOT / "out" / "caustic_ref"), help="reference cache"
     )
     ap.add_argument("--scenes", default="sphere,bunny", help="comma-separated: sphere, bunny")
+    ap.add_argument("--gpu", default="moderngl,blender", help="GPU hosts to time ('' for none)")
     args = ap.parse_args(argv)
     ref_mod = _reference_module()
     size = 128 if args.quick else 256
@@ -179,6 +180,8 @@ def main(argv=None) -> int:
                 images[name].update(
                     ours=r.image[..., 1], hist=h[1], hist16=h16[1] if h16 is not None else None
                 )
+        for hname in [h for h in args.gpu.split(",") if h]:
+            _gpu_rows(hname, name, sc, size, rays_list, truth)
         # photons the histogram needs to match our 256^2 error: fit err = c / sqrt(N) to its points
         pts = [(rw[1] ** 2, rw[5]) for rw in rows if rw[0] == name] + [
             ((4 * rw[1]) ** 2, rw[7]) for rw in rows if rw[0] == name and np.isfinite(rw[7])
@@ -198,6 +201,50 @@ def main(argv=None) -> int:
         _plot(args.plot, rows, images)
         print(f"\nwrote {args.plot}")
     return 0
+
+
+def gpu_timing(host, scene, rays, size, repeat=3):
+    """(ms passes only: all draws + the image read, ms whole bake with the per-ray read-back and
+    books, result) of the GPU passes on ``host``; best of ``repeat``."""
+    from ..gpu.passes.caustics import CausticPasses, bake_caustics_gpu
+
+    st = BakeSettings(rays=rays, size=size)
+    best_bake, r = float("inf"), None
+    for _ in range(repeat):
+        t = time.perf_counter()
+        r = bake_caustics_gpu(scene, st, host)
+        best_bake = min(best_bake, 1e3 * (time.perf_counter() - t))
+    p = CausticPasses(host, rays, size, st.supersample)
+    try:
+        p.set_scene(scene.localized())
+        p.run()
+        p.image()
+        best = float("inf")
+        for _ in range(repeat):
+            t = time.perf_counter()
+            p.run()
+            p.image()  # the read makes the timing wait for the GPU
+            best = min(best, 1e3 * (time.perf_counter() - t))
+    finally:
+        p.release()
+    return best, best_bake, r
+
+
+def _gpu_rows(hname, name, sc, size, rays_list, truth):
+    from ..gpu.host import GPUUnavailable, get_host
+
+    try:
+        if hname == "blender":
+            import bpy  # noqa: F401
+        host = get_host(hname)
+    except (ImportError, GPUUnavailable) as e:
+        print(f"  GPU {hname}: unavailable ({e})")
+        return
+    print(f"  GPU passes on {hname} ({getattr(host, 'renderer', '')}):")
+    print(f"{'rays':>6} {'passes ms':>10} {'bake ms':>9} {'L1':>8}")
+    for n in rays_list:
+        ms, ms_bake, r = gpu_timing(host, sc, n, size)
+        print(f"{n:>5}² {ms:>10.0f} {ms_bake:>9.0f} {100 * rel_l1(r.image[..., 1], truth):>7.2f}%")
 
 
 def _plot(path, rows, images):
