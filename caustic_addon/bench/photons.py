@@ -8,8 +8,8 @@ and the caustics benchmark share one reference.
 * :func:`exact_reference` traces two independent halves of ``m x m`` photons each; the reference
   image is their mean, and its noise is estimated from their difference:
   ``noise(mean) = L1(a - b) / 2 / L1(mean)`` (each half's noise is ``L1(a - b) / sqrt 2``, and
-  the mean of two independent halves has ``1 / sqrt 2`` of that). The photon count doubles until
-  that is below the target (0.5 % by default) or the budget runs out; the report states the value.
+  the mean of two independent halves has ``1 / sqrt 2`` of that). The photon count grows until
+  that is below the target (0.5 % by default) or a time budget runs out; the report states it.
 * :class:`PhotonHistogram` is the baseline an artist's light tracer computes: ``m x m`` photons
   traced exactly and binned per texel; plain (independent random photons, the paper's photon
   mapping without a gather filter, ``stratified=False``) or stratified (one jittered photon per
@@ -53,21 +53,43 @@ def rel_l1(a, b) -> float:
     return float(np.abs(a - b).sum() / max(np.abs(b).sum(), 1e-300))
 
 
-def exact_reference(scene, size, m=1024, target=0.005, max_m=4096, seed=1000, log=print):
-    """Reference image (size, size) [W/m^2] of the green channel, its noise, photons and seconds."""
+def exact_reference(scene, size, m=1024, target=0.005, budget_s=120.0, max_m=16384, seed=1000, log=print):
+    """Reference image (size, size) [W/m^2] of the green channel, its noise, photons and seconds.
+
+    Starts at ``m`` photons per axis per half; while the noise is above ``target`` and the time
+    spent is under ``budget_s``, it predicts the count that reaches the target from the noise's
+    fall measured so far (N^-3/4 until two points exist), traces again with fresh seeds, and
+    keeps the last (largest) pair.
+    """
     cr = load_reference_module()
     ref = cr.Reference(scene, size)
     t0 = time.perf_counter()
+    hist = []
     while True:
+        t1 = time.perf_counter()
         a, _ = ref.image(m, seed=seed)
         b, _ = ref.image(m, seed=seed + 1)
+        seed += 2
         a, b = a[1], b[1]
         mean = 0.5 * (a + b)
         noise = float(np.abs(a - b).sum() / 2.0 / max(mean.sum(), 1e-300))
-        log(f"    reference: 2 x {m}^2 photons, noise {100 * noise:.2f}% L1")
-        if noise <= target or m * 1.5 > max_m:
+        hist.append((m * m, noise))
+        last = time.perf_counter() - t1
+        spent = time.perf_counter() - t0
+        log(f"    reference: 2 x {m}^2 photons, noise {100 * noise:.2f}% L1 ({last:.0f} s)")
+        if noise <= target or m >= max_m:
             break
-        m = int(min(max_m, round(m * np.sqrt(2.2))))
+        slope = -0.75
+        if len(hist) >= 2:
+            (n0, e0), (n1, e1) = hist[-2], hist[-1]
+            if e1 < e0:
+                slope = float(np.clip(np.log(e1 / e0) / np.log(n1 / n0), -1.0, -0.4))
+        n_next = m * m * (noise / target) ** (1.0 / -slope) * 1.1
+        m_next = int(min(max_m, 2.5 * m, np.sqrt(n_next)))
+        if spent + last * (m_next / m) ** 2 > budget_s:
+            log(f"    reference: stopping, 2 x {m_next}^2 photons would pass the {budget_s:.0f} s budget")
+            break
+        m = m_next
     return {
         "image": mean,
         "noise": noise,

@@ -57,12 +57,13 @@ class Config:
     mode: str
     size: int  #: comparison texture / Cycles image: size x size
     rays: tuple  #: our ray grids (per axis)
-    photons: tuple  #: photon histogram photons per axis
+    photons: tuple  #: photon histogram photons per axis (plain)
+    strat_photons: tuple  #: stratified photon histogram photons per axis
     mnee_spp: tuple
     pt_spp: tuple
     repeats: int
     ref_m: int  #: reference photons per axis per half (start)
-    ref_max_m: int
+    ref_budget_s: float  #: seconds the reference may take per scene
     scenes: tuple = S.SCENES
     image_rays: int = 256  #: the ours run shown in the image row
     tt_scene: str = "bunny"
@@ -70,6 +71,7 @@ class Config:
     tt_size: int = 64
     tt_rays: int = 128
     tt_ref_m: int = 768
+    budget_s: float = float("inf")  #: optional growth points are skipped past this total
     growth_rays: tuple = ()
     growth_rays_size: int = 256
     growth_tris: tuple = ()
@@ -88,19 +90,21 @@ MODES = {
         "full",
         size=128,
         rays=(64, 128, 256, 512, 1024),
-        photons=(64, 128, 256, 512, 1024, 2048),
-        mnee_spp=(1, 4, 16, 64),
+        photons=(64, 128, 256, 512, 1024),
+        strat_photons=(64, 128, 256, 512, 1024, 2048),
+        mnee_spp=(1, 4, 16),
         pt_spp=(4, 16, 64),
         repeats=3,
         ref_m=2048,
-        ref_max_m=4096,
+        ref_budget_s=150.0,
+        budget_s=840.0,
         tt_frames=48,
-        tt_ref_m=512,
+        tt_ref_m=384,
         growth_rays=(64, 128, 256, 512, 1024, 2048),
-        growth_tris=(1000, 4000, 16000, 64000, 256000, 1000000),
+        growth_tris=(1000, 4000, 16000, 64000),
         growth_bunny_levels=2,
         growth_faces=(10000, 40000, 160000, 640000, 1000000),
-        curvature_args=("--gpu",),
+        curvature_args=("--gpu", "--repeat", "3"),
         caustics_args=("--quick",),
     ),
     "quick": Config(
@@ -108,11 +112,12 @@ MODES = {
         size=64,
         rays=(64, 128, 256),
         photons=(64, 128, 256, 512),
+        strat_photons=(64, 128, 256, 512),
         mnee_spp=(1, 4, 16),
         pt_spp=(4, 16),
         repeats=2,
         ref_m=1024,
-        ref_max_m=1536,
+        ref_budget_s=30.0,
         image_rays=128,
         tt_frames=6,
         tt_size=32,
@@ -125,17 +130,19 @@ MODES = {
         growth_faces=(10000, 40000, 160000),
         curvature_args=("--quick", "--gpu"),
         caustics_args=("--quick",),
+        budget_s=170.0,
     ),
     "tiny": Config(
         "tiny",
         size=16,
         rays=(16, 32),
         photons=(32, 64),
+        strat_photons=(32, 64),
         mnee_spp=(1,),
         pt_spp=(1,),
         repeats=1,
         ref_m=128,
-        ref_max_m=128,
+        ref_budget_s=0.0,
         scenes=("sphere-point",),
         image_rays=32,
         tt_scene="sphere-point",
@@ -293,12 +300,16 @@ def versions():
         else:
             v[mod] = str(getattr(m, "__version__", "?"))
     try:
-        import moderngl
+        # through the host, which puts back the EGL context it found: a bare
+        # moderngl.create_context() would leave its own current and break Blender's gpu module
+        from ..gpu.hosts.moderngl_host import ModernGLHost
 
-        ctx = moderngl.create_context(standalone=True, backend="egl")
-        v["GL renderer (moderngl, EGL)"] = ctx.info.get("GL_RENDERER", "?")
-        v["GL version"] = ctx.info.get("GL_VERSION", "?")
-        ctx.release()
+        host = ModernGLHost()
+        try:
+            v["GL renderer (moderngl, EGL)"] = host.renderer
+            v["GL version"] = host.ctx.info.get("GL_VERSION", "?")
+        finally:
+            host.close()
     except Exception as exc:
         v["GL renderer (moderngl, EGL)"] = f"unavailable ({type(exc).__name__})"
     return v
@@ -340,7 +351,7 @@ def run_scene(name, cfg: Config, backends, log):
     size = cfg.size
     out = {"name": name, "notes": [], "points": {}, "images": {}}
     log(f"scene {name}: {sum(len(g.faces) for g in scene.glasses)} glass triangles, {size}^2 texels")
-    ref = photons.exact_reference(scene, size, m=cfg.ref_m, max_m=cfg.ref_max_m, log=log)
+    ref = photons.exact_reference(scene, size, m=cfg.ref_m, budget_s=cfg.ref_budget_s, log=log)
     out["ref"] = {k: v for k, v in ref.items() if k != "image"}
     R = ref["image"]
     out["images"]["reference"] = R
@@ -357,7 +368,7 @@ def run_scene(name, cfg: Config, backends, log):
     phs = photons.PhotonHistogram(scene, size, stratified=True)
     for m in cfg.photons:
         runners[f"{PHOTON} {m}^2"] = (PHOTON, m, lambda m, rep=0: ph.run(m, seed=100 + rep))
-    for m in cfg.photons:
+    for m in cfg.strat_photons:
         runners[f"{PHOTON_S} {m}^2"] = (PHOTON_S, m, lambda m, rep=0: phs.run(m, seed=300 + rep))
     cyc = None
     why = cycles_ref.available()
@@ -585,7 +596,7 @@ def _mem_available_gib():
     return float("inf")
 
 
-def run_growth(cfg: Config, log):
+def run_growth(cfg: Config, log: Log):
     from ..bake import bake_caustics
     from ..core import caustic_scenes as cs
     from ..core.curvature import vertex_curvature
@@ -594,7 +605,17 @@ def run_growth(cfg: Config, log):
     out = {"rays": [], "tris": [], "faces": [], "notes": []}
     sc = S.make_scene("sphere-point")
     per_ray = None
+    t_prev = None
     for n in cfg.growth_rays:
+        left = cfg.budget_s - (time.perf_counter() - log.t0) - 60.0 * (cfg.mode == "full")
+        if t_prev is not None and 4.5 * t_prev > left:
+            out["notes"].append(
+                f"{n}^2 rays skipped: about {4.5 * t_prev:.0f} s expected (4.5 x the last point, as "
+                f"measured on a quiet machine), more than the {max(left, 0):.0f} s left of the report's "
+                f"{cfg.budget_s / 60:.0f}-minute budget"
+            )
+            log("  " + out["notes"][-1])
+            continue
         if per_ray is not None and per_ray * n * n / 2**10 > 0.6 * _mem_available_gib():
             out["notes"].append(
                 f"{n}^2 rays skipped: it would need about {per_ray * n * n / 2**10:.1f} GiB "
@@ -605,6 +626,7 @@ def run_growth(cfg: Config, log):
         _, dt, mb = _traced(lambda n=n: bake_caustics(sc, BakeSettings(rays=n, size=cfg.growth_rays_size)))
         out["rays"].append((n * n, dt, mb))
         per_ray = mb / (n * n)
+        t_prev = dt
         log(f"  growth rays {n}^2: {dt:.2f} s, {mb:.0f} MiB")
     light, rec = sc.light, sc.receiver
     series = []
@@ -628,7 +650,7 @@ def run_growth(cfg: Config, log):
     from ..core import surfaces
 
     for target in cfg.growth_faces:
-        nu = max(8, int(round(np.sqrt(target))))
+        nu = max(8, int(round(np.sqrt(target / 2.0))))  # a UV sphere has 2 nu^2 faces
         m = surfaces.sphere(nu, nu)
         V, F = m.vertices, m.faces
         _, dt, mb = _traced(lambda V=V, F=F: vertex_curvature(V, F))
@@ -864,7 +886,8 @@ def plot_temporal(tt, path):
     for meth, st in tt["stats"].items():
         col = COLORS.get(meth, "gray") if meth != OURS else "tab:red"
         axes[0].plot(range(1, len(st["raw"]) + 1), st["raw"], "-", color=col, label=meth)
-        axes[1].plot(range(len(st["err"])), st["err"], "-", color=col, label=meth)
+        if meth != "reference":
+            axes[1].plot(range(len(st["err"])), st["err"], "-", color=col, label=meth)
     axes[0].set_title("frame-to-frame difference L1(f_k − f_{k−1}) / L1(ref_k)", fontsize=9)
     axes[1].set_title("error against the frame's reference", fontsize=9)
     for ax in axes:
@@ -1142,7 +1165,8 @@ def write_markdown(path, cfg, ctx):
         for meth, st in tt["stats"].items():
             L.append(
                 f"| {meth} | {_sec(st['t'])} | {_pct(_med(st['raw']))} | "
-                f"{_pct(_med(st['excess']))} | {_pct(_med(st['err']))} |"
+                f"{'–' if meth == 'reference' else _pct(_med(st['excess']))} | "
+                f"{'–' if meth == 'reference' else _pct(_med(st['err']))} |"
             )
         L.append("")
         L.append(
@@ -1330,15 +1354,9 @@ def main(argv=None) -> int:
                 "(change not explained by "
                 f"the motion) "
                 + ", ".join(parts)
-                + f"; reference's own {_pct(_med(st['reference']['excess']))}."
+                + f" (errors against the frame's reference: ours {_pct(_med(st[OURS]['err']))}, photon "
+                f"histogram {_pct(_med(st[PHOTON]['err']))}; reference noise {_pct(tt['ref_noise'])})."
             )
-    if "growth" not in skip:
-        log("growth")
-        gr = run_growth(cfg, log)
-        p = figdir / "growth.png"
-        plot_growth(gr, p)
-        ctx["figs"]["growth"] = [rel(p)]
-        ctx["growth"] = gr
     if "curvature" not in skip:
         log("curvature")
         p = figdir / "curvature.png"
@@ -1348,6 +1366,13 @@ def main(argv=None) -> int:
         ctx["curvature_optional"] = optional_curvature_rows(cfg, log)
     if "bench-caustics" not in skip:
         ctx["bench_caustics"] = run_bench_caustics(cfg, log)
+    if "growth" not in skip:
+        log("growth")
+        gr = run_growth(cfg, log)
+        p = figdir / "growth.png"
+        plot_growth(gr, p)
+        ctx["figs"]["growth"] = [rel(p)]
+        ctx["growth"] = gr
     ctx["seconds"] = log.t0 and (time.perf_counter() - log.t0)
     write_markdown(md, cfg, ctx)
     log(f"wrote {md} and {len(list(figdir.glob('*.png')))} PNGs in {figdir}")
