@@ -96,7 +96,7 @@ MODES = {
         pt_spp=(4, 16, 64),
         repeats=3,
         ref_m=2048,
-        ref_budget_s=150.0,
+        ref_budget_s=100.0,
         budget_s=840.0,
         tt_frames=48,
         tt_ref_m=384,
@@ -462,7 +462,14 @@ def comparisons(sc, cfg):
                 c = _curve(fams[bf])
                 e_b, ekind = error_at_time(c, p["t"])
                 t_b, kind = time_to_error(c, p["e"])
-                row["vs"][bf] = {"e_at_t": e_b, "ekind": ekind, "t_at_e": t_b, "kind": kind}
+                row["vs"][bf] = {
+                    "e_at_t": e_b,
+                    "ekind": ekind,
+                    "t_at_e": t_b,
+                    "kind": kind,
+                    "best": min(x[1] for x in c) if c else None,
+                    "t_max": c[-1][0] if c else None,
+                }
             rows.append(row)
     return rows
 
@@ -998,7 +1005,8 @@ def scene_markdown(sc, cfg, figs):
             "**Equal time**: the baseline's error at our seconds, interpolated on its log–log curve. "
             "**Equal error**: the baseline's seconds to reach our error, over ours (> 1: we are faster). "
             "'≈': extrapolated along the power law of the baseline's three slowest points (it was still "
-            "falling); '>': the baseline stalled above our error (a lower bound: its slowest time); "
+            "falling); 'never: stalls': its three slowest points fall slower than t^-0.15 and stay above "
+            "our error (a biased or hopelessly noisy estimator; the ratio is a lower bound); "
             "'≤': its fastest setting already beat our error (an upper bound); '–': not defined (our time "
             "is below the baseline's fastest, or its curve stalled)."
         )
@@ -1037,6 +1045,8 @@ def _err_cell(v):
 def _speedup_cell(v, t_ours, with_time=True):
     if v["t_at_e"] is None:
         return "–"
+    if v["kind"] == ">":
+        return f"never: stalls at {_pct(v['best'])} by {_sec(v['t_max'])} (> {v['t_max'] / t_ours:.2g}×)"
     sp = v["t_at_e"] / t_ours
     txt = f"{_MARK[v['kind']]}{sp:.2g}×"
     return txt + (f" ({_MARK[v['kind']]}{_sec(v['t_at_e'])})" if with_time else "")
@@ -1053,11 +1063,25 @@ def headline(sc, cfg):
         s = []
         if v["e_at_t"] is not None:
             s.append(f"{_err_cell(v)} at equal time")
-        if v["t_at_e"] is not None:
+        if v["t_at_e"] is not None and v["kind"] == ">":
+            s.append(f"does not reach our error (stalls at {_pct(v['best'])} by {_sec(v['t_max'])})")
+        elif v["t_at_e"] is not None:
             s.append(f"needs {_speedup_cell(v, r['t'], with_time=False)} our time for our error")
         if s:
             parts.append(f"{b} " + ", ".join(s))
-    return f"**{sc['name']}** ({sc['size']}² texels): " + "; ".join(parts) + "."
+    lose = [
+        b
+        for b, v in r["vs"].items()
+        if v["t_at_e"] is not None and v["kind"] in ("=", "~", "<=") and v["t_at_e"] < r["t"]
+    ]
+    tail = ""
+    if lose:
+        tail = (
+            " **This goes against us**: "
+            + ", ".join(lose)
+            + " reach our error in less time than ours on this scene."
+        )
+    return f"**{sc['name']}** ({sc['size']}² texels): " + "; ".join(parts) + "." + tail
 
 
 def write_markdown(path, cfg, ctx):
