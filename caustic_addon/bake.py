@@ -6,6 +6,9 @@ passes (``caustic_addon.gpu.passes.caustics``): ``'auto'`` runs them on the host
 :func:`caustic_addon.gpu.host.get_host` finds (Blender's gpu inside Blender, else moderngl) and the
 numpy bake where no host can draw; a scene the GPU passes do not handle (a receiver that is not a
 plane with an affine UV map) is baked with numpy, with a note in ``BakeResult.extra['note']``.
+So is, under ``'auto'``, a glass the GPU passes cannot follow exactly (a ray from the light crosses
+it more than twice, measured on the GPU); an explicit GPU backend bakes it anyway and says so in
+``extra['note']`` and ``extra['warning']`` (shown in the Blender report).
 Hosts are made once per process and kept.
 """
 
@@ -30,7 +33,7 @@ def bake_caustics(
         if host is not None:
             from .gpu.passes.caustics import bake_caustics_gpu
 
-            return bake_caustics_gpu(scene, settings, host)
+            return bake_caustics_gpu(scene, settings, host, fallback=backend == "auto")
     from .core import caustics
 
     result = caustics.bake_caustics(scene, settings)

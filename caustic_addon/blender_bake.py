@@ -576,13 +576,21 @@ class BakeInfo:
             text += f"; wrote {self.path}"
         return text
 
+    def warning(self) -> str | None:
+        """The bake's own warning (``extra['warning']``: e.g. a GPU image that may be wrong)."""
+        extra = getattr(self.result, "extra", None)
+        return extra.get("warning") if isinstance(extra, dict) else None
+
     def lines(self) -> list[str]:
         r = self.result
-        return [
+        out = [
             f"{self.image.name}: {r.size}x{r.size}, {r.rays}x{r.rays} rays",
             f"{self.seconds:.2f} s ({r.backend})",
             f"emitted {r.flux_emitted:.4g} W, received {r.flux_received:.4g} W",
         ]
+        if self.warning():
+            out.append(f"WARNING: {self.warning()}")
+        return out
 
 
 def compute(context, roles: Roles, eff: Effective):

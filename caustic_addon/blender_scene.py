@@ -500,13 +500,19 @@ def result_dict(result, **extra) -> dict:
 
 
 def result_summary(result, receiver_name: str) -> str:
-    """One line for a report: where, how many rays and texels, how long, and the flux books."""
-    return (
+    """One line for a report: where, how many rays and texels, how long, and the flux books
+    (and the bake's ``extra['warning']``, where it has one)."""
+    text = (
         f"Baked caustics on '{receiver_name}': {result.rays}x{result.rays} rays into "
         f"{result.size}x{result.size} texels in {result.seconds:.2f} s ({result.backend}); "
         f"flux {result.flux_emitted:.4g} W emitted, {result.flux_received:.4g} W received, "
         f"{result.flux_dropped:.4g} W dropped"
     )
+    extra = getattr(result, "extra", None)
+    warning = extra.get("warning") if isinstance(extra, dict) else None
+    if warning:
+        text += f". WARNING: {warning}"
+    return text
 
 
 def bake_available() -> bool:

@@ -183,3 +183,40 @@ def test_curved_receiver_falls_back_to_numpy(mgl):
     sc.receiver = type(rec2)(v, rec2.faces, rec2.uv)
     r = bake_caustics_gpu(sc, BakeSettings(rays=16, size=8), mgl)
     assert r.backend == "numpy" and "affine" in r.extra["note"]
+
+
+def test_depth_complexity_from_the_light(mgl):
+    """The glass drawn from the light with +1 per fragment, max over 256^2 pixels: 2 for the
+    convex sphere, 6 (measured) for the bumpy (concave) sphere, whose refracted rays can leave
+    through a layer the single back map does not hold."""
+    for sc, want in (
+        (cs.sphere_scene("POINT"), 2),
+        (cs.sphere_scene("SUN"), 2),
+        (cs.bumpy_sphere_scene(), 6),
+    ):
+        p = CausticPasses(mgl, 64, 16, 1)
+        try:
+            p.set_scene(sc.localized())
+            assert p.depth_complexity == want, (p.depth_complexity, want)
+        finally:
+            p.release()
+
+
+def test_concave_glass_auto_uses_numpy_explicit_gpu_warns(mgl):
+    from caustic_addon.blender_scene import result_summary
+
+    sc = cs.bumpy_sphere_scene()
+    st = BakeSettings(rays=32, size=16)
+    auto = bake_caustics(sc, st, backend="auto")
+    assert auto.backend == "numpy" and "concave" in auto.extra["note"]
+    assert auto.extra["depth_complexity"] == 6
+    ref = cc.bake_caustics(sc, st)
+    assert np.array_equal(auto.image, ref.image)
+    gpu = bake_caustics(sc, st, backend="moderngl")
+    assert gpu.backend == "moderngl"
+    assert "WARNING" in gpu.extra["note"] and "concave" in gpu.extra["warning"]
+    assert "WARNING" in result_summary(gpu, "Floor")
+    # the convex sphere: no warning, the GPU passes under 'auto'
+    sph = bake_caustics(cs.sphere_scene(segments=16, rings=8), st, backend="auto")
+    assert sph.backend in ("moderngl", "blender") and "warning" not in sph.extra
+    assert "WARNING" not in result_summary(sph, "Floor")

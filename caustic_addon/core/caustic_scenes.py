@@ -10,7 +10,7 @@ import numpy as np
 
 from .scene import CausticScene, Glass, Light, Receiver
 
-__all__ = ["uv_sphere", "box", "plane_receiver", "sphere_scene", "slab_scene", "prism"]
+__all__ = ["uv_sphere", "box", "plane_receiver", "sphere_scene", "slab_scene", "prism", "bumpy_sphere_scene"]
 
 
 def uv_sphere(radius=1.0, segments=96, rings=48, center=(0.0, 0.0, 0.0)):
@@ -165,3 +165,23 @@ def slab_scene(
     else:
         light = Light(kind, position=(0, 0, light_height), power=1000.0)
     return CausticScene([glass], light, rec)
+
+
+def bumpy_sphere_scene(
+    kind="POINT", amplitude=0.18, lobes=4, radius=0.5, segments=96, rings=48, ior=1.5, **kw
+):
+    """A concave glass: the sphere of :func:`sphere_scene` with its radius modulated by
+    ``1 + amplitude sin(lobes theta) cos(lobes phi)`` (closed, same winding, smooth vertex normals of
+    the bumped mesh). Refracted rays often leave through a bump turned toward the light or through
+    a deeper layer."""
+    from .tracing import vertex_normals
+
+    sc = sphere_scene(kind, radius=radius, segments=segments, rings=rings, ior=ior, **kw)
+    g = sc.glasses[0]
+    c = g.vertices.mean(axis=0)
+    u = (g.vertices - c) / radius
+    th = np.arccos(np.clip(u[:, 2], -1, 1))
+    ph = np.arctan2(u[:, 1], u[:, 0])
+    v = c + u * (radius * (1 + amplitude * np.sin(lobes * th) * np.cos(lobes * ph)))[:, None]
+    sc.glasses = [Glass(v, g.faces, vertex_normals(v, g.faces), ior=ior)]
+    return sc

@@ -97,8 +97,10 @@ class CAUSTIC_OT_bake_caustics(bpy.types.Operator):
             return _fail(self, context, exc)
         settings.caustic_last_result = "\n".join(info.lines())
         summary = info.summary()
-        blender_bake.set_status(context.scene, "INFO", summary)
-        self.report({"INFO"}, summary)
+        # a GPU bake that says its image may be wrong (extra['warning']) is reported as a warning
+        level = "WARNING" if info.warning() else "INFO"
+        blender_bake.set_status(context.scene, level, summary)
+        self.report({level}, summary)
         return {"FINISHED"}
 
 

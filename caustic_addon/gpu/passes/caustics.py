@@ -80,6 +80,11 @@ void grid_ray(ivec2 c, out vec3 o, out vec3 d)
   }
 }
 
+float light_depth(vec3 p)
+{
+  return frame_p.y > 0.5 ? dot(p - frame_o.xyz, frame_w.xyz) : length(p - frame_o.xyz);
+}
+
 /* grid coordinates (s, t) of a point */
 vec2 grid_st(vec3 p)
 {
@@ -116,9 +121,22 @@ void main()
     + """
 void main()
 {
+  if (want_back == 2) {
+    // depth complexity: every fragment adds 1 (additive blending, no depth test)
+    out_pos = vec4(1.0);
+    out_nrm = vec4(0.0);
+    return;
+  }
   bool facing_light = dot(ray_dir(v_pos), v_fn) < 0.0;
-  if (want_back != 0 && facing_light) {
+  if (want_back == 1 && facing_light) {
     discard;
+  }
+  if (want_back == 3) {
+    // depth peeling: only what lies behind the previous layer (any facing)
+    vec4 pv = texelFetch(tex_prev, ivec2(gl_FragCoord.xy), 0);
+    if (pv.w <= 0.0 || light_depth(v_pos) <= light_depth(pv.xyz) + peel_eps) {
+      discard;
+    }
   }
   out_pos = vec4(v_pos, v_face + 1.0);
   out_nrm = vec4(normalize(v_nrm), 0.0);
@@ -132,7 +150,8 @@ void main()
         ("flat", "float", "v_face"),
     ),
     fragment_out=("out_pos", "out_nrm"),
-    uniforms=_FRAME_UNIFORMS + (("vec4", "depth_range"), ("int", "want_back")),
+    uniforms=_FRAME_UNIFORMS + (("vec4", "depth_range"), ("int", "want_back"), ("float", "peel_eps")),
+    samplers=("tex_prev",),
     libraries=(),
 )
 
@@ -196,11 +215,6 @@ bool in_grid(ivec2 q)
 {
   int n = int(frame_p.z);
   return q.x >= 0 && q.y >= 0 && q.x < n && q.y < n;
-}
-
-float light_depth(vec3 p)
-{
-  return frame_p.y > 0.5 ? dot(p - frame_o.xyz, frame_w.xyz) : length(p - frame_o.xyz);
 }
 
 /* depth of p from the light minus the back map's depth where p projects (>= 0: behind it) */
@@ -555,6 +569,37 @@ void main()
 )
 
 
+REDUCE_BLOCK = 8  #: the depth-complexity reduction takes the max over 8 x 8 pixels
+COUNT_MIN = 256  #: the depth complexity is counted on at least 256^2 pixels
+
+REDUCE_MAX = ShaderSpec(
+    name="caustic_reduce_max",
+    vertex_source="void main() { gl_Position = vec4(pos, 0.0, 1.0); }\n",
+    fragment_source="""
+void main()
+{
+  ivec2 c = ivec2(gl_FragCoord.xy);
+  ivec2 sz = textureSize(tex_in, 0);
+  float m = 0.0;
+  for (int b = 0; b < block; b++) {
+    for (int a = 0; a < block; a++) {
+      ivec2 q = c * block + ivec2(a, b);
+      if (q.x < sz.x && q.y < sz.y) {
+        m = max(m, texelFetch(tex_in, q, 0).x);
+      }
+    }
+  }
+  out_max = vec4(m, 0.0, 0.0, 1.0);
+}
+""",
+    vertex_in=(("vec2", "pos"),),
+    fragment_out=("out_max",),
+    uniforms=(("int", "block"),),
+    samplers=("tex_in",),
+    libraries=(),
+)
+
+
 def supported(scene: CausticScene) -> str | None:
     """None when the GPU passes handle ``scene`` (already localised), else why not."""
     try:
@@ -738,6 +783,21 @@ class CausticPasses:
         self.fb_dep = mk(h.framebuffer([self.t_dep]))
         self.t_img = mk(h.texture(self.size, self.size))
         self.fb_img = mk(h.framebuffer([self.t_img]))
+        # depth complexity of the glass from the light (crossings per grid ray), reduced by max
+        self.t_dummy = mk(h.texture(1, 1))
+        # at no fewer than COUNT_MIN^2 pixels, so that a coarse ray grid does not step over a bump
+        nc = max(n, COUNT_MIN)
+        self.t_count = mk(h.texture(nc, nc))
+        self.t_scratch = mk(h.texture(nc, nc))
+        self.fb_count = mk(h.framebuffer([self.t_count, self.t_scratch]))
+        nr = (nc + REDUCE_BLOCK - 1) // REDUCE_BLOCK
+        self.t_red = mk(h.texture(nr, nr))
+        self.fb_red = mk(h.framebuffer([self.t_red]))
+        self.p_red = mk(h.program(REDUCE_MAX))
+        self.q_red = mk(h.fullscreen_mesh(self.p_red))
+        #: most surfaces a grid ray crosses (set by set_scene; > 2: a ray can cross the glass
+        #: more than twice, and the single back map cannot hold every exit)
+        self.depth_complexity = 0
         self.p_raster = mk(h.program(RASTER))
         self.p_rays = mk(h.program(RAYS))
         self.p_dep = mk(h.program(DEPOSIT))
@@ -791,13 +851,50 @@ class CausticPasses:
             "frame_w": _v4(fr.w),
             "frame_p": np.array([fr.half, 1.0 if fr.kind == "ORTHOGRAPHIC" else 0.0, self.n, g.radius]),
         }
+        self.measure_depth_complexity()
+
+    def _raster_uniforms(self, mode: int) -> dict:
+        g = self.geometry
+        return dict(self.frame_uniforms, depth_range=g.depth_range, want_back=mode, peel_eps=1e-5 * g.radius)
 
     def run_light_maps(self):
         h = self.host
         for fb, back in ((self.fb_front, 0), (self.fb_back, 1)):
             h.clear(fb, depth=1.0)
-            u = dict(self.frame_uniforms, depth_range=self.geometry.depth_range, want_back=back)
-            h.draw(fb, self.p_raster, self.m_glass, uniforms=u, depth_test=True)
+            u = self._raster_uniforms(back)
+            h.draw(
+                fb,
+                self.p_raster,
+                self.m_glass,
+                uniforms=u,
+                textures={"tex_prev": self.t_dummy},
+                depth_test=True,
+            )
+
+    def measure_depth_complexity(self) -> int:
+        """Draw every glass face from the light adding 1 per fragment into a ``max(rays, 256)^2`` target
+        (no depth test, no culling), reduce by max over 8 x 8 blocks on the GPU and read that
+        small image back: the most surfaces any grid ray crosses."""
+        h = self.host
+        h.clear(self.fb_count)
+        h.draw(
+            self.fb_count,
+            self.p_raster,
+            self.m_glass,
+            uniforms=self._raster_uniforms(2),
+            textures={"tex_prev": self.t_dummy},
+            blend="additive",
+        )
+        h.clear(self.fb_red)
+        h.draw(
+            self.fb_red,
+            self.p_red,
+            self.q_red,
+            uniforms={"block": REDUCE_BLOCK},
+            textures={"tex_in": self.t_count},
+        )
+        self.depth_complexity = int(round(float(h.read(self.fb_red)[..., 0].max())))
+        return self.depth_complexity
 
     def run_rays(self, channel: int = 1, search: str = "march", max_iter: int = 12, n_steps: int = 24):
         g = self.geometry
@@ -920,10 +1017,29 @@ def _books(per_rays: list, emitted, light_color, masks):
     return em_tot, lost, dropped, n_dropped
 
 
+def multi_crossing_note(depth: int) -> str:
+    """What a bake says when a grid ray crosses the glass more than twice and the GPU passes
+    cannot follow every exit."""
+    return (
+        f"the glass is concave from the light (a ray crosses up to {depth} surfaces): the GPU "
+        "passes' single back map misses exits through other layers, so this image can be far off "
+        "(35% L1 on the Stanford bunny); bake with backend 'numpy' (exact) or 'auto'"
+    )
+
+
 def bake_caustics_gpu(
-    scene: CausticScene, settings: BakeSettings | None, host: Host, search: str = "march"
+    scene: CausticScene,
+    settings: BakeSettings | None,
+    host: Host,
+    search: str = "march",
+    fallback: bool = False,
 ) -> BakeResult:
-    """The caustic bake on ``host`` (see the module docstring); numpy for unsupported scenes."""
+    """The caustic bake on ``host`` (see the module docstring); numpy for unsupported scenes.
+
+    ``fallback``: bake a scene the GPU passes cannot bake exactly (a glass whose light-view depth
+    complexity is above 2) with numpy, with a note; without it the GPU image is returned with
+    ``extra['note']`` and ``extra['warning']`` saying it may be wrong (``backend='auto'`` falls
+    back, an explicit GPU backend warns)."""
     settings = settings or BakeSettings()
     t0 = time.perf_counter()
     if not scene.glasses:
@@ -937,8 +1053,22 @@ def bake_caustics_gpu(
         return r
     timings = {}
     passes = CausticPasses(host, settings.rays, settings.size, settings.supersample)
+    warning = None
     try:
         passes.set_scene(sc)
+        depth = passes.depth_complexity
+        if depth > 2:
+            if fallback:
+                passes.release()
+                r = cc.bake_caustics(scene, settings)
+                r.backend = "numpy"
+                r.extra["depth_complexity"] = depth
+                r.extra["note"] = (
+                    f"GPU passes skipped (the glass is concave from the light: a ray crosses up to "
+                    f"{depth} surfaces, more than the GPU passes follow); baked with numpy instead"
+                )
+                return r
+            warning = multi_crossing_note(depth)
         timings["prepare"] = time.perf_counter() - t0
         dispersive = settings.dispersion and any(g.dispersive for g in sc.glasses)
         plan = (
@@ -986,6 +1116,9 @@ def bake_caustics_gpu(
             "coverage": f"supersample {passes.k}x{passes.k}",
             "search": search,
             "per_ray": last,
-            "note": "silhouette triangles dropped (not clipped as in the numpy bake)",
+            "note": "silhouette triangles dropped (not clipped as in the numpy bake)"
+            + (f"; WARNING: {warning}" if warning else ""),
+            "depth_complexity": depth,
+            **({"warning": warning} if warning else {}),
         },
     )
