@@ -390,12 +390,14 @@ def test_register_twice_unregister_leaves_no_handler():
 
     def add(*a):
         h = real_add(*a)
-        added.append(h)
+        if a[0] is overlay._draw_callback:  # the overlay's (the caustic preview adds its own)
+            added.append(h)
         return h
 
     def remove(h, region):
         real_remove(h, region)
-        removed.append(h)
+        if h in added:
+            removed.append(h)
 
     space.draw_handler_add, space.draw_handler_remove = add, remove
     try:
@@ -405,7 +407,8 @@ def test_register_twice_unregister_leaves_no_handler():
             assert len(_ours(bpy.app.handlers.load_pre, overlay._on_load_pre)) == 1
             assert len(_ours(bpy.app.handlers.depsgraph_update_post, overlay._on_depsgraph_update)) == 1
             assert hasattr(bpy.types.Scene, "caustic_overlay")
-            assert len(bpy.types.VIEW3D_PT_overlay.draw._draw_funcs) == 1 + 1  # Blender's own + ours
+            funcs = bpy.types.VIEW3D_PT_overlay.draw._draw_funcs  # Blender's own, ours, the preview's
+            assert [f for f in funcs if f is overlay.draw_popover] == [overlay.draw_popover]
             caustic_addon.unregister()
             assert not _ours(bpy.app.handlers.load_pre, overlay._on_load_pre)
             assert not _ours(bpy.app.handlers.depsgraph_update_post, overlay._on_depsgraph_update)

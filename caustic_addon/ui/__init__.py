@@ -2,7 +2,7 @@
 
 import bpy
 
-from . import caustic_operators, caustic_panels, operators, overlay, panels, preferences, properties
+from . import caustic_operators, caustic_panels, operators, overlay, panels, preferences, preview, properties
 
 _classes = (
     preferences.CausticPreferences,
@@ -20,9 +20,11 @@ def register():
         bpy.utils.register_class(cls)
     bpy.types.Scene.caustic = bpy.props.PointerProperty(type=properties.CausticSettings)
     overlay.register()  # after the panels: its sub-panel sits in CAUSTIC_PT_curvature
+    preview.register()  # its sub-panel sits in CAUSTIC_PT_caustics
 
 
 def unregister():
+    preview.unregister()
     overlay.unregister()
     if hasattr(bpy.types.Scene, "caustic"):
         del bpy.types.Scene.caustic
