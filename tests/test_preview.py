@@ -288,3 +288,22 @@ def test_bake_from_preview_bakes_the_preview(preview_scene):
     inside = tex.max(axis=-1) > 0  # the bake's margin dilates into empty texels; compare the others
     peak = tex.max()
     assert np.abs(px[inside] - tex[inside]).max() < 1e-3 * peak
+
+
+def test_benchmark_rows():
+    """``bench preview``'s rows: one per ray grid, finite times, the CPU parts inside the whole."""
+    bpy = pytest.importorskip("bpy")
+    host_or_skip("blender")
+    from caustic_addon.bench.preview import format_rows, preview_rows
+
+    notes = []
+    try:
+        rows = preview_rows(rays=(16, 32), size=32, repeat=2, width=64, height=36, notes=notes)
+    finally:
+        bpy.ops.wm.read_homefile(use_empty=True)
+    assert [r["rays"] for r in rows] == [16, 32]
+    for r in rows:
+        assert all(np.isfinite(r[k]) and r[k] > 0 for k in ("drag_ms", "glass_ms", "redraw_ms", "upload_ms"))
+        assert r["extract_ms"] + r["upload_ms"] < r["drag_ms"] and r["gpu_ms"] > 0
+    assert "| 32^2 | 32^2 |" in format_rows(rows) and "medians of 2" in notes[0]
+    assert not hasattr(bpy.types.Scene, "caustic_preview")  # the benchmark unregistered again

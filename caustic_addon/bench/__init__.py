@@ -13,6 +13,7 @@ __all__ = ["main", "BENCHMARKS"]
 BENCHMARKS = {
     "curvature": "mesh-space curvature (normal rays) vs cotangent Laplacian and angle defect",
     "caustics": "caustic bake (flux per ray triangle) vs photon histograms, against an exact trace",
+    "preview": "live viewport preview: ms per update (passes + draw) against the ray grid (needs bpy)",
     "all": "every benchmark, written to docs/benchmarks.md with PNG plots (bench/report.py)",
 }
 
@@ -35,6 +36,10 @@ def main(argv=None) -> int:
         from . import caustics
 
         return int(caustics.main(rest) or 0)
+    if name == "preview":
+        from . import preview
+
+        return int(preview.main(rest) or 0)
     if name == "all":
         from . import report
 

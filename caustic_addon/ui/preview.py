@@ -488,12 +488,7 @@ def update_preview(depsgraph, roles, eff, pv, force: bool = False) -> bool:
         p = _state.passes
         p.set_scene(sc)
         t2 = time.perf_counter()
-        plan = _plan(eff, sc.glasses)
-        p.run_light_maps()
-        for k, (ch, mask) in enumerate(plan):
-            p.run_rays(ch)
-            p.run_deposit(mask, clear=k == 0)
-        p.run_resolve()
+        p.run(passes=_plan(eff, sc.glasses))  # the bake's passes, in its order (no read-back)
         t3 = time.perf_counter()
     except SceneError as exc:
         _state.message = str(exc)
