@@ -56,7 +56,8 @@ PT = "Cycles path tracing"
 class Config:
     mode: str
     size: int  #: comparison texture / Cycles image: size x size
-    rays: tuple  #: our ray grids (per axis)
+    rays: tuple  #: our ray grids (per axis), numpy backend
+    gpu_rays: tuple  #: our ray grids on the GPU hosts (llvmpipe here: slower than numpy at 1024^2)
     photons: tuple  #: photon histogram photons per axis (plain)
     strat_photons: tuple  #: stratified photon histogram photons per axis
     mnee_spp: tuple
@@ -90,8 +91,9 @@ MODES = {
         "full",
         size=128,
         rays=(64, 128, 256, 512, 1024),
+        gpu_rays=(64, 128, 256, 512),
         photons=(64, 128, 256, 512, 1024),
-        strat_photons=(64, 128, 256, 512, 1024, 2048),
+        strat_photons=(64, 128, 256, 512, 1024),
         mnee_spp=(1, 4, 16),
         pt_spp=(4, 16, 64),
         repeats=3,
@@ -111,6 +113,7 @@ MODES = {
         "quick",
         size=64,
         rays=(64, 128, 256),
+        gpu_rays=(64, 128, 256),
         photons=(64, 128, 256, 512),
         strat_photons=(64, 128, 256, 512),
         mnee_spp=(1, 4, 16),
@@ -136,6 +139,7 @@ MODES = {
         "tiny",
         size=16,
         rays=(16, 32),
+        gpu_rays=(16, 32),
         photons=(32, 64),
         strat_photons=(32, 64),
         mnee_spp=(1,),
@@ -362,7 +366,7 @@ def run_scene(name, cfg: Config, backends, log):
             r = bake_caustics(scene, BakeSettings(rays=n, size=size), backend=b)
             return np.asarray(r.image[..., 1], np.float64), r.seconds
 
-        for n in cfg.rays:
+        for n in cfg.rays if b == "numpy" else cfg.gpu_rays:
             runners[f"{OURS} ({b}) {n}^2"] = (f"{OURS} ({b})", n, fn)
     ph = photons.PhotonHistogram(scene, size)
     phs = photons.PhotonHistogram(scene, size, stratified=True)
@@ -1122,8 +1126,11 @@ def write_markdown(path, cfg, ctx):
     L.append(
         "Methods, all in this process, interleaved (one round of every method and setting per repeat, "
         f"{cfg.repeats} repeats; median and min–max):\n"
-        "- **ours**: `bake_caustics(scene, BakeSettings(rays=n, size))` on each backend that runs here; "
-        "seconds = the whole call (its own Embree build included).\n"
+        "- **ours**: `bake_caustics(scene, BakeSettings(rays=n, size), backend)` on each backend that "
+        f"runs here (numpy at {', '.join(f'{n}²' for n in cfg.rays)}; the GPU hosts at "
+        f"{', '.join(f'{n}²' for n in cfg.gpu_rays)}: their GL here is llvmpipe, Mesa's CPU rasteriser, "
+        "so their seconds are not a GPU's); seconds = the whole call (its own Embree build and, on a "
+        "GPU host, upload and read-back included).\n"
         "- **photon histogram**: the exact photon tracer of `tests/caustic_reference.py` with m² "
         "independent random photons binned per texel (the paper's Figure 6 baseline, photon mapping "
         "without a gather filter; m² = our rays and 4×, 16×, 64× more, within the budget listed); "
