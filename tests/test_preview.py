@@ -166,8 +166,29 @@ def test_dirty_only_when_a_role_changes(preview_scene):
     bpy.context.view_layer.update()
     assert st.dirty and st.dirty_roles == {"light"}
     before = st.passes.image_texture
-    render(bpy, preview, TOP, orthographic(1.5))
+    # the passes of an update read nothing back (counted on the host the preview draws with)
+    reads, in_run = [], []
+    real_read, real_read_texture, real_run = st.host.read, st.host.read_texture, st.passes.run
+    st.host.read = lambda *a, **k: (reads.append(bool(in_run)), real_read(*a, **k))[1]
+    st.host.read_texture = lambda *a, **k: (reads.append(bool(in_run)), real_read_texture(*a, **k))[1]
+
+    def run(*a, **k):
+        in_run.append(1)
+        try:
+            return real_run(*a, **k)
+        finally:
+            in_run.clear()
+
+    st.passes.run = run
+    try:
+        render(bpy, preview, TOP, orthographic(1.5))
+        n_update = len(reads)
+        st.host.read_texture(st.passes.image_texture)  # the counting itself works
+        assert len(reads) == n_update + 1
+    finally:
+        del st.host.read, st.host.read_texture, st.passes.run
     assert st.updates == 2 and not st.dirty and st.passes.image_texture is before  # reused
+    assert True not in reads and n_update <= 1  # at most set_scene's depth-complexity count
     roles["glass"].active_material.node_tree.nodes["Glass BSDF"].inputs["IOR"].default_value = 1.4
     bpy.context.view_layer.update()
     assert st.dirty_roles == {"glass"}

@@ -5,7 +5,8 @@ When ``scene.caustic_preview.show`` is on, a ``POST_VIEW`` draw handler of the 3
 1. re-runs :class:`~caustic_addon.gpu.passes.caustics.CausticPasses` on Blender's gpu host (the
    current GL context) when something relevant changed, at the preview's own ray grid and texture
    size: the same shaders and units as a bake (W/m^2 per texel of the receiver's active UV map),
-   and nothing is read back to the CPU;
+   and the passes read nothing back to the CPU (``set_scene``, run only when a role changed,
+   reads back the glass's depth complexity from the light: a small max-reduced image);
 2. draws the receiver (evaluated mesh, world matrix) with that texture sampled by its UVs, depth
    tested against what the viewport drew (a tiny depth bias so it wins against the receiver itself),
    added to the framebuffer (``ADDITIVE_PREMULT``, alpha 0: the view's alpha is left as it was).
@@ -130,6 +131,8 @@ def draw_settings(layout, settings, header: bool = True):
         col.label(text=_state.message, icon="ERROR")
     elif settings.show and _state.last_ms is not None:
         col.label(text=f"Last update: {_state.last_ms:.1f} ms")
+    if settings.show and _state.note and not _state.message:
+        col.label(text=_state.note, icon="INFO")
     col.operator("caustic.bake_from_preview", icon="LIGHT_SUN")
 
 
@@ -248,6 +251,7 @@ class _State:
         self.frame_sig = None
         self.ready = False  # the passes hold a caustic for the current signature
         self.message = None  # why nothing is shown (one sentence), for the panel
+        self.note = None  # what the panel should know about what is shown
         self.error = None
         self.last_ms = None
         self.updates = 0  # how many times the passes ran (tests, bench)
@@ -274,6 +278,7 @@ class _State:
         self.frame_sig = None
         self.ready = False
         self.message = None
+        self.note = None
         self.error = None
         self.last_ms = None
 
@@ -489,6 +494,12 @@ def update_preview(depsgraph, roles, eff, pv, force: bool = False) -> bool:
         p.set_scene(sc)
         t2 = time.perf_counter()
         p.run(passes=_plan(eff, sc.glasses))  # the bake's passes, in its order (no read-back)
+        depth = int(getattr(p, "depth_complexity", 0) or 0)
+        _state.note = (
+            f"Rays cross up to {depth} glass surfaces here: the bake may use numpy and differ a little."
+            if depth > 2
+            else None
+        )
         t3 = time.perf_counter()
     except SceneError as exc:
         _state.message = str(exc)
