@@ -220,3 +220,63 @@ def test_concave_glass_auto_uses_numpy_explicit_gpu_warns(mgl):
     sph = bake_caustics(cs.sphere_scene(segments=16, rings=8), st, backend="auto")
     assert sph.backend in ("moderngl", "blender") and "warning" not in sph.extra
     assert "WARNING" not in result_summary(sph, "Floor")
+
+
+def test_peeled_layers_hold_every_crossing(mgl):
+    """Depth peeling from the light: at 256^2 rays the layers sit on the depth-complexity pass's
+    own pixels, so each pixel has as many non-empty layers as fragments were counted there, and
+    the layers' depths from the light increase strictly."""
+    sc = cs.bumpy_sphere_scene().localized()
+    p = CausticPasses(mgl, 256, 16, 1)
+    try:
+        p.set_scene(sc)
+        p.run_light_maps()
+        layers = p.layers()
+        count = mgl.read(p.fb_count)[..., 0]
+        fr = p.geometry.frame
+    finally:
+        p.release()
+    assert p.n_layers == min(p.depth_complexity + 2, 8) and p.depth_complexity > 2
+    filled = (layers[..., 3] > 0).sum(axis=0)
+    assert np.array_equal(filled, np.minimum(count, p.n_layers).astype(int))
+    assert (count > 2).sum() > 50  # the concave part is there
+    depth = np.linalg.norm(layers[..., :3] - fr.origin, axis=-1)
+    both = (layers[1:, ..., 3] > 0) & (layers[:-1, ..., 3] > 0)
+    assert (np.diff(depth, axis=0)[both] > 0).all()
+
+
+@pytest.mark.parametrize("kind", ["POINT", "SUN"])
+def test_layered_search_is_exact_on_concave_glass(mgl, kind):
+    """The march through the peeled layers (parity bracket, exact nearest leaving hit among the
+    layers' faces, mesh walk) against embree's exact second hit on the bumpy sphere. Measured at
+    128^2 rays: status identical to embree for every ray (the single back map: 16 (point) / 4
+    (sun) rays TIR where embree has them leave); S p99 1.8e-6 m (point) / 8.8e-7 m (sun), 2 rays
+    of the point light off by more than 1e-4 m (both searches)."""
+    sc = cs.bumpy_sphere_scene(kind).localized()
+    n = 128
+    p = CausticPasses(mgl, n, 32, 1)
+    try:
+        p.set_scene(sc)
+        assert p.search_for("auto") == "layers"
+        p.run()
+        gpu = p.per_ray()
+    finally:
+        p.release()
+    gl = cc._prepare_glass(sc.glasses)
+    rc = cc._prepare_receiver(sc.receiver)
+    fr = cc.fit_light_frame(sc.light, sc.glasses, gl.tracer)
+    s, t = cc._grid(fr, n)
+    _, _, cpu = cc._Tracer(fr, gl, rc, 1)(s, t)
+    assert np.array_equal(cpu["status"], gpu["status"])
+    ok = cpu["status"] == cc.OK
+    e = np.linalg.norm(cpu["S"][ok] - gpu["S"][ok], axis=1)
+    assert np.percentile(e, 99) < 2e-6, np.percentile(e, 99)
+    assert (e > 1e-4).sum() <= 2, (e > 1e-4).sum()
+
+
+def test_concave_glass_on_an_explicit_gpu_backend_uses_the_layers(mgl):
+    sc = cs.bumpy_sphere_scene()
+    r = bake_caustics(sc, BakeSettings(rays=32, size=16), backend="moderngl")
+    assert r.extra["layers"] == min(r.extra["depth_complexity"] + 2, 8)
+    assert r.extra["search"] == "layers" and "warning" in r.extra
+    assert books_balance(r) < 1e-6

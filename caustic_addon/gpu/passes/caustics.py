@@ -26,6 +26,16 @@ For a planar receiver with an affine UV map (the common case) and SOLID / SHEET 
    (the CPU bake's exact per-triangle flux, uploaded once) over its |landing area|. A resolve pass
    sums each texel's k x k samples and divides by the texel's world area.
 
+**Concave glass.** A depth-complexity pass (every glass face drawn from the light adding 1 per
+fragment, max-reduced on the GPU) counts the surfaces a grid ray crosses. Above 2 the single back
+map cannot hold every exit, so the glass is depth-peeled from the light into up to ``MAX_LAYERS``
+layers (position, face id; each layer the nearest surface behind the previous one) and the ray
+pass (``search='layers'``) marches the refracted ray through them: inside while an odd number of
+layers lie in front of the point, bisect each inside -> outside step, take the nearest leaving
+exact hit among every layer's faces in the 3 x 3 texels around it (or walk the mesh to it); a
+bracket with no exit near it is passed over. ``backend='auto'`` still bakes such glass with numpy
+(``LAYERS_TRUSTED``; an explicit GPU backend warns in ``extra['warning']``).
+
 The flux books come from the small per-ray read-back (numpy), with the CPU bake's formulas.
 Silhouette triangles are dropped (the CPU bake clips them by bisection; see ``extra``).
 Other receivers fall back to the numpy bake with a note in ``BakeResult.extra['note']``.
@@ -231,6 +241,46 @@ float back_gap(vec3 p)
   return light_depth(p) - light_depth(b.xyz);
 }
 
+/* texel q of peeled layer k (0: the front map), nearest first */
+vec4 layer_texel(int k, ivec2 q)
+{
+  if (k == 0) {
+    return texelFetch(tex_front, q, 0);
+  } else if (k == 1) {
+    return texelFetch(tex_l1, q, 0);
+  } else if (k == 2) {
+    return texelFetch(tex_l2, q, 0);
+  } else if (k == 3) {
+    return texelFetch(tex_l3, q, 0);
+  } else if (k == 4) {
+    return texelFetch(tex_l4, q, 0);
+  } else if (k == 5) {
+    return texelFetch(tex_l5, q, 0);
+  } else if (k == 6) {
+    return texelFetch(tex_l6, q, 0);
+  }
+  return texelFetch(tex_l7, q, 0);
+}
+
+/* p is inside the glass: an odd number of layers lie between the light and p, where p projects */
+bool inside_layers(vec3 p)
+{
+  ivec2 q = grid_pixel(p);
+  if (!in_grid(q)) {
+    return false;
+  }
+  float z = light_depth(p);
+  int cnt = 0;
+  for (int k = 0; k < n_layers; k++) {
+    vec4 l = layer_texel(k, q);
+    if (l.w <= 0.0 || light_depth(l.xyz) >= z) {
+      break;
+    }
+    cnt++;
+  }
+  return (cnt - 2 * (cnt / 2)) == 1;
+}
+
 void main()
 {
   ivec2 c = ivec2(gl_FragCoord.xy);
@@ -324,7 +374,7 @@ void main()
         status = TIR;
         carried = T1 * absorb * color;
       }
-    } else if (found) {
+    } else if (found && search_mode == 0) {
       // march along the refracted ray in the light's view until it passes behind the back map
       // (estimate), then regula falsi on that bracket (correct), then the face under the point
       float lo = 0.0, hi = -1.0;
@@ -437,6 +487,149 @@ void main()
           carried = T1 * absorb * color;
         }
       }
+    } else if (search_mode == 2) {
+      // depth-peeled layers: march along the refracted ray until it is outside the glass (an
+      // even number of layers in front of it), bisect that bracket, then the exact first hit
+      // among every layer's faces in the 3 x 3 texels around the bracket's two ends
+      float dmax = 2.1 * frame_p.w;
+      float t_min = 1e-5 * frame_p.w;
+      float best = -1e30, best_t = 1e30;
+      int walk_f = 0;
+      vec3 walk_b = vec3(0.0);
+      float t2 = 0.0;
+      vec3 ng2 = vec3(0.0, 0.0, 1.0), ns2 = ng2;
+      float prev_d = 0.0;
+      bool prev_in = true;
+      // every inside -> outside step is a bracket; a bracket with no true exit near it (the
+      // parity at a texel centre is wrong near an inner layer's silhouette) is passed over
+      for (int k = 1; k <= n_steps && !(best >= 0.0); k++) {
+        iters += 1.0;
+        float dk = dmax * float(k) / float(n_steps);
+        bool in_k = inside_layers(P1 + dk * tdir);
+        if (prev_in && !in_k) {
+          float lo = prev_d, hi = dk;
+          for (int b = 0; b < max_iter; b++) {
+            iters += 1.0;
+            float dm = 0.5 * (lo + hi);
+            if (inside_layers(P1 + dm * tdir)) {
+              lo = dm;
+            } else {
+              hi = dm;
+            }
+          }
+          for (int e = 0; e < 2; e++) {
+            ivec2 q = grid_pixel(P1 + (e == 0 ? hi : lo) * tdir);
+            for (int dy = -1; dy <= 1; dy++) {
+              for (int dx = -1; dx <= 1; dx++) {
+                ivec2 q3 = q + ivec2(dx, dy);
+                if (!in_grid(q3)) {
+                  continue;
+                }
+                for (int kl = 0; kl < n_layers; kl++) {
+                  vec4 l3 = layer_texel(kl, q3);
+                  if (l3.w <= 0.0) {
+                    break;
+                  }
+                  int fc = int(l3.w) - 1;
+                  float tt3, pp;
+                  vec3 bb, gg, ss;
+                  int g3;
+                  if (fc == f1 || !face_hit(fc, P1, tdir, tt3, bb, gg, ss, pp, g3) || !(tt3 > t_min)) {
+                    continue;
+                  }
+                  float inside = min(bb.x, min(bb.y, bb.z));
+                  // a true exit (inside its triangle, leaving: outward normals of a closed
+                  // mesh): the nearest one; else the most nearly inside
+                  bool exit_hit = inside >= 0.0 && dot(tdir, gg) > 0.0;
+                  bool take = exit_hit ? (best < 0.0 || tt3 < best_t)
+                                       : (best < 0.0 && inside < 0.0 && inside > best);
+                  if (take) {
+                    best = exit_hit ? max(inside, 0.0) : inside;
+                    best_t = tt3;
+                    walk_f = fc;
+                    walk_b = bb;
+                    t2 = tt3;
+                    ng2 = gg;
+                    ns2 = ss;
+                    patch_out = pp;
+                  }
+                }
+              }
+            }
+          }
+          // no true exit at a texel centre: walk the mesh from the most nearly inside face
+          // (faces smaller than a texel); a walk that ends inside a leaving face is the exit
+          vec3 wb = walk_b;
+          int wf = walk_f;
+          float wbest = best;
+          for (int w = 0; w < 16 && wbest > -1e29 && wbest < 0.0; w++) {
+            iters += 1.0;
+            int e = wb.x <= wb.y && wb.x <= wb.z ? 0 : (wb.y <= wb.z ? 1 : 2);
+            int nb = int(face_texel(wf, 3 + e).w) - 1;
+            float tt3, pp;
+            vec3 bb, gg, ss;
+            int g3;
+            if (nb < 0 || !face_hit(nb, P1, tdir, tt3, bb, gg, ss, pp, g3) || !(tt3 > t_min)) {
+              break;
+            }
+            wf = nb;
+            wb = bb;
+            wbest = min(bb.x, min(bb.y, bb.z));
+            if (wbest >= 0.0 && dot(tdir, gg) > 0.0) {
+              best = wbest;
+              best_t = tt3;
+              walk_f = nb;
+              walk_b = bb;
+              t2 = tt3;
+              ng2 = gg;
+              ns2 = ss;
+              patch_out = pp;
+            }
+          }
+        }
+        prev_in = in_k;
+        prev_d = dk;
+      }
+      found = best > -1e29;
+      // a face too thin to cover a texel centre (a pole's fan) is reached by walking across the
+      // edge the hit lies beyond, over the mesh's adjacency
+      for (int k = 0; k < 16 && found && best < 0.0; k++) {
+        iters += 1.0;
+        int e = walk_b.x <= walk_b.y && walk_b.x <= walk_b.z ? 0 : (walk_b.y <= walk_b.z ? 1 : 2);
+        int nb = int(face_texel(walk_f, 3 + e).w) - 1;
+        if (nb < 0) {
+          break;
+        }
+        float tt3, pp;
+        vec3 bb, gg, ss;
+        int g3;
+        if (!face_hit(nb, P1, tdir, tt3, bb, gg, ss, pp, g3) || !(tt3 > 0.0)) {
+          break;
+        }
+        walk_f = nb;
+        walk_b = bb;
+        best = min(bb.x, min(bb.y, bb.z));
+        t2 = tt3;
+        ng2 = gg;
+        ns2 = ss;
+        patch_out = pp;
+      }
+      if (found) {
+        S = P1 + t2 * tdir;
+        path = t2;
+        vec3 n2 = orient_normal(tdir, ns2, ng2);
+        bool leaving = dot(tdir, ng2) > 0.0;
+        float eta2 = leaving ? ior : 1.0 / ior;
+        bool tir2;
+        D = op_refract(tdir, n2, eta2, tir2);
+        float T2 = op_fresnel_dielectric(tdir, n2, eta2).y;
+        vec3 absorb = op_beer_lambert(ka, path);
+        trans = T1 * T2 * absorb * color;
+        if (tir2) {
+          status = TIR;
+          carried = T1 * absorb * color;
+        }
+      }
     }
     if (!found) {
       status = LOST_INSIDE;
@@ -483,8 +676,10 @@ void main()
         ("int", "max_iter"),
         ("int", "n_steps"),
         ("int", "search_mode"),
+        ("int", "n_layers"),
     ),
-    samplers=("tex_front", "tex_front_nrm", "tex_back", "tex_back_nrm", "tex_faces", "tex_mat"),
+    samplers=("tex_front", "tex_front_nrm", "tex_back", "tex_back_nrm", "tex_faces", "tex_mat")
+    + tuple(f"tex_l{k}" for k in range(1, 8)),
     libraries=("optics",),
 )
 
@@ -571,6 +766,13 @@ void main()
 
 REDUCE_BLOCK = 8  #: the depth-complexity reduction takes the max over 8 x 8 pixels
 COUNT_MIN = 256  #: the depth complexity is counted on at least 256^2 pixels
+LAYER_STEPS = 48  #: march steps along the refracted ray through the layers (then 12 bisections)
+MAX_LAYERS = 8  #: depth-peeled layers of the glass from the light the ray pass can march through
+#: whether a concave glass baked with the layered search is trusted: where it is, a glass of up to
+#: MAX_LAYERS layers is baked on the GPU under backend='auto'. Not yet: the per-ray exits agree with
+#: embree (tests), but the dropped boundary triangles leave 10-38% L1 against numpy (bumpy sphere,
+#: bunny; the sphere: 0.5-1%), so 'auto' bakes such glass with numpy
+LAYERS_TRUSTED = False
 
 REDUCE_MAX = ShaderSpec(
     name="caustic_reduce_max",
@@ -798,6 +1000,11 @@ class CausticPasses:
         #: most surfaces a grid ray crosses (set by set_scene; > 2: a ray can cross the glass
         #: more than twice, and the single back map cannot hold every exit)
         self.depth_complexity = 0
+        #: depth-peeled layers drawn by run_light_maps (0: front and back maps only)
+        self.n_layers = 0
+        self.t_layers = []  # layers 1.. (layer 0 is the front map)
+        self.fb_layers = []
+        self.t_peel_n = None
         self.p_raster = mk(h.program(RASTER))
         self.p_rays = mk(h.program(RAYS))
         self.p_dep = mk(h.program(DEPOSIT))
@@ -852,6 +1059,9 @@ class CausticPasses:
             "frame_p": np.array([fr.half, 1.0 if fr.kind == "ORTHOGRAPHIC" else 0.0, self.n, g.radius]),
         }
         self.measure_depth_complexity()
+        dc = self.depth_complexity
+        # (+2: the count is sampled on another grid than the layers and may miss a thin fold)
+        self.n_layers = min(dc + 2, MAX_LAYERS) if dc > 2 else 0
 
     def _raster_uniforms(self, mode: int) -> dict:
         g = self.geometry
@@ -870,6 +1080,36 @@ class CausticPasses:
                 textures={"tex_prev": self.t_dummy},
                 depth_test=True,
             )
+        # depth peeling: layer k is the nearest surface (any facing) behind layer k - 1
+        self._make_layers(self.n_layers)
+        prev = self.t_front
+        for k in range(1, self.n_layers):
+            fb = self.fb_layers[k - 1]
+            h.clear(fb, depth=1.0)
+            h.draw(
+                fb,
+                self.p_raster,
+                self.m_glass,
+                uniforms=self._raster_uniforms(3),
+                textures={"tex_prev": prev},
+                depth_test=True,
+            )
+            prev = self.t_layers[k - 1]
+
+    def _make_layers(self, count: int):
+        h, n = self.host, self.n
+        if count > 1 and self.t_peel_n is None:
+            self.t_peel_n = self._keep(h.texture(n, n))
+        while len(self.t_layers) < count - 1:
+            t = self._keep(h.texture(n, n))
+            self.t_layers.append(t)
+            self.fb_layers.append(self._keep(h.framebuffer([t, self.t_peel_n], depth=True)))
+
+    def layers(self) -> np.ndarray:
+        """(n_layers, n, n, 4) read-back of the peeled layers (position, face id + 1)."""
+        out = [self.host.read(self.fb_front)]
+        out += [self.host.read(fb) for fb in self.fb_layers[: max(self.n_layers - 1, 0)]]
+        return np.stack(out)
 
     def measure_depth_complexity(self) -> int:
         """Draw every glass face from the light adding 1 per fragment into a ``max(rays, 256)^2`` target
@@ -896,8 +1136,19 @@ class CausticPasses:
         self.depth_complexity = int(round(float(h.read(self.fb_red)[..., 0].max())))
         return self.depth_complexity
 
-    def run_rays(self, channel: int = 1, search: str = "march", max_iter: int = 12, n_steps: int = 24):
+    def search_for(self, search: str = "auto") -> str:
+        """'auto': 'layers' where the glass has more than two layers from the light, else 'march'."""
+        if search == "auto":
+            return "layers" if self.n_layers > 2 else "march"
+        if search == "layers" and self.n_layers < 2:
+            raise ValueError("search='layers' needs the peeled layers of a glass with depth complexity > 2")
+        return search
+
+    def run_rays(self, channel: int = 1, search: str = "auto", max_iter: int = 12, n_steps: int = 24):
         g = self.geometry
+        search = self.search_for(search)
+        if search == "layers":
+            n_steps = LAYER_STEPS
         u = dict(
             self.frame_uniforms,
             rec_a=g.rec_a,
@@ -907,7 +1158,8 @@ class CausticPasses:
             face_row=FACE_ROW,
             max_iter=int(max_iter),
             n_steps=int(n_steps),
-            search_mode={"march": 0, "classic": 1}[search],
+            search_mode={"march": 0, "classic": 1, "layers": 2}[search],
+            n_layers=self.n_layers if search == "layers" else 0,
         )
         tex = {
             "tex_front": self.t_front,
@@ -917,6 +1169,8 @@ class CausticPasses:
             "tex_faces": self.t_faces,
             "tex_mat": self.t_mat,
         }
+        for k in range(1, 8):
+            tex[f"tex_l{k}"] = self.t_layers[k - 1] if k < self.n_layers else self.t_dummy
         self.host.clear(self.fb_rays)
         self.host.draw(self.fb_rays, self.p_rays, self.q_rays, uniforms=u, textures=tex)
 
@@ -954,7 +1208,7 @@ class CausticPasses:
             textures={"tex_dep": self.t_dep, "tex_scale": self.t_scale},
         )
 
-    def run(self, passes=((1, (1.0, 1.0, 1.0)),), search: str = "march"):
+    def run(self, passes=((1, (1.0, 1.0, 1.0)),), search: str = "auto"):
         """All passes; ``passes``: (IOR channel, colour mask) per ray pass (three with dispersion)."""
         self.run_light_maps()
         for k, (ch, mask) in enumerate(passes):
@@ -1017,13 +1271,25 @@ def _books(per_rays: list, emitted, light_color, masks):
     return em_tot, lost, dropped, n_dropped
 
 
-def multi_crossing_note(depth: int) -> str:
+def multi_crossing_note(depth: int, search: str = "march") -> str:
     """What a bake says when a grid ray crosses the glass more than twice and the GPU passes
     cannot follow every exit."""
+    if search == "layers":
+        how = (
+            f"the GPU passes follow the refracted rays through {min(depth + 2, MAX_LAYERS)} "
+            "depth-peeled layers but drop the ray triangles that straddle a total-internal-"
+            "reflection, patch or silhouette boundary (the numpy bake clips them), and such a "
+            "glass has many: measured 19% L1 on the Stanford bunny and 15% on a bumpy sphere at "
+            "256^2 rays"
+        )
+    else:
+        how = (
+            "the GPU passes' single back map misses exits through other layers (38% L1 on the "
+            "Stanford bunny at 256^2 rays)"
+        )
     return (
-        f"the glass is concave from the light (a ray crosses up to {depth} surfaces): the GPU "
-        "passes' single back map misses exits through other layers, so this image can be far off "
-        "(35% L1 on the Stanford bunny); bake with backend 'numpy' (exact) or 'auto'"
+        f"the glass is concave from the light (a ray crosses up to {depth} surfaces): {how}; "
+        "bake with backend 'numpy' (exact) or 'auto'"
     )
 
 
@@ -1031,7 +1297,7 @@ def bake_caustics_gpu(
     scene: CausticScene,
     settings: BakeSettings | None,
     host: Host,
-    search: str = "march",
+    search: str = "auto",
     fallback: bool = False,
 ) -> BakeResult:
     """The caustic bake on ``host`` (see the module docstring); numpy for unsupported scenes.
@@ -1057,7 +1323,9 @@ def bake_caustics_gpu(
     try:
         passes.set_scene(sc)
         depth = passes.depth_complexity
-        if depth > 2:
+        search = passes.search_for(search)
+        exact = depth <= 2 or (search == "layers" and depth <= MAX_LAYERS and LAYERS_TRUSTED)
+        if not exact:
             if fallback:
                 passes.release()
                 r = cc.bake_caustics(scene, settings)
@@ -1068,7 +1336,7 @@ def bake_caustics_gpu(
                     f"{depth} surfaces, more than the GPU passes follow); baked with numpy instead"
                 )
                 return r
-            warning = multi_crossing_note(depth)
+            warning = multi_crossing_note(depth, search)
         timings["prepare"] = time.perf_counter() - t0
         dispersive = settings.dispersion and any(g.dispersive for g in sc.glasses)
         plan = (
@@ -1119,6 +1387,7 @@ def bake_caustics_gpu(
             "note": "silhouette triangles dropped (not clipped as in the numpy bake)"
             + (f"; WARNING: {warning}" if warning else ""),
             "depth_complexity": depth,
+            "layers": passes.n_layers if search == "layers" else 0,
             **({"warning": warning} if warning else {}),
         },
     )
