@@ -757,6 +757,33 @@ def optional_curvature_rows(cfg: Config, log):
     return rows, notes
 
 
+#: arguments for the other benchmarks of ``bench`` per mode (None: not run in that mode)
+OTHER_ARGS = {
+    "preview": {"full": (), "quick": ("--rays", "64,128", "--repeat", "5"), "tiny": None},
+}
+#: benchmarks the report runs in their own sections (or that are the report)
+OWN_SECTIONS = ("all", "curvature", "caustics")
+
+
+def run_other_benchmarks(cfg: Config, log):
+    """Every other benchmark of ``bench`` (e.g. ``preview``), its output captured as is."""
+    from . import BENCHMARKS
+    from . import main as bench_main
+
+    out = []
+    for name in BENCHMARKS:
+        if name in OWN_SECTIONS:
+            continue
+        args = OTHER_ARGS.get(name, {}).get(cfg.mode, ())
+        if args is None:
+            out.append({"name": name, "text": None, "note": f"not run in {cfg.mode} mode"})
+            continue
+        text, rc, dt = _capture(bench_main, [name, *args])
+        log(f"  bench {name} {' '.join(args)}: {dt:.0f} s (exit {rc})")
+        out.append({"name": name, "text": text, "rc": rc, "seconds": dt, "args": list(args)})
+    return out
+
+
 def run_bench_caustics(cfg: Config, log):
     import importlib.util
 
@@ -1297,6 +1324,16 @@ def write_markdown(path, cfg, ctx):
                 )
         else:
             L.append(f"Not run: {bc['note']}.\n")
+    for ob in ctx.get("other", []):
+        L.append(f"## bench {ob['name']}\n")
+        if ob.get("text") is None:
+            L.append(f"Not run: {ob['note']}.\n")
+            continue
+        L.append(
+            f"Command: `python -m caustic_addon bench {ob['name']} {' '.join(ob['args'])}`".rstrip()
+            + f" ({ob['seconds']:.0f} s, exit status {ob['rc']})\n"
+        )
+        L.append("```\n" + ob["text"].rstrip() + "\n```\n")
     Path(path).write_text("\n".join(L) + "\n")
 
 
@@ -1312,7 +1349,7 @@ def main(argv=None) -> int:
     ap.add_argument(
         "--skip",
         default="",
-        help="comma-separated sections to leave out: caustics,temporal,growth,curvature,bench-caustics",
+        help="comma-separated sections to leave out: caustics,temporal,growth,curvature,bench-caustics,other",
     )
     args = ap.parse_args(argv)
     mode = "tiny" if args.tiny else "quick" if args.quick else "full"
@@ -1397,6 +1434,8 @@ def main(argv=None) -> int:
         ctx["curvature_optional"] = optional_curvature_rows(cfg, log)
     if "bench-caustics" not in skip:
         ctx["bench_caustics"] = run_bench_caustics(cfg, log)
+    if "other" not in skip:
+        ctx["other"] = run_other_benchmarks(cfg, log)
     if "growth" not in skip:
         log("growth")
         gr = run_growth(cfg, log)
