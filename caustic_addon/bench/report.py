@@ -1443,7 +1443,19 @@ def main(argv=None) -> int:
         plot_growth(gr, p)
         ctx["figs"]["growth"] = [rel(p)]
         ctx["growth"] = gr
-    ctx["seconds"] = log.t0 and (time.perf_counter() - log.t0)
+    ctx["seconds"] = time.perf_counter() - log.t0
+    try:
+        import resource
+
+        ru = resource.getrusage(resource.RUSAGE_SELF)
+        ctx["machine"]["this run: wall, CPU (user + sys) seconds"] = (
+            f"{ctx['seconds']:.0f} s, {ru.ru_utime + ru.ru_stime:.0f} s"
+        )
+        ctx["machine"]["load average (1, 5, 15 min) at the end"] = ", ".join(
+            f"{x:.2f}" for x in os.getloadavg()
+        )
+    except (ImportError, OSError):
+        pass
     write_markdown(md, cfg, ctx)
     log(f"wrote {md} and {len(list(figdir.glob('*.png')))} PNGs in {figdir}")
     return 0
