@@ -960,8 +960,10 @@ def plot_growth(gr, path):
             t = np.array([x[1] for x in g], float)
             m = np.array([x[2] for x in g], float)
             st, sm = loglog_slope(n, t), loglog_slope(n, m)
-            axes[0, j].loglog(n, t, "o-", label=f"{kind} slope {st:.2f}".strip())
-            axes[1, j].loglog(n, np.maximum(m, 1e-3), "o-", label=f"{kind} slope {sm:.2f}".strip())
+            lt = f"{kind} slope {st:.2f}" if np.isfinite(st) else f"{kind} (one point)"
+            lm = f"{kind} slope {sm:.2f}" if np.isfinite(sm) else f"{kind} (one point)"
+            axes[0, j].loglog(n, t, "o-", label=lt.strip())
+            axes[1, j].loglog(n, np.maximum(m, 1e-3), "o-", label=lm.strip())
         for i, yl in enumerate(("seconds", "peak traced MiB")):
             ax = axes[i, j]
             if len(ax.lines):
