@@ -241,10 +241,14 @@ def _gpu_rows(hname, name, sc, size, rays_list, truth):
         print(f"  GPU {hname}: unavailable ({e})")
         return
     print(f"  GPU passes on {hname} ({getattr(host, 'renderer', '')}):")
-    print(f"{'rays':>6} {'passes ms':>10} {'bake ms':>9} {'L1':>8}")
+    print(f"{'rays':>6} {'passes ms':>10} {'bake ms':>9} {'L1':>8}  search")
     for n in rays_list:
         ms, ms_bake, r = gpu_timing(host, sc, n, size)
-        print(f"{n:>5}² {ms:>10.0f} {ms_bake:>9.0f} {100 * rel_l1(r.image[..., 1], truth):>7.2f}%")
+        # 'layers': a concave glass, depth-peeled (backend='auto' bakes it with numpy)
+        how = r.extra.get("search", "")
+        if r.extra.get("layers"):
+            how += f" ({r.extra['layers']} layers)"
+        print(f"{n:>5}² {ms:>10.0f} {ms_bake:>9.0f} {100 * rel_l1(r.image[..., 1], truth):>7.2f}%  {how}")
 
 
 def _plot(path, rows, images):
