@@ -11,7 +11,9 @@ view, finished with a one-pixel read so the GPU's work is inside the time (the i
 itself reads nothing). Columns: the whole update for a light drag (only the light re-read from
 Blender) and for a glass edit (every role re-read), its parts for the light drag (extract: read the
 dirty roles; upload: ``CausticPasses.set_scene`` on the CPU; passes + draw: the GPU work, to the
-sync), and a redraw with nothing changed (draw only). Medians over ``--repeat`` updates.
+sync), and a redraw with nothing changed (draw only). Medians over ``--repeat`` updates; the CPU
+column is the process's CPU time of a light drag (llvmpipe draws on the process's threads, so on a
+shared machine it is steadier than wall time; on a GPU it leaves the GPU's time out).
 """
 
 from __future__ import annotations
@@ -91,20 +93,22 @@ def preview_rows(rays=(64, 128, 256), size=128, repeat=15, width=960, height=540
                     with off.bind():
                         fb = gpu.state.active_framebuffer_get()
                         fb.clear(color=(0.0, 0.0, 0.0, 1.0), depth=1.0)
-                        t0 = time.perf_counter()
+                        t0, c0 = time.perf_counter(), time.process_time()
                         preview.draw_preview(dg, inputs, view, proj)
                         fb.read_color(0, 0, 1, 1, 4, 0, "FLOAT")  # sync (timing only)
-                        return time.perf_counter() - t0
+                        return time.perf_counter() - t0, time.process_time() - c0
 
                 one("all")  # first update: passes made, shaders built
-                drag, parts, glass, redraw = [], [], [], []
+                drag, drag_cpu, parts, glass, redraw = [], [], [], [], []
                 for _ in range(repeat):
-                    drag.append(one("light"))
+                    wall, cpu = one("light")
+                    drag.append(wall)
+                    drag_cpu.append(cpu)
                     t = dict(preview._state.timings)
                     parts.append((t["extract"], t["upload"], drag[-1] - t["extract"] - t["upload"]))
-                    redraw.append(one())
+                    redraw.append(one()[0])
                 for _ in range(max(3, repeat // 3)):
-                    glass.append(one("all"))
+                    glass.append(one("all")[0])
                 p = np.median(np.array(parts), axis=0)
                 rows.append(
                     {
@@ -112,6 +116,7 @@ def preview_rows(rays=(64, 128, 256), size=128, repeat=15, width=960, height=540
                         "size": int(size),
                         "supersample": int(supersample),
                         "drag_ms": 1e3 * float(np.median(drag)),
+                        "drag_cpu_ms": 1e3 * float(np.median(drag_cpu)),
                         "glass_ms": 1e3 * float(np.median(glass)),
                         "extract_ms": 1e3 * float(p[0]),
                         "upload_ms": 1e3 * float(p[1]),
@@ -133,11 +138,15 @@ def preview_rows(rays=(64, 128, 256), size=128, repeat=15, width=960, height=540
 
 
 def format_rows(rows) -> str:
-    head = "| rays | texels | light drag ms | glass edit ms | extract | upload | passes+draw | redraw ms |"
-    lines = [head, "|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    head = (
+        "| rays | texels | light drag ms | (CPU ms) | glass edit ms "
+        "| extract | upload | passes+draw | redraw ms |"
+    )
+    lines = [head, "|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for r in rows:
         lines.append(
-            f"| {r['rays']}^2 | {r['size']}^2 | {r['drag_ms']:.1f} | {r['glass_ms']:.1f} | "
+            f"| {r['rays']}^2 | {r['size']}^2 | {r['drag_ms']:.1f} | {r['drag_cpu_ms']:.1f} "
+            f"| {r['glass_ms']:.1f} | "
             f"{r['extract_ms']:.1f} | {r['upload_ms']:.1f} | {r['gpu_ms']:.1f} | {r['redraw_ms']:.2f} |"
         )
     return "\n".join(lines)
