@@ -152,6 +152,10 @@ def test_offscreen_render_shows_the_texture_on_the_receiver(preview_scene):
 
 def test_dirty_only_when_a_role_changes(preview_scene):
     bpy, host, preview, roles = preview_scene
+    from caustic_addon import blender_scene
+    from caustic_addon.bake import bake_caustics
+    from caustic_addon.core.scene import BakeSettings
+
     st = preview._state
     other = bpy.data.objects.new("Unrelated", bpy.data.meshes.new("Unrelated"))
     bpy.context.scene.collection.objects.link(other)
@@ -189,6 +193,17 @@ def test_dirty_only_when_a_role_changes(preview_scene):
         del st.host.read, st.host.read_texture, st.passes.run
     assert st.updates == 2 and not st.dirty and st.passes.image_texture is before  # reused
     assert True not in reads and n_update <= 1  # at most set_scene's depth-complexity count
+    # the receiver alone: re-read it, keep the light's fluxes (and the result is the bake's still)
+    roles["receiver"].location.z += 0.1
+    bpy.context.view_layer.update()
+    assert st.dirty_roles == {"receiver"}
+    emitted = st.passes.emitted
+    render(bpy, preview, TOP, orthographic(1.5))
+    assert st.updates == 3 and st.passes.emitted is emitted
+    cs = blender_scene.scene_from_objects([roles["glass"]], roles["light"], roles["receiver"])
+    baked = bake_caustics(cs, BakeSettings(rays=N, size=N, supersample=4), backend="blender").image
+    tex = host.read_texture(st.passes.image_texture)[..., :3]
+    np.testing.assert_allclose(tex, baked, rtol=0, atol=float(baked.max()) * 2e-6)
     roles["glass"].active_material.node_tree.nodes["Glass BSDF"].inputs["IOR"].default_value = 1.4
     bpy.context.view_layer.update()
     assert st.dirty_roles == {"glass"}

@@ -482,6 +482,8 @@ def update_preview(depsgraph, roles, eff, pv, force: bool = False) -> bool:
     _state.signature = sig
     _state.ready = False
     try:
+        # the light's ray-grid fluxes depend on the light and the glass only (not on the receiver)
+        keep_emitted = _state.dirty_roles == {"receiver"} and _state.passes.geometry is not None
         cs = _extract(roles, eff, depsgraph)
         _state.dirty_roles = set()
         _state.dirty = False
@@ -491,7 +493,7 @@ def update_preview(depsgraph, roles, eff, pv, force: bool = False) -> bool:
             raise SceneError(f"The live preview needs a flat receiver with an affine UV map ({why}).")
         t1 = time.perf_counter()
         p = _state.passes
-        p.set_scene(sc)
+        p.set_scene(sc, emitted=p.emitted if keep_emitted else None)
         t2 = time.perf_counter()
         p.run(passes=_plan(eff, sc.glasses))  # the bake's passes, in its order (no read-back)
         depth = int(getattr(p, "depth_complexity", 0) or 0)
