@@ -316,6 +316,12 @@ def test_bake_from_preview_bakes_the_preview(preview_scene):
     scene.caustic.light = None  # empty field: the preview pins the scene's only light
     render(bpy, preview, TOP, orthographic(1.5))
     tex = host.read_texture(preview._state.passes.image_texture)[..., :3]
+    # a failing bake (unwritable EXR folder) reports, and leaves the role fields as they were
+    scene.caustic.caustic_output, scene.caustic.caustic_exr_path = "EXR", "/proc/no_such_dir/"
+    with pytest.raises(RuntimeError, match="(?i)writ|folder|director|permission"):
+        bpy.ops.caustic.bake_from_preview()
+    assert scene.caustic.light is None and not bpy.data.images.get(f"{roles['receiver'].name}_caustics")
+    scene.caustic.caustic_output = "PACK"
     assert bpy.ops.caustic.bake_from_preview() == {"FINISHED"}
     image = bpy.data.images.get(f"{roles['receiver'].name}_caustics")
     assert image is not None and tuple(image.size) == (N, N)

@@ -130,7 +130,7 @@ def draw_settings(layout, settings, header: bool = True):
     if settings.show and _state.message:
         col.label(text=_state.message, icon="ERROR")
     elif settings.show and _state.last_ms is not None:
-        col.label(text=f"Last update: {_state.last_ms:.1f} ms")
+        col.label(text=f"Last update: {_state.last_ms:.1f} ms (CPU side)")
     if settings.show and _state.note and not _state.message:
         col.label(text=_state.note, icon="INFO")
     col.operator("caustic.bake_from_preview", icon="LIGHT_SUN")
