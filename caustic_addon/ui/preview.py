@@ -523,10 +523,22 @@ void main()
   gl_Position.z -= params.y * gl_Position.w;
 }
 """
+# bilinear by hand (float32 textures need not be filterable; the sampler state is not ours to set)
 _FRAG = """
 void main()
 {
-  frag = vec4(texture(caustic, v_uv).rgb * params.x, 0.0);
+  if (any(lessThan(v_uv, vec2(0.0))) || any(greaterThan(v_uv, vec2(1.0)))) {
+    discard; /* the bake deposits into the unit UV square only */
+  }
+  ivec2 n = textureSize(caustic, 0);
+  vec2 q = v_uv * vec2(n) - 0.5;
+  vec2 f = fract(q);
+  ivec2 a = ivec2(floor(q));
+  ivec2 lo = clamp(a, ivec2(0), n - 1), hi = clamp(a + 1, ivec2(0), n - 1);
+  vec3 c00 = texelFetch(caustic, lo, 0).rgb, c10 = texelFetch(caustic, ivec2(hi.x, lo.y), 0).rgb;
+  vec3 c01 = texelFetch(caustic, ivec2(lo.x, hi.y), 0).rgb, c11 = texelFetch(caustic, hi, 0).rgb;
+  vec3 e = mix(mix(c00, c10, f.x), mix(c01, c11, f.x), f.y);
+  frag = vec4(e * params.x, 0.0);
 }
 """
 
