@@ -75,6 +75,7 @@ class Config:
     budget_s: float = float("inf")  #: optional growth points are skipped past this total
     growth_rays: tuple = ()
     growth_rays_size: int = 256
+    growth_rays_optional: tuple = (2048,)  #: rays points run only while the budget allows
     growth_tris: tuple = ()
     growth_bunny_levels: int = 2
     growth_tris_rays: int = 128
@@ -619,7 +620,7 @@ def run_growth(cfg: Config, log: Log):
     t_prev = None
     for n in cfg.growth_rays:
         left = cfg.budget_s - (time.perf_counter() - log.t0) - 60.0 * (cfg.mode == "full")
-        if t_prev is not None and 4.5 * t_prev > left:
+        if n in cfg.growth_rays_optional and t_prev is not None and 4.5 * t_prev > left:
             out["notes"].append(
                 f"{n}^2 rays skipped: about {4.5 * t_prev:.0f} s expected (4.5 x the last point, as "
                 f"measured on a quiet machine), more than the {max(left, 0):.0f} s left of the report's "
