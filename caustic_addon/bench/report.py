@@ -1076,13 +1076,18 @@ def _err_cell(v):
     return _MARK[v["ekind"]] + _pct(v["e_at_t"])
 
 
+def _times(x):
+    """A ratio for people: 0.15x, 9.6x, 210x."""
+    return f"{x:.0f}×" if x >= 100 else f"{x:.2g}×"
+
+
 def _speedup_cell(v, t_ours, with_time=True):
     if v["t_at_e"] is None:
         return "–"
     if v["kind"] == ">":
-        return f"never: stalls at {_pct(v['best'])} by {_sec(v['t_max'])} (> {v['t_max'] / t_ours:.2g}×)"
+        return f"never: stalls at {_pct(v['best'])} by {_sec(v['t_max'])} (> {_times(v['t_max'] / t_ours)})"
     sp = v["t_at_e"] / t_ours
-    txt = f"{_MARK[v['kind']]}{sp:.2g}×"
+    txt = f"{_MARK[v['kind']]}{_times(sp)}"
     return txt + (f" ({_MARK[v['kind']]}{_sec(v['t_at_e'])})" if with_time else "")
 
 
