@@ -1250,9 +1250,9 @@ def write_markdown(path, cfg, ctx):
         L.append("## Growth\n")
         L.append(f"Command: `{ctx['command']}` (section `growth`).\n")
         L.append(
-            "Seconds: one untraced call; memory: the peak of a second call under `tracemalloc` "
-            "(numpy and Python "
-            "allocations; Embree's BVH, allocated in C++, is not counted), above what was traced "
+            "Seconds and memory from one call under `tracemalloc` (the bake's work is in a few large "
+            "numpy arrays, so tracing costs little time): its peak traced allocation (numpy and Python "
+            "allocations; Embree's BVH, allocated in C++, is not counted) above what was traced "
             "before the call. "
             "Slopes: least squares on log–log over the three largest sizes (1 = linear).\n"
         )
