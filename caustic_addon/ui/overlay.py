@@ -23,6 +23,7 @@ import bpy
 import numpy as np
 from bpy.app.handlers import persistent
 
+from . import hooks
 from .properties import ui_callback
 
 
@@ -336,25 +337,8 @@ def _on_load_pre(*_args):
 _classes = (CausticOverlaySettings, CAUSTIC_PT_curvature_overlay)
 
 
-def _same_function(a, b) -> bool:
-    return a is b or (
-        getattr(a, "__qualname__", None) == b.__qualname__ and getattr(a, "__module__", None) == b.__module__
-    )
-
-
-def _remove_app_handlers():
-    for handlers, fn in (
-        (bpy.app.handlers.load_pre, _on_load_pre),
-        (bpy.app.handlers.depsgraph_update_post, _on_depsgraph_update),
-    ):
-        # by name as well: a reloaded module leaves functions that are equal in all but identity
-        for h in list(handlers):
-            if (
-                h is fn
-                or getattr(h, "__qualname__", None) == fn.__qualname__
-                and h.__module__ == fn.__module__
-            ):
-                handlers.remove(h)
+def _app_handlers():
+    return (("load_pre", _on_load_pre), ("depsgraph_update_post", _on_depsgraph_update))
 
 
 def register():
@@ -362,32 +346,11 @@ def register():
     for cls in _classes:
         bpy.utils.register_class(cls)
     bpy.types.Scene.caustic_overlay = bpy.props.PointerProperty(type=CausticOverlaySettings)
-    _state.draw_handle = bpy.types.SpaceView3D.draw_handler_add(_draw_callback, (), "WINDOW", "POST_PIXEL")
-    bpy.app.handlers.load_pre.append(_on_load_pre)
-    bpy.app.handlers.depsgraph_update_post.append(_on_depsgraph_update)
-    overlay_panel = getattr(bpy.types, "VIEW3D_PT_overlay", None)
-    if overlay_panel is not None:
-        overlay_panel.append(draw_popover)
-
-
-def _remove_view_hooks():
-    overlay_panel = getattr(bpy.types, "VIEW3D_PT_overlay", None)
-    if overlay_panel is not None:
-        funcs = getattr(overlay_panel.draw, "_draw_funcs", None)
-        for f in list(funcs or [draw_popover]):
-            if _same_function(f, draw_popover):
-                overlay_panel.remove(f)
-    if _state.draw_handle is not None:
-        try:
-            bpy.types.SpaceView3D.draw_handler_remove(_state.draw_handle, "WINDOW")
-        except ValueError:  # already gone
-            pass
-        _state.draw_handle = None
+    _state.draw_handle = hooks.add(_draw_callback, "POST_PIXEL", draw_popover, _app_handlers())
 
 
 def unregister():
-    _remove_view_hooks()
-    _remove_app_handlers()
+    _state.draw_handle = hooks.remove(_state.draw_handle, draw_popover, _app_handlers())
     _state.free()
     if hasattr(bpy.types.Scene, "caustic_overlay"):
         del bpy.types.Scene.caustic_overlay

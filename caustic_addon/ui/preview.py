@@ -43,6 +43,7 @@ import bpy
 import numpy as np
 from bpy.app.handlers import persistent
 
+from . import hooks
 from .properties import ui_callback
 
 #: Depth bias (NDC z, times w) that lets the caustic win the depth test against the receiver itself.
@@ -698,33 +699,8 @@ _APP_HANDLERS = (
 )
 
 
-def _same_function(a, b) -> bool:
-    return a is b or (
-        getattr(a, "__qualname__", None) == b.__qualname__ and getattr(a, "__module__", None) == b.__module__
-    )
-
-
-def _remove_app_handlers():
-    for list_name, fn_name in _APP_HANDLERS:
-        handlers, fn = getattr(bpy.app.handlers, list_name), globals()[fn_name]
-        for h in list(handlers):  # by name too: a reloaded module leaves equal functions
-            if _same_function(h, fn):
-                handlers.remove(h)
-
-
-def _remove_view_hooks():
-    overlay_panel = getattr(bpy.types, "VIEW3D_PT_overlay", None)
-    if overlay_panel is not None:
-        funcs = getattr(overlay_panel.draw, "_draw_funcs", None)
-        for f in list(funcs or [draw_popover]):
-            if _same_function(f, draw_popover):
-                overlay_panel.remove(f)
-    if _state.draw_handle is not None:
-        try:
-            bpy.types.SpaceView3D.draw_handler_remove(_state.draw_handle, "WINDOW")
-        except ValueError:  # already gone
-            pass
-        _state.draw_handle = None
+def _app_handlers():
+    return tuple((list_name, globals()[fn_name]) for list_name, fn_name in _APP_HANDLERS)
 
 
 def register():
@@ -732,17 +708,11 @@ def register():
     for cls in _classes:
         bpy.utils.register_class(cls)
     bpy.types.Scene.caustic_preview = bpy.props.PointerProperty(type=CausticPreviewSettings)
-    _state.draw_handle = bpy.types.SpaceView3D.draw_handler_add(_draw_callback, (), "WINDOW", "POST_VIEW")
-    for list_name, fn_name in _APP_HANDLERS:
-        getattr(bpy.app.handlers, list_name).append(globals()[fn_name])
-    overlay_panel = getattr(bpy.types, "VIEW3D_PT_overlay", None)
-    if overlay_panel is not None:
-        overlay_panel.append(draw_popover)
+    _state.draw_handle = hooks.add(_draw_callback, "POST_VIEW", draw_popover, _app_handlers())
 
 
 def unregister():
-    _remove_view_hooks()
-    _remove_app_handlers()
+    _state.draw_handle = hooks.remove(_state.draw_handle, draw_popover, _app_handlers())
     _state.free()
     if hasattr(bpy.types.Scene, "caustic_preview"):
         del bpy.types.Scene.caustic_preview
