@@ -87,6 +87,8 @@ def test_make_extension_bundles_wheels_and_installs(tmp_path):
     for platform_tag in ("manylinux", "win_amd64", "macosx_11_0_arm64"):
         for pkg in ("moderngl-", "glcontext-", "openexr-"):
             assert any(pkg in w.lower() and platform_tag in w for w in wheels), (pkg, platform_tag)
+    for platform_tag in ("manylinux", "win_amd64"):  # embreex has no macOS wheel
+        assert any("embreex-" in w and platform_tag in w for w in wheels), platform_tag
     assert "caustic_addon/gpu/glsl/rayspace.glsl" in names
     code = f"""
 import bpy, sys
@@ -108,5 +110,5 @@ print("OK", *found)
     assert last[0] == "OK"
     # Blender unpacked this platform's wheels into the extensions' own site-packages
     installed = " ".join(last[1:]).lower()
-    for pkg in ("moderngl-5.13.0", "glcontext-3.1.0", "openexr-3.5.3"):
+    for pkg in ("moderngl-5.13.0", "glcontext-3.1.0", "openexr-3.5.3", "embreex-4.4.0.post1"):
         assert pkg in installed, installed

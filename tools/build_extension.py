@@ -1,12 +1,12 @@
 """Build dist/<id>-<version>.zip with Blender's own extension tool, bundling wheels.
 
 The repository root is the extension (``blender_manifest.toml``). Blender ships numpy but not
-moderngl, glcontext or OpenEXR, so their wheels travel inside the zip for Linux x64, Windows x64
-and macOS (arm64, x64), for CPython 3.11 (Blender 4.2 to 5.0). The wheels are downloaded with pip
-into ``build/wheels`` (kept as a cache), the add-on is staged in ``build/extension`` with a manifest
-that lists them, and ``blender_ext.py build`` (shipped in the bpy wheel) makes the zip, which is
-then validated. The committed manifest lists no wheels, so the repository root stays valid on its
-own.
+moderngl, glcontext, OpenEXR or embreex, so their wheels travel inside the zip for Linux x64,
+Windows x64 and macOS (arm64, x64) where they exist, for CPython 3.11 (Blender 4.2 to 5.0). The
+wheels are downloaded with pip into ``build/wheels`` (kept as a cache), the add-on is staged in
+``build/extension`` with a manifest that lists them, and ``blender_ext.py build`` (shipped in the
+bpy wheel) makes the zip, which is then validated. The committed manifest lists no wheels, so the
+repository root stays valid on its own.
 
 Run with the project's venv: ``make extension``.
 """
@@ -25,7 +25,9 @@ WHEELS = BUILD / "wheels"
 STAGE = BUILD / "extension"
 DIST = ROOT / "dist"
 
-PACKAGES = ("moderngl==5.13.0", "glcontext==3.1.0", "OpenEXR==3.5.3")
+# embreex: the exact CPU bake (concave glass, curved receivers) needs Embree to be usable on real
+# meshes; it publishes Linux and Windows wheels only, so macOS falls back to numpy's slow tracer.
+PACKAGES = ("moderngl==5.13.0", "glcontext==3.1.0", "OpenEXR==3.5.3", "embreex==4.4.0.post1")
 # Blender platform name -> pip platform tags to try, newest first.
 PLATFORMS = {
     "linux-x64": ("manylinux_2_28_x86_64", "manylinux2014_x86_64", "manylinux1_x86_64"),
