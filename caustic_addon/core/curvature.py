@@ -41,9 +41,10 @@ class CurvatureResult(tuple):
 
     Attributes: ``H``, ``K``, ``valid`` (vertex has a trustworthy estimate: it is used by a face,
     its normal did not cancel to zero and at least one of its faces gave finite coefficients),
-    ``boundary`` (vertex lies on an open border), ``face_H``, ``face_K`` and ``face_valid`` for the
-    kept faces, ``faces`` (the faces that were used, after dropping degenerate and duplicated ones)
-    and ``dropped_faces`` (how many input faces were dropped).
+    ``boundary`` (vertex lies on an open border, or its faces are wound inconsistently),
+    ``face_H``, ``face_K`` and ``face_valid`` for the kept faces, ``faces`` (the faces that were
+    used, after dropping degenerate and duplicated ones) and ``dropped_faces`` (how many input
+    faces were dropped).
     """
 
     def __new__(cls, h, k, **extra):
@@ -315,11 +316,6 @@ def _boundary_vertices(f, n):
     after = label[np.roll(f, -1, axis=1).ravel()]
     before = label[np.roll(f, 1, axis=1).ravel()]
     return np.bincount(idx, weights=after, minlength=n) != np.bincount(idx, weights=before, minlength=n)
-
-
-def _undirected_edges(f):
-    e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
-    return np.concatenate([e, e[:, ::-1]])
 
 
 def vertex_curvature(vertices, faces, normals=None, *, weighting="max", boundary="interior"):
