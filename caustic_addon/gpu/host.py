@@ -171,6 +171,16 @@ def check_uniforms(program: Program, uniforms: Mapping) -> dict[str, np.ndarray]
     return out
 
 
+def check_textures(program: Program, textures: Mapping | None) -> dict:
+    """``textures`` as a dict that names exactly the program's samplers."""
+    textures = dict(textures or {})
+    if set(textures) != set(program.spec.samplers):
+        raise ValueError(
+            f"{program.spec.name}: textures {sorted(textures)} for samplers {program.spec.samplers}"
+        )
+    return textures
+
+
 class Host(ABC):
     """What a pass may ask of a GPU. Both hosts produce the same float32 results."""
 

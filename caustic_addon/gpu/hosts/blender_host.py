@@ -28,6 +28,7 @@ from ..host import (
     as_image,
     check_draw_modes,
     check_rect,
+    check_textures,
     check_uniforms,
 )
 
@@ -245,11 +246,7 @@ class BlenderHost(Host):
         check_draw_modes(blend, cull)
         gpu = self._gpu
         values = check_uniforms(program, uniforms or {})
-        textures = dict(textures or {})
-        if set(textures) != set(program.spec.samplers):
-            raise ValueError(
-                f"{program.spec.name}: textures {sorted(textures)} for samplers {program.spec.samplers}"
-            )
+        textures = check_textures(program, textures)
         shader, ubo, _ = program.native
         fb = framebuffer.native
         with fb.bind():

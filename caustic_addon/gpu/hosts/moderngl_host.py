@@ -26,6 +26,7 @@ from ..host import (
     as_image,
     check_draw_modes,
     check_rect,
+    check_textures,
     check_uniforms,
 )
 
@@ -219,11 +220,7 @@ class ModernGLHost(Host):
     ):
         check_draw_modes(blend, cull)
         values = check_uniforms(program, uniforms or {})
-        textures = dict(textures or {})
-        if set(textures) != set(program.spec.samplers):
-            raise ValueError(
-                f"{program.spec.name}: textures {sorted(textures)} for samplers {program.spec.samplers}"
-            )
+        textures = check_textures(program, textures)
         mgl = self._mgl
         prog = program.native
         with self._current():
