@@ -337,6 +337,12 @@ void main()
     bool found = bk.w > 0.0;
     float dist = 0.0;
     int fb = -1;
+    // the exit the march and layers searches find, refined by the shared tail below
+    float best = -1e30;
+    int walk_f = 0;
+    vec3 walk_b = vec3(0.0);
+    float t2 = 0.0;
+    vec3 ng2 = vec3(0.0, 0.0, 1.0), ns2 = ng2;
     if (found && search_mode == 1) {
       dist = length(bk.xyz - P1);
       for (int k = 0; k < max_iter; k++) {
@@ -415,11 +421,9 @@ void main()
       float tt;
       vec3 ngb = vec3(0.0, 0.0, 1.0);
       // exact hit on the face under the point, or on a face of the texels around it
-      float best = -1e30;
-      int walk_f = 0;
-      vec3 walk_b = vec3(0.0);
-      float t2 = dist;
-      vec3 ng2 = ngb, ns2 = ngb;
+      t2 = dist;
+      ng2 = ngb;
+      ns2 = ngb;
       for (int dy = -1; dy <= 1; dy++) {
         for (int dx = -1; dx <= 1; dx++) {
           ivec2 q3 = q + ivec2(dx, dy);
@@ -447,57 +451,13 @@ void main()
           }
         }
       }
-      found = best > -1e29;
-      // a face too thin to cover a texel centre (a pole's fan) is reached by walking across the
-      // edge the hit lies beyond, over the mesh's adjacency
-      for (int k = 0; k < 16 && found && best < 0.0; k++) {
-        iters += 1.0;
-        int e = walk_b.x <= walk_b.y && walk_b.x <= walk_b.z ? 0 : (walk_b.y <= walk_b.z ? 1 : 2);
-        int nb = int(face_texel(walk_f, 3 + e).w) - 1;
-        if (nb < 0) {
-          break;
-        }
-        float tt3, pp;
-        vec3 bb, gg, ss;
-        int g3;
-        if (!face_hit(nb, P1, tdir, tt3, bb, gg, ss, pp, g3) || !(tt3 > 0.0)) {
-          break;
-        }
-        walk_f = nb;
-        walk_b = bb;
-        best = min(bb.x, min(bb.y, bb.z));
-        t2 = tt3;
-        ng2 = gg;
-        ns2 = ss;
-        patch_out = pp;
-      }
-      if (found) {
-        S = P1 + t2 * tdir;
-        path = t2;
-        vec3 n2 = orient_normal(tdir, ns2, ng2);
-        bool leaving = dot(tdir, ng2) > 0.0;
-        float eta2 = leaving ? ior : 1.0 / ior;
-        bool tir2;
-        D = op_refract(tdir, n2, eta2, tir2);
-        float T2 = op_fresnel_dielectric(tdir, n2, eta2).y;
-        vec3 absorb = op_beer_lambert(ka, path);
-        trans = T1 * T2 * absorb * color;
-        if (tir2) {
-          status = TIR;
-          carried = T1 * absorb * color;
-        }
-      }
     } else if (search_mode == 2) {
       // depth-peeled layers: march along the refracted ray until it is outside the glass (an
       // even number of layers in front of it), bisect that bracket, then the exact first hit
       // among every layer's faces in the 3 x 3 texels around the bracket's two ends
       float dmax = 2.1 * frame_p.w;
       float t_min = 1e-5 * frame_p.w;
-      float best = -1e30, best_t = 1e30;
-      int walk_f = 0;
-      vec3 walk_b = vec3(0.0);
-      float t2 = 0.0;
-      vec3 ng2 = vec3(0.0, 0.0, 1.0), ns2 = ng2;
+      float best_t = 1e30;
       float prev_d = 0.0;
       bool prev_in = true;
       // every inside -> outside step is a bracket; a bracket with no true exit near it (the
@@ -590,6 +550,9 @@ void main()
         prev_in = in_k;
         prev_d = dk;
       }
+    }
+    if (search_mode != 1) {
+      // march and layers: walk to thin faces, then refract out at the exit found
       found = best > -1e29;
       // a face too thin to cover a texel centre (a pole's fan) is reached by walking across the
       // edge the hit lies beyond, over the mesh's adjacency
