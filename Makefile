@@ -37,7 +37,7 @@ bench: setup
 	$(PY) -m caustic_addon bench all
 
 validate: setup
-	$(PY) $$($(PY) -c 'import bpy, os; print(os.path.join(os.path.dirname(bpy.__file__), "5.0", "scripts", "addons_core", "bl_pkg", "cli", "blender_ext.py"))') validate .
+	$(PY) $$($(PY) -c 'import bpy, os; print(os.path.join(bpy.utils.system_resource("SCRIPTS"), "addons_core", "bl_pkg", "cli", "blender_ext.py"))' 2>/dev/null) validate .
 
 extension: setup
 	$(PY) tools/build_extension.py

@@ -23,15 +23,11 @@ import os
 import sys
 import tempfile
 
-BLEND_MAGIC = (b"BLENDER", b"\x1f\x8b", b"\x28\xb5\x2f\xfd")  # plain, gzip, zstd
+from .blender.files import FileError, open_scene, save
 
 
-class CliError(Exception):
+class CliError(FileError):
     """A one-line message for stderr; the command exits with ``code``."""
-
-    def __init__(self, message: str, code: int = 1):
-        super().__init__(message)
-        self.code = code
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -96,45 +92,6 @@ def _non_negative_int(text: str) -> int:
     return value
 
 
-def _check_blend_file(path: str) -> None:
-    if not os.path.exists(path):
-        raise CliError(f"Cannot read '{path}': no such file.")
-    if os.path.isdir(path):
-        raise CliError(f"Cannot read '{path}': it is a folder, not a .blend file.")
-    try:
-        with open(path, "rb") as fh:
-            head = fh.read(8)
-    except OSError as exc:
-        raise CliError(f"Cannot read '{path}': {exc.strerror}.") from exc
-    if not head.startswith(BLEND_MAGIC):
-        raise CliError(f"Cannot read '{path}': it is not a .blend file.")
-
-
-def _open_scene(path: str | None, sample: str = "curvature"):
-    """Open ``path``, or the bundled sample (the repository's file, else built in memory)."""
-    import bpy
-
-    from . import samples
-
-    if path is None:
-        if sample == "caustics":
-            path, build = samples.repo_sample_file(samples.CAUSTICS_FILE), samples.build_caustics_scene
-        else:
-            path, build = samples.repo_sample_path(), samples.build_curvature_scene
-        if path is None:
-            bpy.ops.wm.read_factory_settings(use_empty=True)
-            build(bpy.context.scene)
-            return "bundled sample (built in memory)"
-    _check_blend_file(path)
-    try:
-        bpy.ops.wm.open_mainfile(filepath=os.path.abspath(path), load_ui=False)
-    except RuntimeError as exc:
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else "unknown error"
-        first = first.removeprefix("Error: ")
-        raise CliError(f"Cannot read '{path}': {first}") from exc
-    return path
-
-
 def _find_mesh_object(name: str | None, where: str):
     import bpy
 
@@ -153,30 +110,14 @@ def _find_mesh_object(name: str | None, where: str):
     return obj
 
 
-def _save(path: str) -> None:
-    import bpy
-
-    folder = os.path.dirname(os.path.abspath(path))
-    try:
-        os.makedirs(folder, exist_ok=True)
-    except OSError as exc:
-        raise CliError(f"Cannot save '{path}': {exc.strerror}.") from exc
-    if not os.access(folder, os.W_OK):
-        raise CliError(f"Cannot save '{path}': the folder is not writable.")
-    try:
-        bpy.ops.wm.save_as_mainfile(filepath=os.path.abspath(path), compress=True, copy=True)
-    except RuntimeError as exc:
-        raise CliError(f"Cannot save '{path}': {str(exc).strip().splitlines()[0]}") from exc
-
-
 def _bake(obj, use_modifiers: bool):
     import bpy
 
-    from . import blender_io
+    from .blender import mesh_curvature
 
     try:
-        return blender_io.bake_curvature(obj, bpy.context.evaluated_depsgraph_get(), use_modifiers)
-    except blender_io.BakeError as exc:
+        return mesh_curvature.bake_curvature(obj, bpy.context.evaluated_depsgraph_get(), use_modifiers)
+    except mesh_curvature.BakeError as exc:
         raise CliError(str(exc)) from exc
 
 
@@ -220,12 +161,12 @@ def _check_uv_args(args) -> None:
 
 
 def cmd_curvature_uv(args, where: str) -> int:
-    from . import blender_io, blender_uv
+    from .blender import mesh_curvature, uv_curvature
 
     obj = _find_mesh_object(args.object_name, where if args.scene is None else f"'{args.scene}'")
     try:
         with _without_egl_noise():
-            info, _result = blender_uv.bake_uv_curvature(
+            info, _result = uv_curvature.bake_uv_curvature(
                 obj,
                 size=args.size or 1024,
                 margin=16 if args.margin is None else args.margin,
@@ -234,10 +175,10 @@ def cmd_curvature_uv(args, where: str) -> int:
                 generate_uv=args.generate_uv,
                 exr_path=args.out,
             )
-    except blender_io.BakeError as exc:
+    except mesh_curvature.BakeError as exc:
         raise CliError(str(exc)) from exc
     if args.save:
-        _save(args.save)
+        save(args.save)
     if args.json:
         out = info.as_dict()
         out["scene"] = where
@@ -260,14 +201,14 @@ def cmd_curvature(args) -> int:
             raise CliError(f"{flag} applies to --space uv only.", 2)
     else:
         _check_uv_args(args)
-    where = _open_scene(args.scene)
+    where = open_scene(args.scene)
     if args.space == "uv":
         return cmd_curvature_uv(args, where)
-    where = _open_scene(args.scene)
+    where = open_scene(args.scene)
     obj = _find_mesh_object(args.object_name, where if args.scene is None else f"'{args.scene}'")
     result = _bake(obj, not args.no_modifiers)
     if args.save:
-        _save(args.save)
+        save(args.save)
     if args.json:
         out = result.as_dict()
         out["scene"] = where
@@ -293,18 +234,18 @@ def _names(text: str | None) -> list[str] | None:
 def cmd_caustics(args) -> int:
     import bpy
 
-    from . import blender_scene
+    from .blender import extract
+    from .blender.imageio import ImageIOError
     from .core.scene import BakeSettings, SceneError
-    from .imageio import ImageIOError
 
-    where = _open_scene(args.scene, "caustics")
+    where = open_scene(args.scene, "caustics")
     label = where if args.scene is None else f"'{args.scene}'"
     try:
-        roles = blender_scene.roles_from_names(
+        roles = extract.roles_from_names(
             _names(args.glass), args.light, args.receiver, list(bpy.context.scene.objects), label
         )
         settings = BakeSettings(rays=args.rays, size=args.size)
-        result, image = blender_scene.bake_objects(
+        result, image = extract.bake_objects(
             roles.glass,
             roles.light,
             roles.receiver,
@@ -317,7 +258,7 @@ def cmd_caustics(args) -> int:
     except (SceneError, ImageIOError) as exc:
         raise CliError(str(exc)) from exc
     if args.save:
-        _save(args.save)
+        save(args.save)
     if args.json:
         extra = {
             "scene": where,
@@ -327,9 +268,9 @@ def cmd_caustics(args) -> int:
             "png": os.path.abspath(args.png) if args.png else None,
             "saved": os.path.abspath(args.save) if args.save else None,
         }
-        print(json.dumps(blender_scene.result_dict(result, **extra)))
+        print(json.dumps(extract.result_dict(result, **extra)))
     else:
-        print(blender_scene.result_summary(result, roles.receiver.name))
+        print(extract.result_summary(result, roles.receiver.name))
         for path in (args.out, args.png, args.save):
             if path:
                 print(f"wrote {path}")
@@ -337,7 +278,7 @@ def cmd_caustics(args) -> int:
 
 
 def cmd_demo(args) -> int:
-    from . import demo
+    from .blender import demo
 
     return demo.run(args.out)
 
@@ -362,7 +303,7 @@ def main(argv: list[str] | None = None) -> int:
             return cmd_caustics(args)
         if args.command in (None, "demo"):
             return cmd_demo(args if args.command else argparse.Namespace(out="out"))
-    except CliError as exc:
+    except FileError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return exc.code
     return 2

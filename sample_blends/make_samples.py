@@ -8,8 +8,8 @@ Files saved by Blender 5.0 cannot be opened by 4.2 ("not a blend file"), while 4
 every later version, so the committed samples are written by bpy 4.2 (the script refuses newer
 bpy unless --any-version is given). The add-on is registered while building, so the scenes carry
 their roles and settings in ``scene.caustic``. The same scene-building code lives in
-caustic_addon/samples.py and caustic_addon/sample_scenes.py, so the command line can build the
-scenes in memory when these files are not shipped (an installed extension).
+caustic_addon/blender/samples.py and caustic_addon/blender/sample_scenes.py, so the command line
+can build the scenes in memory when these files are not shipped (an installed extension).
 """
 
 import os
@@ -21,7 +21,7 @@ sys.path.insert(0, os.path.dirname(HERE))
 import bpy  # noqa: E402
 
 import caustic_addon  # noqa: E402
-from caustic_addon import sample_scenes, samples  # noqa: E402
+from caustic_addon.blender import sample_scenes, samples  # noqa: E402
 
 
 def _save(build, filename):

@@ -17,7 +17,7 @@ import pytest
 bpy = pytest.importorskip("bpy")
 
 import caustic_addon  # noqa: E402
-from caustic_addon import blender_bake, imageio, samples  # noqa: E402
+from caustic_addon.blender import caustic_bake, imageio, samples  # noqa: E402
 from caustic_addon.core.scene import BakeResult, SceneError  # noqa: E402
 from caustic_addon.ui import caustic_operators, preferences  # noqa: E402
 
@@ -221,7 +221,7 @@ def test_each_error_is_one_sentence_in_report_and_panel_and_the_file_is_unchange
         else:
             copies.append(_save_copy(tmp_path, step.replace(" ", "_")))
     assert op.reports == [({"ERROR"}, expected)]
-    assert blender_bake.status(bpy.context.scene) == ("ERROR", expected)
+    assert caustic_bake.status(bpy.context.scene) == ("ERROR", expected)
     assert not fake_bake.calls and "Floor_caustics" not in bpy.data.images
     if filecmp.cmp(copies[0], copies[1], shallow=False):
         # Blender writes deterministically (5.0): the file after the failed bake is byte-identical.
@@ -277,7 +277,7 @@ def test_energy_scale_multiplies_and_margin_dilates(scene, fake_bake):
     covered = np.zeros((6, 6), bool)
     covered[2:4, 2:4] = True
     img[covered] = 5.0
-    out = blender_bake.dilate(img, covered, 1)
+    out = caustic_bake.dilate(img, covered, 1)
     assert out[1, 2, 0] == 5.0 and out[0, 0, 0] == 0.0 and out[2, 2, 0] == 5.0
     s = bpy.context.scene.caustic
     s.energy_scale = 2.0
@@ -287,12 +287,12 @@ def test_energy_scale_multiplies_and_margin_dilates(scene, fake_bake):
 
 
 def test_dispersive_ior_follows_the_abbe_number():
-    r, g, b = blender_bake.dispersive_ior(1.5168, 64.17)  # N-BK7
+    r, g, b = caustic_bake.dispersive_ior(1.5168, 64.17)  # N-BK7
     assert r < g < b and (g - 1.5168) < 2e-3
-    lo = blender_bake.dispersive_ior(1.5, 20.0)
+    lo = caustic_bake.dispersive_ior(1.5, 20.0)
     assert lo[2] - lo[0] > b - r  # a lower Abbe number spreads more
     with pytest.raises(SceneError, match="Abbe"):
-        blender_bake.dispersive_ior(1.5, 0.0)
+        caustic_bake.dispersive_ior(1.5, 0.0)
 
 
 def test_preferences_id_is_the_package_root_and_supplies_the_backend(scene, fake_bake):
@@ -304,8 +304,8 @@ def test_preferences_id_is_the_package_root_and_supplies_the_backend(scene, fake
 
     s = bpy.context.scene.caustic
     assert s.caustic_backend == "PREFERENCES"
-    assert blender_bake.effective_settings(s, Prefs()).backend == "numpy"
-    assert blender_bake.effective_settings(s, None).backend == "auto"
+    assert caustic_bake.effective_settings(s, Prefs()).backend == "numpy"
+    assert caustic_bake.effective_settings(s, None).backend == "auto"
 
 
 # --- results ------------------------------------------------------------------------------------------
@@ -319,8 +319,8 @@ def test_material_is_extended_in_one_frame_and_removal_restores_it(scene, fake_b
     tree = mat.node_tree
     frame = tree.nodes["Caustic Bake"]
     assert frame.type == "FRAME" and "Caustic" in frame.label
-    ours = [n for n in tree.nodes if n.get(blender_bake.TAG)]
-    assert {n.name for n in ours} == set(blender_bake.NODE_NAMES)
+    ours = [n for n in tree.nodes if n.get(caustic_bake.TAG)]
+    assert {n.name for n in ours} == set(caustic_bake.NODE_NAMES)
     assert all(n.parent == frame for n in ours if n != frame)
     tex, emit, add = tree.nodes["Caustic Image"], tree.nodes["Caustic Emission"], tree.nodes["Caustic Add"]
     assert tex.image == bpy.data.images["Floor_caustics"]
@@ -357,7 +357,7 @@ def test_unlinked_surface_and_the_option_off(scene, fake_bake):
     before = _tree_state(mat)
     assert caustic_operators.CAUSTIC_OT_bake_caustics.execute(_bake_op(), bpy.context) == {"FINISHED"}
     assert not tree.nodes["Caustic Add"].inputs[0].is_linked
-    assert blender_bake.remove_bake(scene["receiver"])
+    assert caustic_bake.remove_bake(scene["receiver"])
     assert _tree_state(mat) == before
     bpy.context.scene.caustic.add_to_material = False
     assert caustic_operators.CAUSTIC_OT_bake_caustics.execute(_bake_op(), bpy.context) == {"FINISHED"}
@@ -440,7 +440,7 @@ def test_cancelled_frame_range_keeps_finished_frames_and_no_partial_file(
     """The modal operator's step (Esc calls cancel()): headless there is no window for the modal loop
     and its timer, so the per-frame step it calls is driven here directly."""
     bpy.ops.wm.save_as_mainfile(filepath=str(tmp_path / "anim.blend"))
-    job = blender_bake.FrameBake(bpy.context, bpy.context.scene.caustic, None, 1, 4)
+    job = caustic_bake.FrameBake(bpy.context, bpy.context.scene.caustic, None, 1, 4)
     assert job.step() and job.step()
     assert job.progress == 0.5
     # The third frame fails half-way through writing: neither it nor its temporary file stays.
@@ -515,9 +515,9 @@ def test_each_caustic_sample_opens_and_bakes_through_the_operators(filename):
             assert s.dispersion and len(s.glass["caustic_ior"]) == 3
             assert not np.allclose(px[..., 0], px[..., 2])  # red and blue focus apart
         if filename == "caustics_ring.blend":
-            from caustic_addon import blender_scene
+            from caustic_addon.blender import extract
 
-            assert blender_scene.read_glass(s.glass).model == "MIRROR"
+            assert extract.read_glass(s.glass).model == "MIRROR"
     finally:
         caustic_addon.unregister()
 

@@ -19,7 +19,7 @@ import pytest
 bpy = pytest.importorskip("bpy")
 
 import caustic_addon  # noqa: E402
-from caustic_addon import blender_scene, imageio, samples  # noqa: E402
+from caustic_addon.blender import extract, imageio, samples  # noqa: E402
 from caustic_addon.core.scene import BakeResult, SceneError  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -89,15 +89,13 @@ def _plane(size=4.0, location=(0.0, 0.0, -2.0)):
 
 
 def test_ior_from_glass_bsdf_and_principled_transmission(empty):
-    g = blender_scene.glass_material(_material("glass", IOR=1.33))
+    g = extract.glass_material(_material("glass", IOR=1.33))
     assert g.model == "SOLID" and g.ior == pytest.approx(1.33)
-    p = blender_scene.glass_material(_material("principled", **{"Transmission Weight": 1.0, "IOR": 1.7}))
+    p = extract.glass_material(_material("principled", **{"Transmission Weight": 1.0, "IOR": 1.7}))
     assert p.model == "SOLID" and p.ior == pytest.approx(1.7)
     # An opaque Principled BSDF is not glass.
-    assert blender_scene.glass_material(_material("principled", **{"Transmission Weight": 0.0})) is None
-    m = blender_scene.glass_material(
-        _material("principled", Metallic=1.0, **{"Base Color": (0.9, 0.6, 0.2, 1)})
-    )
+    assert extract.glass_material(_material("principled", **{"Transmission Weight": 0.0})) is None
+    m = extract.glass_material(_material("principled", Metallic=1.0, **{"Base Color": (0.9, 0.6, 0.2, 1)}))
     assert m.model == "MIRROR" and m.color == pytest.approx((0.9, 0.6, 0.2))
 
 
@@ -115,7 +113,7 @@ def test_glass_behind_a_mix_shader(empty):
     links.new(nodes.new("ShaderNodeBsdfTransparent").outputs[0], mix.inputs[1])
     links.new(glass.outputs[0], mix.inputs[2])
     links.new(mix.outputs[0], out.inputs["Surface"])
-    assert blender_scene.glass_material(mat).ior == pytest.approx(1.45)
+    assert extract.glass_material(mat).ior == pytest.approx(1.45)
 
 
 # --- glass meshes ------------------------------------------------------------------------------------
@@ -124,7 +122,7 @@ def test_glass_behind_a_mix_shader(empty):
 def test_glass_in_world_space_with_smooth_normals(empty):
     obj = _sphere(_material("glass", IOR=1.5), radius=1.0, location=(10_000.0, -20.0, 3.0))
     obj.scale = (2.0, 2.0, 2.0)
-    glass = blender_scene.read_glass(obj, _dg())
+    glass = extract.read_glass(obj, _dg())
     assert glass.vertices.dtype == np.float64
     assert glass.vertices.shape == (len(obj.data.vertices), 3)  # smooth: no vertex split
     assert glass.faces.shape == (len(obj.data.loop_triangles) or 16 * 6 + 2 * 16, 3)
@@ -145,20 +143,20 @@ def test_flat_shading_splits_vertices_and_modifiers_apply(empty):
     cube = bpy.context.active_object
     cube.data.materials.append(_material("glass"))
     bpy.ops.object.shade_flat()
-    glass = blender_scene.read_glass(cube, _dg())
+    glass = extract.read_glass(cube, _dg())
     assert glass.vertices.shape[0] == 24 and glass.faces.shape[0] == 12
     t_n = glass.normals[glass.faces]
     assert np.allclose(t_n[:, 0], t_n[:, 1]) and np.allclose(t_n[:, 0], t_n[:, 2])
     centroids = glass.vertices[glass.faces].mean(axis=1)
     assert (np.einsum("ij,ij->i", t_n[:, 0], centroids) > 0).all()  # outward
     cube.modifiers.new("Subdivision", "SUBSURF").levels = 1
-    assert blender_scene.read_glass(cube, _dg()).faces.shape[0] == 48
+    assert extract.read_glass(cube, _dg()).faces.shape[0] == 48
 
 
 def test_mirror_transform_keeps_normals_and_winding_outward(empty):
     obj = _sphere(_material("glass"), radius=1.0)
     obj.scale = (-1.0, 1.0, 1.0)
-    glass = blender_scene.read_glass(obj, _dg())
+    glass = extract.read_glass(obj, _dg())
     t = glass.vertices[glass.faces]
     fn = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
     assert (np.einsum("ij,ij->i", fn, t.mean(axis=1)) > 0).all()
@@ -168,13 +166,13 @@ def test_mirror_transform_keeps_normals_and_winding_outward(empty):
 def test_models_from_material_open_mesh_and_properties(empty):
     plane = _plane()
     plane.data.materials.append(_material("glass", IOR=1.33))
-    assert blender_scene.read_glass(plane, _dg()).model == "SHEET"  # open: one interface
+    assert extract.read_glass(plane, _dg()).model == "SHEET"  # open: one interface
     ball = _sphere(_material("principled", Metallic=1.0))
-    assert blender_scene.read_glass(ball, _dg()).model == "MIRROR"
+    assert extract.read_glass(ball, _dg()).model == "MIRROR"
     ball2 = _sphere(_material("glass"))
     ball2["caustic_absorption"] = (0.1, 0.2, 0.3)
     ball2.active_material["caustic_ior"] = (1.51, 1.52, 1.53)
-    g = blender_scene.read_glass(ball2, _dg())
+    g = extract.read_glass(ball2, _dg())
     assert g.absorption == pytest.approx([0.1, 0.2, 0.3]) and g.ior == pytest.approx([1.51, 1.52, 1.53])
     assert g.dispersive
 
@@ -183,7 +181,7 @@ def test_models_from_material_open_mesh_and_properties(empty):
 
 
 def test_point_light_power_and_intensity(empty):
-    light = blender_scene.read_light(_light("POINT", 1000.0, (1.0, 2.0, 3.0), color=(1.0, 0.5, 0.25)))
+    light = extract.read_light(_light("POINT", 1000.0, (1.0, 2.0, 3.0), color=(1.0, 0.5, 0.25)))
     assert light.kind == "POINT" and light.power == 1000.0
     assert light.intensity == pytest.approx(1000.0 / (4.0 * np.pi))
     assert light.position == pytest.approx([1.0, 2.0, 3.0])
@@ -193,14 +191,14 @@ def test_point_light_power_and_intensity(empty):
 def test_sun_strength_and_direction_is_minus_z(empty):
     obj = _light("SUN", 3.5)
     obj.rotation_euler = (np.pi / 2, 0.0, 0.0)  # -Z turns to +Y
-    light = blender_scene.read_light(obj)
+    light = extract.read_light(obj)
     assert light.kind == "SUN" and light.strength == 3.5
     assert light.direction == pytest.approx([0.0, 1.0, 0.0], abs=1e-7)
 
 
 def test_spot_cone_and_blend(empty):
     obj = _light("SPOT", 500.0, spot_size=np.radians(60.0), spot_blend=0.2)
-    light = blender_scene.read_light(obj)
+    light = extract.read_light(obj)
     assert light.spot_size == pytest.approx(np.radians(60.0), rel=1e-6) and light.spot_blend == pytest.approx(
         0.2
     )
@@ -212,9 +210,9 @@ def test_spot_cone_and_blend(empty):
 
 def test_area_light_and_non_light_are_refused(empty):
     with pytest.raises(SceneError, match=r"is an area light; caustics need a point, spot or sun light\."):
-        blender_scene.read_light(_light("AREA"))
+        extract.read_light(_light("AREA"))
     with pytest.raises(SceneError, match="is a mesh object, not a light"):
-        blender_scene.read_light(_plane())
+        extract.read_light(_plane())
 
 
 # --- receiver ------------------------------------------------------------------------------------------
@@ -229,7 +227,7 @@ def _blender_corner_uvs(obj):
 
 def test_receiver_uvs_per_corner_equal_blenders(empty):
     obj = _sphere(segments=12, rings=6, location=(0.0, 0.0, 0.0))  # UV sphere: a seam, two UVs per vertex
-    rec = blender_scene.read_receiver(obj, _dg())
+    rec = extract.read_receiver(obj, _dg())
     np.testing.assert_allclose(rec.uv, _blender_corner_uvs(obj), atol=1e-7)
     assert rec.uv.shape == (rec.faces.shape[0], 3, 2)
 
@@ -237,7 +235,7 @@ def test_receiver_uvs_per_corner_equal_blenders(empty):
 def test_receiver_world_transform_and_mirror_keep_uvs_on_their_corners(empty):
     obj = _plane(size=2.0, location=(5.0, 0.0, 1.0))
     obj.scale = (-3.0, 2.0, 1.0)
-    rec = blender_scene.read_receiver(obj, _dg())
+    rec = extract.read_receiver(obj, _dg())
     # primitive_plane_add maps local (x, y) in [-1, 1] to UV ((x + 1) / 2, (y + 1) / 2).
     local = (rec.vertices - [5.0, 0.0, 1.0]) / [-3.0, 2.0, 1.0]
     np.testing.assert_allclose(rec.uv, (local[rec.faces][:, :, :2] + 1.0) / 2.0, atol=1e-7)
@@ -249,11 +247,11 @@ def test_receiver_errors(empty):
     obj = _plane()
     obj.data.uv_layers.remove(obj.data.uv_layers[0])
     with pytest.raises(SceneError, match=r"^The receiver 'Plane' has no UV map: add one"):
-        blender_scene.read_receiver(obj, _dg())
+        extract.read_receiver(obj, _dg())
     empty_mesh = bpy.data.objects.new("Empty", bpy.data.meshes.new("Empty"))
     bpy.context.scene.collection.objects.link(empty_mesh)
     with pytest.raises(SceneError, match=r"^The receiver 'Empty' has no faces\.$"):
-        blender_scene.read_receiver(empty_mesh, _dg())
+        extract.read_receiver(empty_mesh, _dg())
     nan = _plane()
     co = np.zeros(len(nan.data.vertices) * 3, dtype=np.float32)
     nan.data.vertices.foreach_get("co", co)
@@ -261,27 +259,27 @@ def test_receiver_errors(empty):
     nan.data.vertices.foreach_set("co", co)
     nan.data.update()
     with pytest.raises(SceneError, match=r"has NaN or infinite vertex coordinates\.$"):
-        blender_scene.read_receiver(nan, _dg())
+        extract.read_receiver(nan, _dg())
     with pytest.raises(SceneError, match=r"^The glass 'Empty' has no faces\.$"):
-        blender_scene.read_glass(empty_mesh, _dg())
+        extract.read_glass(empty_mesh, _dg())
 
 
 def test_glass_without_glass_material_and_same_object_twice(empty):
     ball = _sphere()
     with pytest.raises(SceneError, match="has no transmissive or mirror material"):
-        blender_scene.read_glass(ball, _dg())
+        extract.read_glass(ball, _dg())
     ball.data.materials.append(_material("glass"))
     with pytest.raises(SceneError, match="cannot be both the glass and the receiver"):
-        blender_scene.scene_from_objects([ball], _light(), ball, _dg())
+        extract.scene_from_objects([ball], _light(), ball, _dg())
     with pytest.raises(SceneError, match="No glass object given"):
-        blender_scene.scene_from_objects([], _light(), _plane(), _dg())
+        extract.scene_from_objects([], _light(), _plane(), _dg())
 
 
 def test_sample_scene_extracts(empty):
     bpy.ops.wm.open_mainfile(filepath=SAMPLE)
-    roles = blender_scene.roles_from_selection(bpy.context)
+    roles = extract.roles_from_selection(bpy.context)
     assert roles.names() == {"glass": ["GlassSphere"], "light": "Light", "receiver": "Floor"}
-    scene = blender_scene.scene_from_objects(roles.glass, roles.light, roles.receiver, _dg())
+    scene = extract.scene_from_objects(roles.glass, roles.light, roles.receiver, _dg())
     g = scene.glasses[0]
     assert g.faces.shape[0] == 2 * 96 * 47 and g.model == "SOLID" and g.ior[0] == pytest.approx(1.5)
     np.testing.assert_allclose(np.linalg.norm(g.vertices - [0, 0, 1], axis=1), 0.5, rtol=1e-5)
@@ -304,11 +302,11 @@ def test_roles_from_selection(empty):
     for o in bpy.context.view_layer.objects:
         o.select_set(o in (glass, floor, light))
     bpy.context.view_layer.objects.active = floor
-    roles = blender_scene.roles_from_selection(bpy.context)
+    roles = extract.roles_from_selection(bpy.context)
     assert roles.glass == [glass] and roles.receiver == floor and roles.light == light
     glass.select_set(False)
     with pytest.raises(SceneError, match="Select the glass"):
-        blender_scene.roles_from_selection(bpy.context)
+        extract.roles_from_selection(bpy.context)
 
 
 def test_roles_from_names(empty):
@@ -316,13 +314,13 @@ def test_roles_from_names(empty):
     floor = _plane()
     light = _light()
     objs = list(bpy.context.scene.objects)
-    roles = blender_scene.roles_from_names(None, None, None, objs)
+    roles = extract.roles_from_names(None, None, None, objs)
     assert roles.glass == [glass] and roles.receiver == floor and roles.light == light
     with pytest.raises(SceneError, match=r"No object named 'Nope' in the scene for the light \(L_POINT\)\."):
-        blender_scene.roles_from_names(None, "Nope", None, objs)
+        extract.roles_from_names(None, "Nope", None, objs)
     _light("SUN")
     with pytest.raises(SceneError, match=r"several lights \(L_POINT, L_SUN\)"):
-        blender_scene.roles_from_names(None, None, None, list(bpy.context.scene.objects))
+        extract.roles_from_names(None, None, None, list(bpy.context.scene.objects))
 
 
 # --- operator against a stand-in bake --------------------------------------------------------------------
@@ -452,9 +450,9 @@ def test_no_gl_context_is_a_report_not_a_traceback(empty, monkeypatch):
 def test_missing_bake_module_is_a_clear_error(empty, monkeypatch):
     monkeypatch.setitem(sys.modules, "caustic_addon.bake", None)  # import raises ModuleNotFoundError
     bpy.ops.wm.open_mainfile(filepath=SAMPLE)
-    roles = blender_scene.roles_from_selection(bpy.context)
+    roles = extract.roles_from_selection(bpy.context)
     with pytest.raises(SceneError):
-        blender_scene.bake_objects(roles.glass, roles.light, roles.receiver, _settings(), _dg())
+        extract.bake_objects(roles.glass, roles.light, roles.receiver, _settings(), _dg())
 
 
 def _settings(**kw):

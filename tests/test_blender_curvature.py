@@ -11,7 +11,7 @@ import pytest
 bpy = pytest.importorskip("bpy")
 
 import caustic_addon  # noqa: E402
-from caustic_addon import blender_io, samples  # noqa: E402
+from caustic_addon.blender import mesh_curvature, samples  # noqa: E402
 from caustic_addon.ui.operators import CAUSTIC_OT_bake_curvature_attributes as BakeOp  # noqa: E402
 
 R = 2.0
@@ -37,8 +37,8 @@ def _bake():
 def _attrs(obj):
     me = obj.data
     return (
-        blender_io.read_point_attribute(me, "mean_curvature"),
-        blender_io.read_point_attribute(me, "gaussian_curvature"),
+        mesh_curvature.read_point_attribute(me, "mean_curvature"),
+        mesh_curvature.read_point_attribute(me, "gaussian_curvature"),
     )
 
 
@@ -277,7 +277,7 @@ def test_in_memory_sample_bakes_close_to_truth(addon):
     objs = samples.build_curvature_scene(addon)
     dg = bpy.context.evaluated_depsgraph_get()
     for name, obj in objs.items():
-        res = blender_io.bake_curvature(obj, dg)
+        res = mesh_curvature.bake_curvature(obj, dg)
         pm = samples.truth_for(name)
         H, K = _attrs(obj)
         assert res.vertices == len(pm.vertices)
@@ -301,9 +301,10 @@ def test_loose_vertex_gets_a_warning_not_nan(addon):
 
 def test_cli_builds_the_sample_in_memory_without_the_repo_file(addon, monkeypatch):
     from caustic_addon import cli
+    from caustic_addon.blender import files
 
     monkeypatch.setattr(samples, "repo_sample_path", lambda: None)
-    where = cli._open_scene(None)
+    where = files.open_scene(None)
     assert "in memory" in where
     obj = cli._find_mesh_object(None, where)
     assert obj.name == samples.DINI_OBJECT

@@ -38,7 +38,7 @@ def package(tmp_path_factory):
 def test_build_leaves_out_tests_samples_and_tooling(package):
     names = zipfile.ZipFile(package).namelist()
     assert "blender_manifest.toml" in names and "__init__.py" in names
-    assert "caustic_addon/ui/operators.py" in names and "caustic_addon/blender_io.py" in names
+    assert "caustic_addon/ui/operators.py" in names and "caustic_addon/blender/mesh_curvature.py" in names
     for excluded in ("tests/", "sample_blends/", ".venv/", ".ci/", "out/", "dist/", "tools/", "docs/"):
         assert not any(n.startswith(excluded) for n in names), excluded
     for excluded in ("Makefile", "pyproject.toml"):
@@ -54,7 +54,7 @@ bpy.ops.wm.read_factory_settings(use_empty=True)
 bpy.ops.extensions.package_install_files(
     filepath={str(package)!r}, repo="user_default", enable_on_install=True)
 assert "bl_ext.user_default.caustic_addon" in bpy.context.preferences.addons.keys()
-assert "bl_ext.user_default.caustic_addon.caustic_addon.blender_io" in sys.modules
+assert "bl_ext.user_default.caustic_addon.caustic_addon.blender.mesh_curvature" in sys.modules
 assert "caustic_addon" not in sys.modules
 bpy.ops.mesh.primitive_uv_sphere_add(radius=2.0)
 assert bpy.ops.caustic.bake_curvature_attributes() == {{"FINISHED"}}

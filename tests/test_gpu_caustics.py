@@ -203,7 +203,7 @@ def test_depth_complexity_from_the_light(mgl):
 
 
 def test_concave_glass_auto_uses_numpy_explicit_gpu_warns(mgl):
-    from caustic_addon.blender_scene import result_summary
+    from caustic_addon.blender.extract import result_summary
 
     sc = cs.bumpy_sphere_scene()
     st = BakeSettings(rays=32, size=16)

@@ -5,7 +5,7 @@ import os
 import numpy as np
 import pytest
 
-from caustic_addon import imageio
+from caustic_addon.blender import imageio
 
 OpenEXR = pytest.importorskip("OpenEXR")
 

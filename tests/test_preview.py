@@ -11,6 +11,8 @@ import numpy as np
 import pytest
 from gpu_hosts import host_or_skip
 
+from caustic_addon.blender import live_preview
+
 N = 64
 
 
@@ -47,7 +49,7 @@ def preview_scene():
     bpy = pytest.importorskip("bpy")
     host = host_or_skip("blender")
     import caustic_addon
-    from caustic_addon import samples
+    from caustic_addon.blender import samples
     from caustic_addon.ui import preview
 
     bpy.ops.wm.read_homefile(use_empty=True)
@@ -62,7 +64,7 @@ def preview_scene():
         )
         pv = scene.caustic_preview
         pv.rays, pv.size, pv.show = N, N, True
-        preview._state.updates = 0
+        live_preview.state.updates = 0
         yield bpy, host, preview, roles
     finally:
         caustic_addon.unregister()
@@ -73,13 +75,13 @@ def render(bpy, preview, view, proj, clear_depth=1.0):
     """The preview drawn into a fresh 64^2 offscreen (black, alpha 1): (image (64, 64, 4), drawn)."""
     import gpu
 
-    inputs = preview.preview_inputs(bpy.context)
+    inputs = live_preview.preview_inputs(bpy.context)
     off = gpu.types.GPUOffScreen(N, N, format="RGBA32F")
     try:
         with off.bind():
             fb = gpu.state.active_framebuffer_get()
             fb.clear(color=(0.0, 0.0, 0.0, 1.0), depth=clear_depth)
-            drawn = preview.draw_preview(bpy.context.evaluated_depsgraph_get(), inputs, view, proj)
+            drawn = live_preview.draw_preview(bpy.context.evaluated_depsgraph_get(), inputs, view, proj)
             assert tuple(gpu.state.viewport_get()) == (0, 0, N, N)  # restored after the passes
             buf = fb.read_color(0, 0, N, N, 4, 0, "FLOAT")
         buf.dimensions = N * N * 4
@@ -93,21 +95,21 @@ TOP = look_at((0.0, 0.0, 5.0), (0.0, 0.0, 0.0), up=(0.0, 1.0, 0.0))  # x right, 
 
 def test_preview_texture_equals_a_bake(preview_scene):
     bpy, host, preview, roles = preview_scene
-    from caustic_addon import blender_scene
     from caustic_addon.bake import bake_caustics
+    from caustic_addon.blender import extract
     from caustic_addon.core.scene import BakeSettings
 
     _, drawn = render(bpy, preview, TOP, orthographic(1.5))
-    assert drawn and preview._state.updates == 1
-    tex = host.read_texture(preview._state.passes.image_texture)[..., :3]  # the test's read-back only
-    cs = blender_scene.scene_from_objects([roles["glass"]], roles["light"], roles["receiver"])
+    assert drawn and live_preview.state.updates == 1
+    tex = host.read_texture(live_preview.state.passes.image_texture)[..., :3]  # the test's read-back only
+    cs = extract.scene_from_objects([roles["glass"]], roles["light"], roles["receiver"])
     baked = bake_caustics(cs, BakeSettings(rays=N, size=N, supersample=4), backend="blender")
     assert baked.backend == "blender" and baked.image.shape == tex.shape
     peak = float(baked.image.max())
     assert peak > 50.0  # a focused caustic (W/m^2), not an empty texture
     np.testing.assert_allclose(tex, baked.image, rtol=0, atol=peak * 2e-6)
     # and it is not trivially so: another ray grid gives another texture
-    assert preview._state.passes.n == N
+    assert live_preview.state.passes.n == N
 
 
 def test_offscreen_render_shows_the_texture_on_the_receiver(preview_scene):
@@ -117,12 +119,12 @@ def test_offscreen_render_shows_the_texture_on_the_receiver(preview_scene):
     # top view, orthographic over the 3 m floor: pixel centres are texel centres (u right, v up)
     img, drawn = render(bpy, preview, TOP, orthographic(1.5))
     assert drawn
-    tex = host.read_texture(preview._state.passes.image_texture)[..., :3]
+    tex = host.read_texture(live_preview.state.passes.image_texture)[..., :3]
     rho = 0.8  # the floor material's Principled Base Color
     scale = rho / np.pi * 2.0**-3.0
-    assert preview.display_scale(preview.preview_inputs(bpy.context).eff, scene.caustic_preview) == (
-        pytest.approx(scale)
-    )
+    assert live_preview.display_scale(
+        live_preview.preview_inputs(bpy.context).eff, scene.caustic_preview
+    ) == (pytest.approx(scale))
     np.testing.assert_allclose(
         img[..., :3], tex * np.float32(scale), rtol=1e-4, atol=1e-4 * tex.max() * scale
     )
@@ -130,7 +132,7 @@ def test_offscreen_render_shows_the_texture_on_the_receiver(preview_scene):
     # depth tested: nothing lands where the scene is nearer than the receiver
     hidden, _ = render(bpy, preview, TOP, orthographic(1.5), clear_depth=0.0)
     assert np.all(hidden[..., :3] == 0.0)
-    assert preview._state.updates == 1  # three draws, one run of the passes
+    assert live_preview.state.updates == 1  # three draws, one run of the passes
     # an oblique perspective view: the brightest pixel's ray hits the floor at the brightest texel
     view = look_at((2.0, -2.5, 2.0), (0.3, -0.3, 0.0))
     proj = perspective(60.0)
@@ -152,11 +154,11 @@ def test_offscreen_render_shows_the_texture_on_the_receiver(preview_scene):
 
 def test_dirty_only_when_a_role_changes(preview_scene):
     bpy, host, preview, roles = preview_scene
-    from caustic_addon import blender_scene
     from caustic_addon.bake import bake_caustics
+    from caustic_addon.blender import extract
     from caustic_addon.core.scene import BakeSettings
 
-    st = preview._state
+    st = live_preview.state
     other = bpy.data.objects.new("Unrelated", bpy.data.meshes.new("Unrelated"))
     bpy.context.scene.collection.objects.link(other)
     render(bpy, preview, TOP, orthographic(1.5))
@@ -200,7 +202,7 @@ def test_dirty_only_when_a_role_changes(preview_scene):
     emitted = st.passes.emitted
     render(bpy, preview, TOP, orthographic(1.5))
     assert st.updates == 3 and st.passes.emitted is emitted
-    cs = blender_scene.scene_from_objects([roles["glass"]], roles["light"], roles["receiver"])
+    cs = extract.scene_from_objects([roles["glass"]], roles["light"], roles["receiver"])
     baked = bake_caustics(cs, BakeSettings(rays=N, size=N, supersample=4), backend="blender").image
     tex = host.read_texture(st.passes.image_texture)[..., :3]
     np.testing.assert_allclose(tex, baked, rtol=0, atol=float(baked.max()) * 2e-6)
@@ -286,7 +288,7 @@ def test_register_twice_and_toggle_off_free_everything():
 
 def test_toggle_off_unregister_and_load_free_the_gpu(preview_scene):
     bpy, host, preview, roles = preview_scene
-    st = preview._state
+    st = live_preview.state
     pv = bpy.context.scene.caustic_preview
     render(bpy, preview, TOP, orthographic(1.5))
     passes = st.passes
@@ -315,7 +317,7 @@ def test_bake_from_preview_bakes_the_preview(preview_scene):
     scene = bpy.context.scene
     scene.caustic.light = None  # empty field: the preview pins the scene's only light
     render(bpy, preview, TOP, orthographic(1.5))
-    tex = host.read_texture(preview._state.passes.image_texture)[..., :3]
+    tex = host.read_texture(live_preview.state.passes.image_texture)[..., :3]
     # a failing bake (unwritable EXR folder) reports, and leaves the role fields as they were
     scene.caustic.caustic_output, scene.caustic.caustic_exr_path = "EXR", "/proc/no_such_dir/"
     with pytest.raises(RuntimeError, match="(?i)writ|folder|director|permission"):

@@ -16,7 +16,7 @@ bpy = pytest.importorskip("bpy")
 OpenEXR = pytest.importorskip("OpenEXR")
 
 import caustic_addon  # noqa: E402
-from caustic_addon import blender_uv  # noqa: E402
+from caustic_addon.blender import uv_curvature  # noqa: E402
 from caustic_addon.core import surfaces as S  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -47,7 +47,7 @@ def _pixels(img):
 
 
 def _images(obj):
-    mean, gauss = blender_uv.image_names(obj.name)
+    mean, gauss = uv_curvature.image_names(obj.name)
     return bpy.data.images[mean], bpy.data.images[gauss]
 
 
@@ -109,7 +109,7 @@ def test_long_object_name_keeps_one_image_pair(addon):
     for _ in range(2):
         assert bpy.ops.caustic.bake_curvature() == {"FINISHED"}
     names = [i.name for i in bpy.data.images if i.name.endswith("_curvature")]
-    assert sorted(names) == sorted(blender_uv.image_names(obj.name))
+    assert sorted(names) == sorted(uv_curvature.image_names(obj.name))
 
 
 def test_mirrored_far_object_keeps_outward_normals(addon):
@@ -140,7 +140,7 @@ def test_generated_uv_map_on_request(addon):
     other.select_set(True)
     addon.caustic.curvature_generate_uv = True
     assert bpy.ops.caustic.bake_curvature() == {"FINISHED"}
-    assert obj.data.uv_layers.active.name == blender_uv.GENERATED_UV_MAP
+    assert obj.data.uv_layers.active.name == uv_curvature.GENERATED_UV_MAP
     assert len(obj.data.uv_layers) == 1 and len(other.data.uv_layers) == 1  # the other kept its own
     # the selection, the active object and the mode are as they were
     assert obj.mode == "OBJECT" and not obj.select_get() and other.select_get()

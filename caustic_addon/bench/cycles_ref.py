@@ -351,7 +351,7 @@ class CyclesScene:
         """pi L of the floor (size, size) float64, row 0 = v = 0, and the render's seconds."""
         import bpy
 
-        from ..imageio import read_exr
+        from ..blender.imageio import read_exr
 
         self.set_mnee(mode == "mnee")
         cy = self.bscene.cycles

@@ -6,7 +6,7 @@
 On the sample scene (``sample_blends/caustics_sphere.blend``, else ``samples.build_caustics_scene``:
 a 96 x 48 glass ball over a floor under a point light), the add-on registered and the preview on,
 each update moves the light a little (as a drag does: the depsgraph handler marks the light dirty),
-then times :func:`caustic_addon.ui.preview.draw_preview` into an offscreen of the sample camera's
+then times :func:`caustic_addon.blender.live_preview.draw_preview` into an offscreen of the sample camera's
 view, finished with a one-pixel read so the GPU's work is inside the time (the interactive path
 itself reads nothing). Columns: the whole update for a light drag (only the light re-read from
 Blender) and for a glass edit (every role re-read), its parts for the light drag (extract: read the
@@ -29,7 +29,7 @@ __all__ = ["preview_rows", "main"]
 def _scene():
     import bpy
 
-    from .. import samples
+    from ..blender import samples
 
     path = samples.repo_sample_file(samples.CAUSTICS_FILE)
     if path:
@@ -60,8 +60,8 @@ def preview_rows(rays=(64, 128, 256), size=128, repeat=15, width=960, height=540
     import gpu
 
     import caustic_addon
+    from caustic_addon.blender import live_preview
     from caustic_addon.gpu.host import get_host
-    from caustic_addon.ui import preview
 
     get_host("blender")  # warms Blender's GPU context up in background mode
     roles, source = _scene()
@@ -80,21 +80,21 @@ def preview_rows(rays=(64, 128, 256), size=128, repeat=15, width=960, height=540
         try:
             for n in rays:
                 pv.rays, pv.size, pv.supersample = int(n), int(size), int(supersample)
-                inputs = preview.preview_inputs(bpy.context)
+                inputs = live_preview.preview_inputs(bpy.context)
 
                 def one(dirty=None, inputs=inputs):
                     if dirty == "light":
                         light.location.x = base.x + 0.01 * np.random.uniform(-1, 1)
                         bpy.context.view_layer.update()
                     elif dirty == "all":
-                        preview._state.dirty_roles |= set(preview.ROLES)
-                        preview._state.dirty = True
+                        live_preview.state.dirty_roles |= set(live_preview.ROLES)
+                        live_preview.state.dirty = True
                     dg = bpy.context.evaluated_depsgraph_get()
                     with off.bind():
                         fb = gpu.state.active_framebuffer_get()
                         fb.clear(color=(0.0, 0.0, 0.0, 1.0), depth=1.0)
                         t0, c0 = time.perf_counter(), time.process_time()
-                        preview.draw_preview(dg, inputs, view, proj)
+                        live_preview.draw_preview(dg, inputs, view, proj)
                         fb.read_color(0, 0, 1, 1, 4, 0, "FLOAT")  # sync (timing only)
                         return time.perf_counter() - t0, time.process_time() - c0
 
@@ -104,7 +104,7 @@ def preview_rows(rays=(64, 128, 256), size=128, repeat=15, width=960, height=540
                     wall, cpu = one("light")
                     drag.append(wall)
                     drag_cpu.append(cpu)
-                    t = dict(preview._state.timings)
+                    t = dict(live_preview.state.timings)
                     parts.append((t["extract"], t["upload"], drag[-1] - t["extract"] - t["upload"]))
                     redraw.append(one()[0])
                 for _ in range(max(3, repeat // 3)):

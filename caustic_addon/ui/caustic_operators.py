@@ -1,12 +1,12 @@
 """Caustic operators: roles from the selection, bake (one frame or a range), remove, glass shadow.
 
-Each is a thin wrapper around ``blender_bake``; every failure is one sentence in the report and in
+Each is a thin wrapper around ``caustic_bake``; every failure is one sentence in the report and in
 the panel (kept in memory, not in the file), and leaves the .blend as it was.
 """
 
 import bpy
 
-from .. import blender_bake
+from ..blender import caustic_bake
 from . import preferences
 
 
@@ -25,13 +25,13 @@ def _object_mode(cls, context):
 
 def _fail(op, context, exc):
     text = str(exc)
-    blender_bake.set_status(context.scene, "ERROR", text)
+    caustic_bake.set_status(context.scene, "ERROR", text)
     op.report({"ERROR"}, text)
     return {"CANCELLED"}
 
 
 def _errors():
-    from .. import imageio
+    from ..blender import imageio
     from ..core.scene import SceneError
 
     return (SceneError, imageio.ImageIOError)
@@ -50,22 +50,22 @@ class CAUSTIC_OT_roles_from_selection(bpy.types.Operator):
         return _object_mode(cls, context)
 
     def execute(self, context):
-        from .. import blender_scene
+        from ..blender import extract
 
         settings = _settings(context)
         try:
-            roles = blender_scene.roles_from_selection(context)
-            blender_bake.check_roles(roles, context.scene)
+            roles = extract.roles_from_selection(context)
+            caustic_bake.check_roles(roles, context.scene)
             if len(roles.glass) > 1 and settings.glass_collection is None:
-                blender_bake.store_roles(settings, roles)  # raises with the advice
+                caustic_bake.store_roles(settings, roles)  # raises with the advice
             if settings.glass_collection is not None and len(roles.glass) == 1:
                 settings.glass_collection = None  # the selection names one glass: use it
-            blender_bake.store_roles(settings, roles)
+            caustic_bake.store_roles(settings, roles)
         except _errors() as exc:
             return _fail(self, context, exc)
         names = roles.names()
         text = f"Glass {', '.join(names['glass'])}, light {names['light']}, receiver {names['receiver']}"
-        blender_bake.set_status(context.scene, "INFO", text)
+        caustic_bake.set_status(context.scene, "INFO", text)
         self.report({"INFO"}, text)
         return {"FINISHED"}
 
@@ -90,7 +90,7 @@ class CAUSTIC_OT_bake_caustics(bpy.types.Operator):
     def execute(self, context):
         settings = _settings(context)
         try:
-            info = blender_bake.bake(
+            info = caustic_bake.bake(
                 context, settings, preferences.get(context), rays=self.rays, size=self.size
             )
         except _errors() as exc:
@@ -99,7 +99,7 @@ class CAUSTIC_OT_bake_caustics(bpy.types.Operator):
         summary = info.summary()
         # a GPU bake that says its image may be wrong (extra['warning']) is reported as a warning
         level = "WARNING" if info.warning() else "INFO"
-        blender_bake.set_status(context.scene, level, summary)
+        caustic_bake.set_status(context.scene, level, summary)
         self.report({level}, summary)
         return {"FINISHED"}
 
@@ -123,7 +123,7 @@ class CAUSTIC_OT_bake_caustics_frames(bpy.types.Operator):
         return _object_mode(cls, context)
 
     def _make_job(self, context):
-        return blender_bake.FrameBake(
+        return caustic_bake.FrameBake(
             context,
             _settings(context),
             preferences.get(context),
@@ -134,7 +134,7 @@ class CAUSTIC_OT_bake_caustics_frames(bpy.types.Operator):
     def _done(self, context, job):
         summary = job.summary()
         _settings(context).caustic_last_result = summary
-        blender_bake.set_status(context.scene, "INFO", summary)
+        caustic_bake.set_status(context.scene, "INFO", summary)
         self.report({"INFO"}, summary)
         return {"FINISHED"} if job.done else {"CANCELLED"}
 
@@ -223,12 +223,12 @@ class CAUSTIC_OT_remove_bake(bpy.types.Operator):
         receiver = settings.receiver or context.active_object
         if receiver is None or receiver.type != "MESH":
             return _fail(self, context, ValueError("No receiver set: pick the mesh whose bake to remove."))
-        if not blender_bake.remove_bake(receiver):
+        if not caustic_bake.remove_bake(receiver):
             self.report({"INFO"}, f"'{receiver.name}' has no caustic bake to remove.")
             return {"CANCELLED"}
         settings.caustic_last_result = ""
         text = f"Removed the caustic bake of '{receiver.name}'"
-        blender_bake.set_status(context.scene, "INFO", text)
+        caustic_bake.set_status(context.scene, "INFO", text)
         self.report({"INFO"}, text)
         return {"FINISHED"}
 
@@ -246,13 +246,13 @@ class CAUSTIC_OT_glass_shadow_toggle(bpy.types.Operator):
         return _object_mode(cls, context)
 
     def execute(self, context):
-        glass = blender_bake.glass_objects(_settings(context))
+        glass = caustic_bake.glass_objects(_settings(context))
         if not glass:
             glass = [o for o in context.selected_objects if o.type == "MESH"]
         if not glass:
             return _fail(self, context, ValueError("No glass set: pick the glass whose shadow to toggle."))
         cast = not all(g.visible_shadow for g in glass)
-        blender_bake.set_glass_shadow(glass, cast)
+        caustic_bake.set_glass_shadow(glass, cast)
         self.report(
             {"INFO"}, f"Glass {'casts' if cast else 'casts no'} shadow: {', '.join(g.name for g in glass)}"
         )

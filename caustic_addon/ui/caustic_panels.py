@@ -7,7 +7,7 @@ as one sentence at the top (the same sentence a bake would report).
 
 import bpy
 
-from .. import blender_bake
+from ..blender import caustic_bake
 
 
 def _settings(context):
@@ -19,7 +19,7 @@ def _roles_problem(context, settings):
     from ..core.scene import SceneError
 
     try:
-        blender_bake.resolve_roles(context, settings)
+        caustic_bake.resolve_roles(context, settings)
     except SceneError as exc:
         return str(exc)
     return None
@@ -58,7 +58,7 @@ class CAUSTIC_PT_caustics(bpy.types.Panel):
         row = layout.row(align=True)
         row.operator("caustic.bake_caustics_frames", icon="RENDER_ANIMATION")
         row.operator("caustic.remove_bake", icon="X")
-        glass = blender_bake.glass_objects(settings)
+        glass = caustic_bake.glass_objects(settings)
         casts = all(g.visible_shadow for g in glass) if glass else True
         layout.operator(
             "caustic.glass_shadow_toggle",
@@ -66,7 +66,7 @@ class CAUSTIC_PT_caustics(bpy.types.Panel):
             icon="LIGHT" if casts else "GHOST_ENABLED",
             depress=not casts,
         )
-        state = blender_bake.status(context.scene)
+        state = caustic_bake.status(context.scene)
         if state is not None and state[0] == "ERROR" and state[1] != problem:
             _wrapped(layout.box(), state[1], icon="ERROR")
         if settings.caustic_last_result:
@@ -146,7 +146,7 @@ class CAUSTIC_PT_caustics_output(bpy.types.Panel):
         col.prop(settings, "add_to_material")
         receiver = settings.receiver
         if receiver is not None:
-            col.label(text=f"Image: {blender_bake.image_name(receiver.name)}", icon="IMAGE_DATA")
+            col.label(text=f"Image: {caustic_bake.image_name(receiver.name)}", icon="IMAGE_DATA")
 
 
 CLASSES = (CAUSTIC_PT_caustics, CAUSTIC_PT_caustics_settings, CAUSTIC_PT_caustics_output)

@@ -2,7 +2,7 @@
 
 import bpy
 
-from .. import blender_io
+from ..blender import mesh_curvature
 
 
 class CAUSTIC_OT_bake_curvature_attributes(bpy.types.Operator):
@@ -29,8 +29,8 @@ class CAUSTIC_OT_bake_curvature_attributes(bpy.types.Operator):
         settings = getattr(context.scene, "caustic", None)
         use_modifiers = settings.use_modifiers if settings is not None else True
         try:
-            blender_io.check_mesh_object(obj)
-        except blender_io.BakeError as exc:
+            mesh_curvature.check_mesh_object(obj)
+        except mesh_curvature.BakeError as exc:
             self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}
         was_edit = obj.mode == "EDIT"
@@ -38,8 +38,8 @@ class CAUSTIC_OT_bake_curvature_attributes(bpy.types.Operator):
             # Attributes written while in Edit Mode would be overwritten when leaving it.
             bpy.ops.object.mode_set(mode="OBJECT")
         try:
-            result = blender_io.bake_curvature(obj, context.evaluated_depsgraph_get(), use_modifiers)
-        except blender_io.BakeError as exc:
+            result = mesh_curvature.bake_curvature(obj, context.evaluated_depsgraph_get(), use_modifiers)
+        except mesh_curvature.BakeError as exc:
             self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}
         finally:
@@ -87,18 +87,18 @@ class CAUSTIC_OT_bake_curvature(bpy.types.Operator):
         return True
 
     def execute(self, context):
-        from .. import blender_uv
+        from ..blender import uv_curvature
 
         obj = context.active_object
         props = getattr(context.scene, "caustic", None)
         size = self.size or (props.curvature_size if props else 1024)
         margin = self.margin if self.margin >= 0 else (props.curvature_margin if props else 16)
         try:
-            blender_io.check_mesh_object(obj)
+            mesh_curvature.check_mesh_object(obj)
             exr = None
             if props is not None and props.curvature_exr_path:
-                exr = blender_uv.resolve_output_path(props.curvature_exr_path, obj.name)
-            info, _result = blender_uv.bake_uv_curvature(
+                exr = uv_curvature.resolve_output_path(props.curvature_exr_path, obj.name)
+            info, _result = uv_curvature.bake_uv_curvature(
                 obj,
                 size=size,
                 margin=margin,
@@ -107,7 +107,7 @@ class CAUSTIC_OT_bake_curvature(bpy.types.Operator):
                 generate_uv=props.curvature_generate_uv if props else False,
                 exr_path=exr,
             )
-        except blender_io.BakeError as exc:
+        except mesh_curvature.BakeError as exc:
             self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}
         if props is not None:

@@ -200,7 +200,7 @@ def build_curvature_scene(scene=None):
 
 def repo_sample_file(filename: str) -> str | None:
     """The repository's sample_blends/<filename> when running from a checkout, else None."""
-    here = os.path.dirname(os.path.abspath(__file__))
+    here = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))  # caustic_addon/
     path = os.path.join(os.path.dirname(here), "sample_blends", filename)
     return path if os.path.isfile(path) else None
 

@@ -1,6 +1,6 @@
 """Blender objects to a :class:`~caustic_addon.core.scene.CausticScene` (and the roles of a selection).
 
-The caustic counterpart of ``blender_io`` (which reads meshes for curvature): everything that reads
+The caustic counterpart of ``mesh_curvature`` (which reads meshes for curvature): everything that reads
 ``bpy`` data for a caustic bake sits here, so the operator and the command line build the same
 scene. Meshes are the evaluated ones (modifiers applied), in world space, in float64; the core then
 moves them to a local origin before anything reaches float32.
@@ -28,7 +28,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .core.scene import CausticScene, Glass, Light, Receiver, SceneError
+from ..core.scene import CausticScene, Glass, Light, Receiver, SceneError
+
+#: The add-on package (``caustic_addon``, or ``bl_ext.<repo>.caustic_addon.caustic_addon`` installed).
+_PARENT = __package__.rpartition(".")[0]
 
 __all__ = [
     "SceneError",
@@ -518,9 +521,9 @@ def result_summary(result, receiver_name: str) -> str:
 def bake_available() -> bool:
     """Whether the computation (``caustic_addon.bake``) can be imported here."""
     try:
-        from .bake import bake_caustics  # noqa: F401
+        from ..bake import bake_caustics  # noqa: F401
     except ModuleNotFoundError as exc:
-        if exc.name != f"{__package__}.bake":
+        if exc.name != f"{_PARENT}.bake":
             raise
         return False
     return True
@@ -531,14 +534,14 @@ def run_bake(scene, settings, backend: str = "auto"):
     import time
 
     try:
-        from .bake import bake_caustics
+        from ..bake import bake_caustics
     except ModuleNotFoundError as exc:
-        if exc.name != f"{__package__}.bake":
+        if exc.name != f"{_PARENT}.bake":
             raise
         msg = "The caustic bake (caustic_addon.bake) is not part of this installation yet."
         raise SceneError(msg) from exc
 
-    from .gpu.host import GPUUnavailable
+    from ..gpu.host import GPUUnavailable
 
     t0 = time.perf_counter()
     try:

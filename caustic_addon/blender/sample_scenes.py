@@ -174,7 +174,7 @@ def build_dispersion_scene(scene=None):
 
 def find_dragon() -> str | None:
     """The dragon next to the repository (``../shared/models``) or in $CAUSTIC_MODELS, if there."""
-    here = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    here = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))  # the repository
     folders = [os.environ.get("CAUSTIC_MODELS", ""), os.path.join(os.path.dirname(here), "shared", "models")]
     for folder in folders:
         for name in DRAGON_SOURCES:

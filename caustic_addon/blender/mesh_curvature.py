@@ -152,7 +152,7 @@ def bake_curvature(obj, depsgraph=None, use_modifiers: bool = True) -> Curvature
     With ``use_modifiers`` the evaluated mesh is measured; its vertex count must match the original
     mesh, because point attributes live on the original data. Raises BakeError with one sentence.
     """
-    from .core.curvature import MeshError, vertex_curvature
+    from ..core.curvature import MeshError, vertex_curvature
 
     check_mesh_object(obj)
     t0 = time.perf_counter()

@@ -1,6 +1,6 @@
 """The artist's caustic bake, Blender side: roles on the scene, settings, results in the material.
 
-``blender_scene`` reads objects into a :class:`~caustic_addon.core.scene.CausticScene`; this module
+``extract`` reads objects into a :class:`~caustic_addon.core.scene.CausticScene`; this module
 is what the panel and its operators do around that:
 
 - **Roles** live on ``scene.caustic`` as object fields (``glass`` or ``glass_collection``,
@@ -33,8 +33,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import blender_scene
-from .core.scene import BakeSettings, SceneError
+from ..core.scene import BakeSettings, SceneError
+from . import extract
 
 __all__ = [
     "SceneError",
@@ -54,7 +54,7 @@ __all__ = [
     "set_status",
 ]
 
-Roles = blender_scene.Roles
+Roles = extract.Roles
 
 #: Names of the nodes this add-on puts into a receiver's material (all inside FRAME).
 FRAME = "Caustic Bake"
@@ -95,7 +95,7 @@ def glass_objects(settings) -> list:
 def resolve_roles(context, settings) -> Roles:
     """Roles from the settings' fields; empty fields are filled from the selection (not written).
 
-    With every field empty the selection decides alone (``blender_scene.roles_from_selection``:
+    With every field empty the selection decides alone (``extract.roles_from_selection``:
     the selected light, the selected glass meshes, the active mesh as receiver). Raises
     :class:`SceneError` with one sentence.
     """
@@ -104,7 +104,7 @@ def resolve_roles(context, settings) -> Roles:
     receiver = settings.receiver
     if not glass or light is None or receiver is None:
         try:
-            picked = blender_scene.roles_from_selection(context)
+            picked = extract.roles_from_selection(context)
         except SceneError:
             if not glass:
                 raise  # the selection's own sentence says what to select
@@ -147,7 +147,7 @@ def check_roles(roles: Roles, scene=None) -> None:
     """Cheap checks of the roles (the panel runs them on every redraw); raises SceneError.
 
     NaN coordinates and an evaluated mesh that comes out empty are found when the bake reads the
-    meshes (``blender_scene``), with the same kind of sentence.
+    meshes (``extract``), with the same kind of sentence.
     """
     if not roles.glass:
         raise SceneError("No glass set: pick a mesh with a glass, transmissive or mirror material.")
@@ -167,7 +167,7 @@ def check_roles(roles: Roles, scene=None) -> None:
     light = roles.light
     if light.type != "LIGHT":
         raise SceneError(f"The light '{light.name}' is a {light.type.lower()} object, not a light.")
-    if light.data.type not in blender_scene.LIGHT_TYPES:
+    if light.data.type not in extract.LIGHT_TYPES:
         kind = light.data.type.lower()
         article = "an" if kind[0] in "aeiou" else "a"
         raise SceneError(
@@ -177,7 +177,7 @@ def check_roles(roles: Roles, scene=None) -> None:
         problem = _mesh_problem(g, "glass")
         if problem:
             raise SceneError(problem)
-        if not blender_scene.is_glass_object(g):
+        if not extract.is_glass_object(g):
             raise SceneError(
                 f"The glass '{g.name}' has no transmissive or mirror material "
                 "(use a Glass BSDF, a Principled BSDF with Transmission, or a metallic one)."
@@ -296,7 +296,7 @@ def apply_overrides(cs, eff: Effective) -> None:
 
 
 def image_name(receiver_name: str) -> str:
-    return blender_scene.caustic_image_name(receiver_name)
+    return extract.caustic_image_name(receiver_name)
 
 
 def output_path(path: str, receiver_name: str, frame: int | None = None) -> str:
@@ -394,7 +394,7 @@ def _load_file_image(name: str, path: str, sequence: bool = False):
 
 
 def _albedo(mat) -> float:
-    for node in blender_scene._output_surface_nodes(mat.node_tree):
+    for node in extract._output_surface_nodes(mat.node_tree):
         if node.type == "BSDF_PRINCIPLED":
             sock = node.inputs.get("Base Color")
             if sock is not None and not sock.is_linked:
@@ -570,7 +570,7 @@ class BakeInfo:
     warnings: list = field(default_factory=list)
 
     def summary(self) -> str:
-        text = blender_scene.result_summary(self.result, self.receiver)
+        text = extract.result_summary(self.result, self.receiver)
         text += f"; total {self.seconds:.2f} s"
         if self.path:
             text += f"; wrote {self.path}"
@@ -595,11 +595,11 @@ class BakeInfo:
 
 def compute(context, roles: Roles, eff: Effective):
     """Extract, override, bake; returns (result, image array (size, size, 3), covered mask)."""
-    cs = blender_scene.scene_from_objects(
+    cs = extract.scene_from_objects(
         roles.glass, roles.light, roles.receiver, context.evaluated_depsgraph_get()
     )
     apply_overrides(cs, eff)
-    result = blender_scene.run_bake(cs, eff.bake_settings(), eff.backend)
+    result = extract.run_bake(cs, eff.bake_settings(), eff.backend)
     img = np.asarray(result.image, dtype=np.float32)[:, :, :3] * np.float32(eff.energy_scale)
     area = result.extra.get("texel_area") if isinstance(result.extra, dict) else None
     if area is not None and eff.margin > 0:

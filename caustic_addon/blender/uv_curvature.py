@@ -29,7 +29,7 @@ and ``<object>_gaussian_curvature`` with the value in R, G and B and the coverag
 where the texel has its own estimate, 0 in the dilated margin and outside the islands); they are
 reused (resized if needed) on every re-bake, and packed so they survive saving. On request an EXR
 file with channels ``H``, ``K``, ``A`` whose first scanline is the top of the image (v = 1), via
-:func:`caustic_addon.imageio.write_exr`.
+:func:`caustic_addon.blender.imageio.write_exr`.
 """
 
 from __future__ import annotations
@@ -40,7 +40,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .blender_io import BakeError, check_mesh_object
+from .mesh_curvature import BakeError, check_mesh_object
 
 MEAN_IMAGE_SUFFIX = "_mean_curvature"
 GAUSSIAN_IMAGE_SUFFIX = "_gaussian_curvature"
@@ -187,7 +187,7 @@ def resolve_output_path(path: str, object_name: str) -> str:
 
 def _smooth_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """Max-weighted unit vertex normals, welded by position, with a fallback where they cancel."""
-    from .core.curvature import MeshError, prepare_mesh, vertex_normals
+    from ..core.curvature import MeshError, prepare_mesh, vertex_normals
 
     welded, inverse = np.unique(vertices, axis=0, return_inverse=True)
     inverse = inverse.reshape(-1)
@@ -389,8 +389,8 @@ def bake_uv_curvature(
     """
     import bpy
 
-    from .gpu.host import GPUUnavailable, get_host
-    from .gpu.passes.uv_curvature import bake_uv_curvature as gpu_bake
+    from ..gpu.host import GPUUnavailable, get_host
+    from ..gpu.passes.uv_curvature import bake_uv_curvature as gpu_bake
 
     check_mesh_object(obj)
     check_settings(size, margin, backend)

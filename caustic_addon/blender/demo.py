@@ -116,19 +116,19 @@ def run_caustics(out_dir: str) -> tuple[int, list[str]]:
     """Bake the caustics sample into ``out_dir``; returns (exit status, files written)."""
     import bpy
 
-    from . import blender_scene, imageio, samples
-    from .cli import CliError, _open_scene, _save
-    from .core.scene import BakeSettings, SceneError
+    from ..core.scene import BakeSettings, SceneError
+    from . import extract, imageio, samples
+    from .files import FileError, open_scene, save
 
-    if not blender_scene.bake_available():
+    if not extract.bake_available():
         print(
             "warning: the caustic bake (caustic_addon.bake) is not here yet; skipped the caustics.",
             file=sys.stderr,
         )
         return 0, []
     try:
-        where = _open_scene(None, "caustics")
-        roles = blender_scene.roles_from_names(
+        where = open_scene(None, "caustics")
+        roles = extract.roles_from_names(
             [samples.CAUSTICS_GLASS],
             samples.CAUSTICS_LIGHT,
             samples.CAUSTICS_RECEIVER,
@@ -136,7 +136,7 @@ def run_caustics(out_dir: str) -> tuple[int, list[str]]:
         )
         exr = os.path.join(out_dir, "caustics.exr")
         png = os.path.join(out_dir, "caustics.png")
-        result, image = blender_scene.bake_objects(
+        result, image = extract.bake_objects(
             roles.glass,
             roles.light,
             roles.receiver,
@@ -146,21 +146,21 @@ def run_caustics(out_dir: str) -> tuple[int, list[str]]:
             png_path=png,
         )
         blend = os.path.join(out_dir, "caustics.blend")
-        _save(blend)
+        save(blend)
     except (SceneError, imageio.ImageIOError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1, []
-    except CliError as exc:
+    except FileError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return exc.code, []
-    summary = blender_scene.result_summary(result, roles.receiver.name)
+    summary = extract.result_summary(result, roles.receiver.name)
     print(summary)
     verts = roles.receiver.data.vertices
     xs = [v.co.x for v in verts]
     ys = [v.co.y for v in verts]
     figure = os.path.join(out_dir, "caustics_figure.png")
     _caustics_figure(figure, np.asarray(result.image), (min(xs), max(xs), min(ys), max(ys)), summary)
-    report = blender_scene.result_dict(result, scene=where, image=image.name, **roles.names())
+    report = extract.result_dict(result, scene=where, image=image.name, **roles.names())
     report["peak"] = float(np.asarray(result.image)[:, :, :3].max())
     json_path = os.path.join(out_dir, "caustics.json")
     with open(json_path, "w") as fh:
@@ -171,8 +171,8 @@ def run_caustics(out_dir: str) -> tuple[int, list[str]]:
 def run(out_dir: str = "out") -> int:
     import bpy
 
-    from . import blender_io, samples
-    from .cli import CliError, _open_scene, _save
+    from . import mesh_curvature, samples
+    from .files import FileError, open_scene, save
 
     try:
         os.makedirs(out_dir, exist_ok=True)
@@ -180,8 +180,8 @@ def run(out_dir: str = "out") -> int:
         print(f"error: Cannot create '{out_dir}': {exc.strerror}.", file=sys.stderr)
         return 1
     try:
-        where = _open_scene(None)
-    except CliError as exc:
+        where = open_scene(None)
+    except FileError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return exc.code
     depsgraph = bpy.context.evaluated_depsgraph_get()
@@ -191,11 +191,11 @@ def run(out_dir: str = "out") -> int:
         obj = bpy.data.objects.get(name)
         if obj is None:
             continue
-        result = blender_io.bake_curvature(obj, depsgraph)
+        result = mesh_curvature.bake_curvature(obj, depsgraph)
         entry = result.as_dict()
         pm = samples.truth_for(name)
-        H = blender_io.read_point_attribute(obj.data, blender_io.MEAN_ATTRIBUTE)
-        K = blender_io.read_point_attribute(obj.data, blender_io.GAUSSIAN_ATTRIBUTE)
+        H = mesh_curvature.read_point_attribute(obj.data, mesh_curvature.MEAN_ATTRIBUTE)
+        K = mesh_curvature.read_point_attribute(obj.data, mesh_curvature.GAUSSIAN_ATTRIBUTE)
         if pm is not None and len(pm.vertices) == len(H):
             entry["H_error"] = _errors(H, pm.H)
             entry["K_error"] = _errors(K, pm.K)
@@ -205,8 +205,8 @@ def run(out_dir: str = "out") -> int:
         print(result.summary())
     blend_path = os.path.join(out_dir, "demo.blend")
     try:
-        _save(blend_path)
-    except CliError as exc:
+        save(blend_path)
+    except FileError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return exc.code
     json_path = os.path.join(out_dir, "curvature.json")
