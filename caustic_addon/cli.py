@@ -5,25 +5,33 @@
     python -m caustic_addon curvature [SCENE.blend] --object NAME --space uv --size N --out FILE.exr
                             [--margin N] [--backend auto|blender|moderngl] [--generate-uv]
                             [--save OUT.blend] [--json]
-    python -m caustic_addon caustics [SCENE.blend] --glass NAME[,NAME...] --light NAME --receiver NAME
-                            [--rays N] [--size N] [--backend auto|blender|moderngl|numpy]
+    python -m caustic_addon caustics [SCENE.blend] [--glass NAME[,NAME...]] [--light NAME] [--receiver NAME]
+                            [--rays N] [--size N] [--backend auto|blender|moderngl|numpy] [--ior N]
+                            [--absorption KA[,KA,KA]] [--dispersion|--no-dispersion] [--abbe V]
+                            [--epsilon E] [--energy-scale S] [--margin N]
                             [--out FILE.exr] [--png FILE.png] [--save OUT.blend] [--json]
+    python -m caustic_addon caustics SCENE.blend --frames A-B --out DIR/NAME.####.exr [--overwrite] ...
     python -m caustic_addon bench ...            benchmarks (caustic_addon.bench)
 
 ``bpy`` is imported only by the subcommands that need it. Errors print one line on stderr and exit
-with status 1 (bad input) or 2 (bad usage).
+with status 1 (bad input) or 2 (bad usage); a successful bake writes nothing on stderr.
+
+``caustics`` bakes what *Bake Caustics* bakes (``blender.caustic_bake.bake``): the roles and settings
+saved in the scene (its Caustics panel), each flag replacing one of them; ``--json`` reports the
+settings used. ``--frames`` bakes a frame range into an EXR sequence (``#`` runs in ``--out`` become
+the zero-padded frame number, as in Blender's output paths), each file written atomically; frames
+whose file exists are skipped (a rerun resumes; ``--overwrite`` bakes them again), so separate
+processes can bake disjoint chunks of one sequence (a render farm, see contrib/flamenco/).
 """
 
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import os
 import sys
-import tempfile
 
-from .blender.files import FileError, open_scene, save
+from .blender.files import FileError, ensure_registered, open_scene, save
 
 
 class CliError(FileError):
@@ -56,16 +64,34 @@ def _parser() -> argparse.ArgumentParser:
     )
     k = sub.add_parser("caustics", help="bake the caustic a light casts through glass onto a receiver's UVs")
     k.add_argument("scene", nargs="?", help=".blend file (default: the bundled glass-sphere sample)")
-    k.add_argument("--glass", help="glass mesh object name(s), comma-separated (default: meshes with glass)")
-    k.add_argument("--light", help="point, spot or sun light object (default: the scene's only light)")
-    k.add_argument("--receiver", help="mesh with a UV map to bake into (default: the only other UV mesh)")
-    k.add_argument("--rays", type=_positive_int, default=512, help="ray grid is N x N (default 512)")
-    k.add_argument("--size", type=_positive_int, default=256, help="texture is N x N texels (default 256)")
-    k.add_argument("--backend", choices=("auto", "blender", "moderngl", "numpy"), default="auto")
-    k.add_argument("--out", metavar="FILE.exr", help="write the irradiance [W/m^2] as a float EXR (R, G, B)")
-    k.add_argument("--png", metavar="FILE.png", help="write a tone-mapped preview")
-    k.add_argument("--save", metavar="OUT.blend", help="save the scene with the baked image packed in it")
-    k.add_argument("--json", action="store_true", help="print one JSON object as the last line of stdout")
+    roles = k.add_argument_group("roles", "default: the scene's Caustics panel fields, else the selection")
+    roles.add_argument("--glass", help="glass mesh object name(s), comma-separated")
+    roles.add_argument("--light", help="point, spot or sun light object")
+    roles.add_argument("--receiver", help="mesh with a UV map to bake into")
+    s = k.add_argument_group("settings", "default: the scene's caustic settings (the Caustics panel)")
+    s.add_argument("--rays", type=_positive_int, help="ray grid is N x N")
+    s.add_argument("--size", type=_positive_int, help="texture is N x N texels")
+    s.add_argument("--backend", choices=("auto", "blender", "moderngl", "numpy"))
+    s.add_argument("--ior", type=_positive_float, help="one IOR for all (non-mirror) glass")
+    s.add_argument("--absorption", type=_absorption, metavar="KA[,KA,KA]", help="Ka [1/m], one or R,G,B")
+    s.add_argument("--dispersion", action=argparse.BooleanOptionalAction, help="R, G, B with their own IOR")
+    s.add_argument("--abbe", type=_positive_float, help="Abbe number of the dispersion")
+    s.add_argument("--epsilon", type=_non_negative_float, help="eq. 10's regulariser")
+    s.add_argument("--energy-scale", type=_non_negative_float, help="multiplies the baked irradiance")
+    s.add_argument("--margin", type=_non_negative_int, help="bake margin in texels")
+    o = k.add_argument_group("outputs")
+    o.add_argument(
+        "--out",
+        metavar="FILE.exr",
+        help="write the irradiance [W/m^2] as a float EXR (R, G, B); with --frames a pattern NAME.####.exr",
+    )
+    o.add_argument("--frames", metavar="A-B", help="bake these frames (1-48, or 1-3,10) into an EXR sequence")
+    o.add_argument("--overwrite", action="store_true", help="with --frames: bake frames whose file exists")
+    o.add_argument("--png", metavar="FILE.png", help="write a tone-mapped preview")
+    o.add_argument(
+        "--save", metavar="OUT.blend", help="save the scene with the baked image (packed, or the --out EXR)"
+    )
+    o.add_argument("--json", action="store_true", help="print one JSON object as the last line of stdout")
     d = sub.add_parser("demo", help="the main job (also what runs with no command)")
     d.add_argument("--out", default="out", help="output folder (default: out)")
     sub.add_parser("bench", help="benchmarks; arguments go to caustic_addon.bench", add_help=False)
@@ -80,6 +106,41 @@ def _positive_int(text: str) -> int:
     if value < 1:
         raise argparse.ArgumentTypeError(f"{value} is not positive")
     return value
+
+
+def _positive_float(text: str) -> float:
+    value = _float(text)
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"{value} is not positive")
+    return value
+
+
+def _non_negative_float(text: str) -> float:
+    value = _float(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"{value} is negative")
+    return value
+
+
+def _float(text: str) -> float:
+    import math
+
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"'{text}' is not a number") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"'{text}' is not a finite number")
+    return value
+
+
+def _absorption(text: str) -> tuple:
+    values = [_non_negative_float(x) for x in text.split(",")]
+    if len(values) == 1:
+        values *= 3
+    if len(values) != 3:
+        raise argparse.ArgumentTypeError(f"'{text}' is not one value or three (R,G,B)")
+    return tuple(values)
 
 
 def _non_negative_int(text: str) -> int:
@@ -124,31 +185,6 @@ def _bake(obj, use_modifiers: bool):
 UV_ONLY = ("size", "margin", "out", "backend", "generate_uv")
 
 
-@contextlib.contextmanager
-def _without_egl_noise():
-    """Drop the 'EGL Error (0x3009)' lines Blender's GPU start-up writes to fd 2 (harmless: it
-    probes configurations), so that an error still comes out as one line on stderr."""
-    sys.stderr.flush()
-    try:
-        saved = os.dup(2)
-    except OSError:
-        yield
-        return
-    with tempfile.TemporaryFile(mode="w+b") as tmp:
-        os.dup2(tmp.fileno(), 2)
-        try:
-            yield
-        finally:
-            sys.stderr.flush()
-            os.dup2(saved, 2)
-            os.close(saved)
-            tmp.seek(0)
-            kept = [ln for ln in tmp.read().splitlines(keepends=True) if not ln.startswith(b"EGL Error")]
-            if kept:
-                sys.stderr.buffer.write(b"".join(kept))
-                sys.stderr.flush()
-
-
 def _check_uv_args(args) -> None:
     if not args.out and not args.save:
         raise CliError("--space uv needs --out FILE.exr (or --save OUT.blend to keep the images).", 2)
@@ -165,16 +201,15 @@ def cmd_curvature_uv(args, where: str) -> int:
 
     obj = _find_mesh_object(args.object_name, where if args.scene is None else f"'{args.scene}'")
     try:
-        with _without_egl_noise():
-            info, _result = uv_curvature.bake_uv_curvature(
-                obj,
-                size=args.size or 1024,
-                margin=16 if args.margin is None else args.margin,
-                backend=args.backend or "auto",
-                use_modifiers=not args.no_modifiers,
-                generate_uv=args.generate_uv,
-                exr_path=args.out,
-            )
+        info, _result = uv_curvature.bake_uv_curvature(
+            obj,
+            size=args.size or 1024,
+            margin=16 if args.margin is None else args.margin,
+            backend=args.backend or "auto",
+            use_modifiers=not args.no_modifiers,
+            generate_uv=args.generate_uv,
+            exr_path=args.out,
+        )
     except mesh_curvature.BakeError as exc:
         raise CliError(str(exc)) from exc
     if args.save:
@@ -231,49 +266,81 @@ def _names(text: str | None) -> list[str] | None:
     return names
 
 
+def _overrides(args) -> dict:
+    names = ("rays", "size", "backend", "ior", "absorption", "dispersion", "abbe", "epsilon", "energy_scale")
+    return {**{n: getattr(args, n) for n in names}, "margin": args.margin}
+
+
 def cmd_caustics(args) -> int:
     import bpy
 
-    from .blender import extract
+    from .blender import caustic_bake
     from .blender.imageio import ImageIOError
-    from .core.scene import BakeSettings, SceneError
+    from .core.scene import SceneError
 
+    if args.frames is not None and args.png:
+        raise CliError("--png applies to one frame: leave it out with --frames.", 2)
+    if args.overwrite and args.frames is None:
+        raise CliError("--overwrite applies to --frames only.", 2)
+    if args.out and not args.out.lower().endswith(".exr"):
+        raise CliError(f"--out '{args.out}' must name an .exr file.", 2)
+    ensure_registered()
     where = open_scene(args.scene, "caustics")
     label = where if args.scene is None else f"'{args.scene}'"
+    context = bpy.context
+    settings = context.scene.caustic
     try:
-        roles = extract.roles_from_names(
-            _names(args.glass), args.light, args.receiver, list(bpy.context.scene.objects), label
+        roles = caustic_bake.named_roles(
+            context, settings, _names(args.glass), args.light, args.receiver, label
         )
-        settings = BakeSettings(rays=args.rays, size=args.size)
-        result, image = extract.bake_objects(
-            roles.glass,
-            roles.light,
-            roles.receiver,
-            settings,
-            bpy.context.evaluated_depsgraph_get(),
-            backend=args.backend,
-            exr_path=args.out,
-            png_path=args.png,
+        if args.frames is not None:
+            return _bake_frames(args, context, settings, roles, where)
+        info = caustic_bake.bake(
+            context, settings, roles=roles, overrides=_overrides(args), exr_path=args.out, png_path=args.png
         )
-    except (SceneError, ImageIOError) as exc:
+    except (SceneError, ImageIOError, ValueError) as exc:
         raise CliError(str(exc)) from exc
     if args.save:
         save(args.save)
     if args.json:
         extra = {
             "scene": where,
-            **roles.names(),
-            "image": image.name,
-            "exr": os.path.abspath(args.out) if args.out else None,
             "png": os.path.abspath(args.png) if args.png else None,
             "saved": os.path.abspath(args.save) if args.save else None,
         }
-        print(json.dumps(extract.result_dict(result, **extra)))
+        print(json.dumps(info.as_dict(**extra)))
     else:
-        print(extract.result_summary(result, roles.receiver.name))
-        for path in (args.out, args.png, args.save):
+        print(info.summary())
+        for path in (args.png, args.save):
             if path:
                 print(f"wrote {path}")
+    return 0
+
+
+def _bake_frames(args, context, settings, roles, where) -> int:
+    from .blender import caustic_bake
+
+    frames = caustic_bake.parse_frames(args.frames)
+    job = caustic_bake.FrameBake(
+        context,
+        settings,
+        frames=frames,
+        roles=roles,
+        overrides=_overrides(args),
+        pattern=args.out,
+        resume=not args.overwrite,
+        store=bool(args.save),
+    )
+    while job.step():
+        pass
+    if args.save:
+        save(args.save)
+    if args.json:
+        print(json.dumps(job.as_dict(scene=where, saved=os.path.abspath(args.save) if args.save else None)))
+    else:
+        print(job.summary())
+        if args.save:
+            print(f"wrote {args.save}")
     return 0
 
 

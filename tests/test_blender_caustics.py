@@ -452,7 +452,9 @@ def test_missing_bake_module_is_a_clear_error(empty, monkeypatch):
     bpy.ops.wm.open_mainfile(filepath=SAMPLE)
     roles = extract.roles_from_selection(bpy.context)
     with pytest.raises(SceneError):
-        extract.bake_objects(roles.glass, roles.light, roles.receiver, _settings(), _dg())
+        extract.run_bake(
+            extract.scene_from_objects(roles.glass, roles.light, roles.receiver, _dg()), _settings()
+        )
 
 
 def _settings(**kw):
@@ -534,11 +536,20 @@ def test_cli_json_is_the_last_line_and_files_are_written(tmp_path):
     assert png.stat().st_size > 100
     code = "import bpy, sys; bpy.ops.wm.open_mainfile(filepath=sys.argv[1])"
     code += "; i = bpy.data.images['Floor_caustics']"
-    code += "; print(i.is_float, i.size[0], i.packed_file is not None)"
+    code += "; print(i.is_float, i.size[0], i.packed_file is not None,"
+    code += " bpy.path.abspath(i.filepath) == sys.argv[2])"
     out = subprocess.run(
-        [sys.executable, "-c", code, str(saved)], capture_output=True, text=True, timeout=120
+        [sys.executable, "-c", code, str(saved), str(exr)], capture_output=True, text=True, timeout=120
     )
-    assert out.stdout.strip().splitlines()[-1] == "True 16 True", out.stderr
+    # --out is where the image goes (as the panel's Output = EXR File): the saved scene shows that file
+    assert out.stdout.strip().splitlines()[-1] == "True 16 False True", out.stderr
+    # without --out the scene's Output (Packed) holds: the image travels inside the saved file
+    proc = run_stubbed(*args, "--save", str(saved))
+    assert proc.returncode == 0 and proc.stderr == "", proc.stderr
+    out = subprocess.run(
+        [sys.executable, "-c", code, str(saved), "-"], capture_output=True, text=True, timeout=120
+    )
+    assert out.stdout.strip().splitlines()[-1] == "True 16 True False", out.stderr
 
 
 def test_cli_unwritable_output_is_one_line(tmp_path):

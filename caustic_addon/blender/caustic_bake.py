@@ -28,6 +28,7 @@ times the energy scale.
 from __future__ import annotations
 
 import os
+import socket
 import time
 from dataclasses import dataclass, field
 
@@ -191,6 +192,24 @@ def check_roles(roles: Roles, scene=None) -> None:
         )
 
 
+def named_roles(context, settings, glass_names=None, light_name=None, receiver_name=None, where="the scene"):
+    """The roles of a bake named on the command line: a name given wins, else the scene's field,
+    else (no name given at all) what the panel would use (fields, then the selection), else a guess
+    where it is unambiguous (``extract.roles_from_names``). Raises SceneError with one sentence."""
+    objects = list(context.scene.objects)
+    if not (glass_names or light_name or receiver_name):
+        try:
+            return resolve_roles(context, settings)
+        except SceneError:
+            pass
+    glass_names = glass_names or [g.name for g in glass_objects(settings)] or None
+    light_name = light_name or (settings.light.name if settings.light is not None else None)
+    receiver_name = receiver_name or (settings.receiver.name if settings.receiver is not None else None)
+    roles = extract.roles_from_names(glass_names, light_name, receiver_name, objects, where)
+    check_roles(roles, context.scene)
+    return roles
+
+
 def store_roles(settings, roles: Roles) -> None:
     """Write the roles into the settings' fields (after a successful bake or on 'Use Selection')."""
     if settings.glass_collection is None:
@@ -237,6 +256,38 @@ class Effective:
             dispersion=self.dispersion,
             margin=self.margin,
         )
+
+    def override(self, **values) -> Effective:
+        """Replace settings (the command line's flags); None leaves a setting as the scene has it."""
+        for key, value in values.items():
+            if key not in OVERRIDABLE:
+                raise ValueError(f"unknown caustic setting {key!r}")
+            if value is not None:
+                setattr(self, key, tuple(value) if key == "absorption" else value)
+        return self
+
+    def as_dict(self) -> dict:
+        """The settings a bake ran with (``--json``'s ``settings``)."""
+        out = {k: getattr(self, k) for k in OVERRIDABLE}
+        out["absorption"] = list(self.absorption) if self.absorption is not None else None
+        out["output"] = self.output
+        out["add_to_material"] = self.add_to_material
+        return out
+
+
+#: The settings a caller (the command line) may replace; the rest say where results go.
+OVERRIDABLE = (
+    "rays",
+    "size",
+    "backend",
+    "ior",
+    "absorption",
+    "dispersion",
+    "abbe",
+    "epsilon",
+    "energy_scale",
+    "margin",
+)
 
 
 def effective_settings(settings, prefs=None) -> Effective:
@@ -301,7 +352,7 @@ def image_name(receiver_name: str) -> str:
 
 def output_path(path: str, receiver_name: str, frame: int | None = None) -> str:
     """The EXR file of a bake: ``path`` as typed (``//`` = the .blend's folder), a folder getting
-    ``<receiver>_caustics.exr``; with ``frame`` the file is ``<name>.####.exr`` (4 digits)."""
+    ``<receiver>_caustics.exr``; with ``frame`` see :func:`frame_path` (``<name>.####.exr``)."""
     import bpy
 
     if not path:
@@ -312,21 +363,76 @@ def output_path(path: str, receiver_name: str, frame: int | None = None) -> str:
     if path.endswith(("/", "\\")) or os.path.isdir(full) or not os.path.splitext(full)[1]:
         full = os.path.join(full, image_name(receiver_name) + ".exr")
     if frame is not None:
-        stem, ext = os.path.splitext(full)
-        stem = stem.rstrip("#").rstrip(".")
-        full = f"{stem}.{frame:04d}{ext or '.exr'}"
+        full = frame_path(full, frame)
     return os.path.normpath(full)
 
 
-def write_exr_atomic(path: str, image: np.ndarray) -> str:
-    """Write through ``.<name>.partial`` in the same folder and rename: never a half-written file."""
+def frame_path(pattern: str, frame: int) -> str:
+    """The file of ``frame`` as Blender names frames: the last run of ``#`` in the file name becomes
+    the frame number padded to its length (``NAME.####.exr`` -> ``NAME.0007.exr``); a name without
+    ``#`` gets ``.####`` before its extension."""
+    folder, name = os.path.split(pattern)
+    stem, ext = os.path.splitext(name)
+    ext = ext or ".exr"
+    end = stem.rfind("#")
+    if end < 0:
+        return os.path.join(folder, f"{stem}.{frame:04d}{ext}")
+    start = end
+    while start > 0 and stem[start - 1] == "#":
+        start -= 1
+    width = end - start + 1
+    number = f"-{abs(frame):0{width}d}" if frame < 0 else f"{frame:0{width}d}"
+    return os.path.join(folder, stem[:start] + number + stem[end + 1 :] + ext)
+
+
+def _partial_name(path: str) -> str:
+    """``.<name>.partial-<host>-<pid>`` next to ``path``: processes writing at once never share one."""
+    folder, name = os.path.split(path)
+    return os.path.join(folder, f".{name}.partial-{socket.gethostname()}-{os.getpid()}")
+
+
+def remove_stale_partials(path: str) -> list[str]:
+    """Remove the temporary files of ``path`` left by killed processes of this host; returns them.
+
+    A temporary file of a process that still runs (or of another host) is left alone.
+    """
+    folder, name = os.path.split(path)
+    prefix = f".{name}.partial-{socket.gethostname()}-"
+    removed = []
+    try:
+        entries = os.listdir(folder or ".")
+    except OSError:
+        return removed
+    for entry in entries:
+        if not entry.startswith(prefix):
+            continue
+        try:
+            pid = int(entry[len(prefix) :])
+            os.kill(pid, 0)
+            continue  # that process is alive
+        except ProcessLookupError:
+            pass
+        except (ValueError, PermissionError):
+            continue
+        try:
+            os.remove(os.path.join(folder, entry))
+            removed.append(entry)
+        except OSError:
+            pass
+    return removed
+
+
+def write_exr_atomic(path: str, image: np.ndarray, attributes: dict | None = None) -> str:
+    """Write through a temporary file in the same folder and rename it: the file is either absent
+    or complete, whatever happens to the process (a process killed mid-write leaves a hidden
+    ``.<name>.partial-*`` behind at worst, which :func:`remove_stale_partials` takes away)."""
     from . import imageio
 
     imageio._check_writable(path)
-    folder, name = os.path.split(path)
-    tmp = os.path.join(folder, f".{name}.partial")
+    tmp = _partial_name(path)
     try:
-        imageio.write_exr(tmp, image, ("R", "G", "B"), attributes={"units": "W/m^2"})
+        attrs = {"units": "W/m^2", **(attributes or {})}
+        imageio.write_exr(tmp, image, ("R", "G", "B"), attributes=attrs)
         os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):
@@ -568,6 +674,9 @@ class BakeInfo:
     receiver: str
     seconds: float
     warnings: list = field(default_factory=list)
+    eff: Effective | None = None
+    roles: Roles | None = None
+    png: str | None = None
 
     def summary(self) -> str:
         text = extract.result_summary(self.result, self.receiver)
@@ -592,6 +701,16 @@ class BakeInfo:
             out.append(f"WARNING: {self.warning()}")
         return out
 
+    def as_dict(self, **extra) -> dict:
+        """The ``--json`` object: the result's books, the roles, the settings used, the files."""
+        out = extract.result_dict(self.result, **(self.roles.names() if self.roles else {}))
+        out["image"] = self.image.name if self.image is not None else None
+        out["exr"] = self.path
+        out["png"] = self.png
+        out["settings"] = self.eff.as_dict() if self.eff else None
+        out.update(extra)
+        return out
+
 
 def compute(context, roles: Roles, eff: Effective):
     """Extract, override, bake; returns (result, image array (size, size, 3), covered mask)."""
@@ -607,6 +726,46 @@ def compute(context, roles: Roles, eff: Effective):
     if not np.isfinite(img).all():
         raise SceneError("The caustic bake produced NaN or infinite texels; nothing was stored.")
     return result, img
+
+
+def check_outputs(*paths) -> None:
+    """Fail before any work when an output cannot be written (one sentence, as SceneError)."""
+    from . import imageio
+
+    for path in paths:
+        if path:
+            try:
+                imageio._check_writable(path)
+            except imageio.ImageIOError as exc:
+                raise SceneError(str(exc)) from exc
+
+
+def bake_frame(context, roles: Roles, eff: Effective, exr_path=None, png_path=None):
+    """The caustic of the current frame: extract, override, compute, then the EXR (written
+    atomically, with the settings in its header) and the PNG preview. Touches no Blender data.
+
+    Every caustic bake of a Blender scene comes through here: :func:`bake` (the operator, Bake
+    Preview, the command line, the demo) and the frame ranges (:class:`FrameBake`, the command
+    line's ``--frames``). Returns ``(result, image)``; raises SceneError with one sentence.
+    """
+    from . import imageio
+
+    result, img = compute(context, roles, eff)
+    try:
+        if exr_path:
+            write_exr_atomic(exr_path, img, _exr_attributes(eff, result))
+        if png_path:
+            imageio.write_png(png_path, img)
+    except imageio.ImageIOError as exc:
+        raise SceneError(str(exc)) from exc
+    return result, img
+
+
+def _exr_attributes(eff: Effective, result) -> dict:
+    """What the EXR's header says about its bake (so a file tells how it was made)."""
+    out = {"caustic_rays": int(eff.rays), "caustic_backend": str(result.backend)}
+    out["caustic_settings"] = repr(sorted((k, v) for k, v in eff.as_dict().items() if k != "backend"))
+    return out
 
 
 def store_result(roles: Roles, eff: Effective, img: np.ndarray, path: str | None, frames=None):
@@ -625,66 +784,133 @@ def store_result(roles: Roles, eff: Effective, img: np.ndarray, path: str | None
     return image
 
 
-def bake(context, settings, prefs=None, rays: int = 0, size: int = 0) -> BakeInfo:
+def bake(
+    context,
+    settings,
+    prefs=None,
+    rays: int = 0,
+    size: int = 0,
+    *,
+    roles: Roles | None = None,
+    overrides: dict | None = None,
+    exr_path: str | None = None,
+    png_path: str | None = None,
+) -> BakeInfo:
     """One bake of the current frame, as the 'Bake Caustics' button does it. Raises SceneError.
 
-    Every check and the computation come before any change to the file: on an error the .blend is
-    left as it was (no image, no node, no role written).
+    The roles are the scene's (fields, then the selection; written back after a successful bake)
+    unless ``roles`` is given; the settings are the scene's (``effective_settings``), with
+    ``rays``/``size`` (Bake Preview) and ``overrides`` (the command line's flags) replacing theirs.
+    ``exr_path`` sends the image to that EXR file (instead of the scene's Output setting);
+    ``png_path`` adds a tone-mapped preview. Every check and the computation come before any
+    change to the file: on an error the .blend is left as it was (no image, no node, no role).
     """
-    from . import imageio
-
     t0 = time.perf_counter()
-    roles = resolve_roles(context, settings)
+    resolved = roles is None
+    if resolved:
+        roles = resolve_roles(context, settings)
+    else:
+        check_roles(roles, context.scene)
     eff = effective_settings(settings, prefs)
     eff.rays = int(rays) or eff.rays
     eff.size = int(size) or eff.size
+    eff.override(**(overrides or {}))
     path = None
-    if eff.output == "EXR":
+    if exr_path:
+        eff.output, eff.exr_path = "EXR", exr_path
+        path = os.path.abspath(exr_path)
+    elif eff.output == "EXR":
         path = output_path(eff.exr_path, roles.receiver.name)
-        try:
-            imageio._check_writable(path)
-        except imageio.ImageIOError as exc:
-            raise SceneError(str(exc)) from exc
-    result, img = compute(context, roles, eff)
-    if path is not None:
-        try:
-            write_exr_atomic(path, img)
-        except imageio.ImageIOError as exc:
-            raise SceneError(str(exc)) from exc
+    check_outputs(path, png_path)
+    result, img = bake_frame(context, roles, eff, path, png_path)
     image = store_result(roles, eff, img, path)
-    store_roles(settings, roles)
-    return BakeInfo(result, image, path, roles.receiver.name, time.perf_counter() - t0)
+    if resolved:
+        store_roles(settings, roles)
+    seconds = time.perf_counter() - t0
+    return BakeInfo(result, image, path, roles.receiver.name, seconds, eff=eff, roles=roles, png=png_path)
+
+
+def parse_frames(text: str) -> list[int]:
+    """``"1-48"``, ``"7"`` or ``"1-3,10,20-22"`` -> the frame numbers, in order, each once."""
+    frames: list[int] = []
+    for part in str(text).replace(" ", "").split(","):
+        if not part:
+            continue
+        try:
+            if "-" in part[1:]:
+                k = part.index("-", 1)
+                a, b = int(part[:k]), int(part[k + 1 :])
+            else:
+                a = b = int(part)
+        except ValueError:
+            raise SceneError(f"'{text}' is not a frame range (write it as 1-48, or 1-3,10).") from None
+        if b < a:
+            raise SceneError(f"The frame range {a}-{b} is empty.")
+        frames += [f for f in range(a, b + 1) if f not in frames]
+    if not frames:
+        raise SceneError(f"'{text}' names no frames.")
+    return frames
 
 
 class FrameBake:
-    """A frame-range bake, one :meth:`step` per frame (the modal operator calls it on a timer).
+    """A frame-range bake, one :meth:`step` per frame (the modal operator calls it on a timer; the
+    command line's ``--frames`` loops over it).
 
-    Each frame sets the scene's frame (so animated glass, lights and water move), bakes, and writes
-    ``<receiver>_caustics.####.exr`` atomically. :meth:`cancel` stops after the frame in hand:
-    the finished frames stay on disk, no partial file is left, and the scene's frame is restored.
+    Each frame sets the scene's frame (so animated glass, lights and water move), bakes with
+    :func:`bake_frame`, and writes its EXR atomically (``<receiver>_caustics.####.exr``, or the
+    ``pattern`` given, ``#`` runs replaced by the frame number). With ``resume`` a frame whose file
+    exists is skipped (a rerun completes a set; files are complete or absent, never partial), so
+    separate processes can bake disjoint chunks of one sequence. :meth:`cancel` stops after the
+    frame in hand: the finished frames stay on disk and the scene's frame is restored.
     """
 
-    def __init__(self, context, settings, prefs=None, frame_start=None, frame_end=None):
+    def __init__(
+        self,
+        context,
+        settings,
+        prefs=None,
+        frame_start=None,
+        frame_end=None,
+        *,
+        frames=None,
+        roles: Roles | None = None,
+        overrides: dict | None = None,
+        pattern: str | None = None,
+        resume: bool = False,
+        store: bool = True,
+    ):
         self.context = context
         self.scene = context.scene
         self.settings = settings
-        self.roles = resolve_roles(context, settings)
-        self.eff = effective_settings(settings, prefs)
-        start = self.scene.frame_start if frame_start is None else int(frame_start)
-        end = self.scene.frame_end if frame_end is None else int(frame_end)
-        if end < start:
-            raise SceneError(f"The frame range {start}-{end} is empty.")
-        self.frames = list(range(start, end + 1))
-        self.paths = [
-            output_path(self.eff.exr_path or "//caustics/", self.roles.receiver.name, f) for f in self.frames
-        ]
-        from . import imageio
-
-        try:
-            imageio._check_writable(self.paths[0])
-        except imageio.ImageIOError as exc:
-            raise SceneError(str(exc)) from exc
-        self.done: list[str] = []
+        self.resolved = roles is None
+        if self.resolved:
+            roles = resolve_roles(context, settings)
+        else:
+            check_roles(roles, context.scene)
+        self.roles = roles
+        self.eff = effective_settings(settings, prefs).override(**(overrides or {}))
+        if frames is None:
+            start = self.scene.frame_start if frame_start is None else int(frame_start)
+            end = self.scene.frame_end if frame_end is None else int(frame_end)
+            if end < start:
+                raise SceneError(f"The frame range {start}-{end} is empty.")
+            frames = range(start, end + 1)
+        self.frames = [int(f) for f in frames]
+        if pattern:
+            self.eff.output, self.eff.exr_path = "EXR", pattern
+            self.paths = [os.path.normpath(frame_path(os.path.abspath(pattern), f)) for f in self.frames]
+        else:
+            self.paths = [
+                output_path(self.eff.exr_path or "//caustics/", self.roles.receiver.name, f)
+                for f in self.frames
+            ]
+        check_outputs(self.paths[0])
+        self.resume = resume
+        self.store = store
+        self.done: list[str] = []  #: files of the frames finished (baked or found complete)
+        self.baked: list[int] = []  #: frames baked by this job
+        self.skipped: list[int] = []  #: frames whose file was there already (resume)
+        self.results: list = []
         self.original_frame = self.scene.frame_current
         self.t0 = time.perf_counter()
         self.rays = 0
@@ -699,17 +925,18 @@ class FrameBake:
         if self.finished:
             return False
         i = len(self.done)
-        frame = self.frames[i]
-        self.scene.frame_set(frame)
-        result, img = compute(self.context, self.roles, self.eff)
-        from . import imageio
-
-        try:
-            write_exr_atomic(self.paths[i], img)
-        except imageio.ImageIOError as exc:
-            raise SceneError(str(exc)) from exc
-        self.rays += int(result.rays) ** 2
-        self.done.append(self.paths[i])
+        frame, path = self.frames[i], self.paths[i]
+        if self.resume:
+            remove_stale_partials(path)
+        if self.resume and os.path.isfile(path):
+            self.skipped.append(frame)
+        else:
+            self.scene.frame_set(frame)
+            result, _img = bake_frame(self.context, self.roles, self.eff, path)
+            self.rays += int(result.rays) ** 2
+            self.baked.append(frame)
+            self.results.append(result)
+        self.done.append(path)
         if len(self.done) == len(self.frames):
             self.finish()
             return False
@@ -721,9 +948,10 @@ class FrameBake:
             return
         self.finished = True
         self.scene.frame_set(self.original_frame)
-        if self.done:
+        if self.done and self.store:
             store_result(self.roles, self.eff, None, self.done[0], frames=(self.frames[0], len(self.done)))
-            store_roles(self.settings, self.roles)
+            if self.resolved:
+                store_roles(self.settings, self.roles)
 
     def cancel(self) -> None:
         self.finish()
@@ -732,7 +960,23 @@ class FrameBake:
         seconds = time.perf_counter() - self.t0
         state = "" if len(self.done) == len(self.frames) else " (cancelled)"
         first = os.path.basename(self.done[0]) if self.done else "nothing"
+        kept = f", {len(self.skipped)} already there" if self.skipped else ""
         return (
-            f"Baked {len(self.done)} of {len(self.frames)} frames{state} of '{self.roles.receiver.name}' "
-            f"in {seconds:.1f} s, {self.rays} rays in all; first file {first}"
+            f"Baked {len(self.done) - len(self.skipped)} of {len(self.frames)} frames{state}{kept} "
+            f"of '{self.roles.receiver.name}' in {seconds:.1f} s, {self.rays} rays in all; first file {first}"
         )
+
+    def as_dict(self, **extra) -> dict:
+        """The ``--json`` object of a frame range: frames baked and skipped, files, settings."""
+        out = {
+            "frames": self.frames,
+            "baked": self.baked,
+            "skipped": self.skipped,
+            "files": self.done,
+            "seconds": time.perf_counter() - self.t0,
+            "backend": sorted({str(r.backend) for r in self.results}),
+            **self.roles.names(),
+            "settings": self.eff.as_dict(),
+        }
+        out.update(extra)
+        return out

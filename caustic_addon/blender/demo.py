@@ -113,12 +113,13 @@ def _caustics_figure(path: str, image: np.ndarray, extent, summary: str, zoom: f
 
 
 def run_caustics(out_dir: str) -> tuple[int, list[str]]:
-    """Bake the caustics sample into ``out_dir``; returns (exit status, files written)."""
+    """Bake the caustics sample into ``out_dir`` (its scene's settings, as *Bake Caustics* would);
+    returns (exit status, files written)."""
     import bpy
 
-    from ..core.scene import BakeSettings, SceneError
-    from . import extract, imageio, samples
-    from .files import FileError, open_scene, save
+    from ..core.scene import SceneError
+    from . import caustic_bake, extract, imageio, samples
+    from .files import FileError, ensure_registered, open_scene, save
 
     if not extract.bake_available():
         print(
@@ -126,6 +127,7 @@ def run_caustics(out_dir: str) -> tuple[int, list[str]]:
             file=sys.stderr,
         )
         return 0, []
+    ensure_registered()
     try:
         where = open_scene(None, "caustics")
         roles = extract.roles_from_names(
@@ -136,14 +138,8 @@ def run_caustics(out_dir: str) -> tuple[int, list[str]]:
         )
         exr = os.path.join(out_dir, "caustics.exr")
         png = os.path.join(out_dir, "caustics.png")
-        result, image = extract.bake_objects(
-            roles.glass,
-            roles.light,
-            roles.receiver,
-            BakeSettings(),
-            bpy.context.evaluated_depsgraph_get(),
-            exr_path=exr,
-            png_path=png,
+        info = caustic_bake.bake(
+            bpy.context, bpy.context.scene.caustic, roles=roles, exr_path=exr, png_path=png
         )
         blend = os.path.join(out_dir, "caustics.blend")
         save(blend)
@@ -153,6 +149,7 @@ def run_caustics(out_dir: str) -> tuple[int, list[str]]:
     except FileError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return exc.code, []
+    result = info.result
     summary = extract.result_summary(result, roles.receiver.name)
     print(summary)
     verts = roles.receiver.data.vertices
@@ -160,7 +157,7 @@ def run_caustics(out_dir: str) -> tuple[int, list[str]]:
     ys = [v.co.y for v in verts]
     figure = os.path.join(out_dir, "caustics_figure.png")
     _caustics_figure(figure, np.asarray(result.image), (min(xs), max(xs), min(ys), max(ys)), summary)
-    report = extract.result_dict(result, scene=where, image=image.name, **roles.names())
+    report = info.as_dict(scene=where)
     report["peak"] = float(np.asarray(result.image)[:, :, :3].max())
     json_path = os.path.join(out_dir, "caustics.json")
     with open(json_path, "w") as fh:

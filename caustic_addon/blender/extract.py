@@ -562,26 +562,3 @@ def run_bake(scene, settings, backend: str = "auto"):
     result.rays = result.rays or settings.rays
     result.size = result.size or image.shape[0]
     return result
-
-
-def bake_objects(
-    glass, light, receiver, settings, depsgraph=None, backend="auto", exr_path=None, png_path=None
-):
-    """Extract, bake, and store the image in ``bpy.data.images`` (and the EXR/PNG when asked).
-
-    Returns ``(result, image)``. Output paths are checked before the bake runs, so a bad path costs
-    nothing, and the Blender image is only touched once the bake has succeeded.
-    """
-    from . import imageio
-
-    for path in (exr_path, png_path):
-        if path:
-            imageio._check_writable(path)
-    scene = scene_from_objects(glass, light, receiver, depsgraph)
-    result = run_bake(scene, settings, backend)
-    image = imageio.to_blender_image(caustic_image_name(receiver.name), result.image[:, :, :3])
-    if exr_path:
-        imageio.write_exr(exr_path, result.image[:, :, :3], ("R", "G", "B"), attributes={"units": "W/m^2"})
-    if png_path:
-        imageio.write_png(png_path, result.image[:, :, :3])
-    return result, image

@@ -13,6 +13,11 @@ Workbench render of a temporary scene does that (see ``warm_up_background_gpu``)
 
 from __future__ import annotations
 
+import contextlib
+import os
+import sys
+import tempfile
+
 import numpy as np
 
 from ..host import (
@@ -59,6 +64,31 @@ def _can_draw(gpu) -> bool:
     return True
 
 
+@contextlib.contextmanager
+def _without_egl_noise():
+    """Drop the 'EGL Error (0x3009)' lines Blender's GPU start-up writes to fd 2 (harmless: it
+    probes configurations until one fits), so that a successful bake says nothing on stderr and
+    an error still comes out as it is. Anything else written meanwhile is passed on."""
+    sys.stderr.flush()
+    try:
+        saved = os.dup(2)
+    except OSError:
+        yield
+        return
+    with tempfile.TemporaryFile(mode="w+b") as tmp:
+        os.dup2(tmp.fileno(), 2)
+        try:
+            yield
+        finally:
+            sys.stderr.flush()
+            os.dup2(saved, 2)
+            os.close(saved)
+            tmp.seek(0)
+            kept = [ln for ln in tmp.read().splitlines(keepends=True) if not ln.startswith(b"EGL Error")]
+            if kept:
+                os.write(2, b"".join(kept))
+
+
 def warm_up_background_gpu():
     """Make Blender create its GPU context with one 4x4 Workbench render of a temporary scene.
 
@@ -77,7 +107,8 @@ def warm_up_background_gpu():
         scene.render.resolution_x = 4
         scene.render.resolution_y = 4
         scene.render.resolution_percentage = 100
-        bpy.ops.render.render(scene=scene.name)
+        with _without_egl_noise():
+            bpy.ops.render.render(scene=scene.name)
     finally:
         bpy.data.objects.remove(obj)
         bpy.data.cameras.remove(cam)
