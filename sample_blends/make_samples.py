@@ -34,24 +34,34 @@ def _save(build, filename):
 
 
 def main():
+    """``make_samples.py [FILE.blend ...] [--any-version]``: every sample, or the ones named."""
     if bpy.app.version[:2] != (4, 2) and "--any-version" not in sys.argv:
         raise SystemExit(
             f"make_samples: bpy {bpy.app.version_string} would write files Blender 4.2 cannot open; "
             "run it with .venv42/bin/python (make samples) or pass --any-version"
         )
+    builds = {
+        samples.SAMPLE_FILE: samples.build_curvature_scene,
+        samples.CAUSTICS_FILE: samples.build_caustics_scene,
+        sample_scenes.WATER_FILE: sample_scenes.build_water_scene,
+        sample_scenes.RING_FILE: sample_scenes.build_ring_scene,
+        sample_scenes.DISPERSION_FILE: sample_scenes.build_dispersion_scene,
+        sample_scenes.DRAGON_FILE: sample_scenes.build_dragon_scene,
+    }
+    wanted = [a for a in sys.argv[1:] if not a.startswith("--")] or list(builds)
+    unknown = [w for w in wanted if w not in builds]
+    if unknown:
+        raise SystemExit(f"make_samples: no sample named {', '.join(unknown)} (samples: {', '.join(builds)})")
     caustic_addon.register()
     try:
-        _save(samples.build_curvature_scene, samples.SAMPLE_FILE)
-        _save(samples.build_caustics_scene, samples.CAUSTICS_FILE)
-        _save(sample_scenes.build_water_scene, sample_scenes.WATER_FILE)
-        _save(sample_scenes.build_ring_scene, sample_scenes.RING_FILE)
-        _save(sample_scenes.build_dispersion_scene, sample_scenes.DISPERSION_FILE)
-        if sample_scenes.find_dragon() is not None:
-            _save(sample_scenes.build_dragon_scene, sample_scenes.DRAGON_FILE)
-        else:
-            print(
-                "make_samples: no dragon model found (../shared/models); curvature_dragon.blend not rebuilt"
-            )
+        for filename in wanted:
+            if filename == sample_scenes.DRAGON_FILE and sample_scenes.find_dragon() is None:
+                print(
+                    "make_samples: no dragon model found (../shared/models); "
+                    "curvature_dragon.blend not rebuilt"
+                )
+                continue
+            _save(builds[filename], filename)
     finally:
         caustic_addon.unregister()
 

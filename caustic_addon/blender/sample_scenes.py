@@ -101,23 +101,93 @@ def _principled(name, **values):
     return mat
 
 
+#: The water sample's waves: (amplitude [m], kx, ky [rad/m], phase [rad]); each travels with
+#: deep water's dispersion, omega = sqrt(g |k|) (0.34 to 0.42 rad per frame at 24 fps).
+WATER_WAVES = ((0.02, 6.0, 3.0, 0.0), (0.015, -4.0, 7.0, 1.3), (0.01, 9.0, -5.0, 0.4))
+GRAVITY = 9.81
+WATER_FRAMES = (1, 48)
+
+
+def water_height(x, y, t: float = 0.0, depth: float = 1.0):
+    """The water surface's height at (x, y) and time ``t`` [s]: what the Waves modifier computes."""
+    z = depth
+    for a, kx, ky, p in WATER_WAVES:
+        omega = float(np.sqrt(GRAVITY * np.hypot(kx, ky)))
+        z = z + a * np.sin(kx * x + ky * y + p - omega * t)
+    return z
+
+
+def water_waves_node_group(depth: float = 1.0):
+    """A Geometry Nodes group that sets every vertex's height to :func:`water_height` at the scene's
+    time (Scene Time > Seconds): the waves travel as the frame changes, the mesh stays the sample."""
+    import bpy
+
+    tree = bpy.data.node_groups.new("Water Waves", "GeometryNodeTree")
+    tree.interface.new_socket("Geometry", in_out="INPUT", socket_type="NodeSocketGeometry")
+    tree.interface.new_socket("Geometry", in_out="OUTPUT", socket_type="NodeSocketGeometry")
+    if hasattr(tree, "is_modifier"):
+        tree.is_modifier = True
+    nodes, links = tree.nodes, tree.links
+    gin, gout = nodes.new("NodeGroupInput"), nodes.new("NodeGroupOutput")
+    setpos = nodes.new("GeometryNodeSetPosition")
+    position = nodes.new("GeometryNodeInputPosition")
+    xyz = nodes.new("ShaderNodeSeparateXYZ")
+    time = nodes.new("GeometryNodeInputSceneTime")
+    links.new(position.outputs["Position"], xyz.inputs[0])
+
+    def math(op, a, b, c=None):
+        node = nodes.new("ShaderNodeMath")
+        node.operation = op
+        for i, v in enumerate((a, b, c)[: 3 if c is not None else 2]):
+            if isinstance(v, (int, float)):
+                node.inputs[i].default_value = float(v)
+            else:
+                links.new(v, node.inputs[i])
+        return node.outputs[0]
+
+    x, y, seconds = xyz.outputs["X"], xyz.outputs["Y"], time.outputs["Seconds"]
+    height = None
+    for a, kx, ky, p in WATER_WAVES:
+        omega = float(np.sqrt(GRAVITY * np.hypot(kx, ky)))
+        phase = math("MULTIPLY_ADD", seconds, -omega, p)
+        phase = math("MULTIPLY_ADD", y, ky, phase)
+        phase = math("MULTIPLY_ADD", x, kx, phase)
+        wave = math("MULTIPLY", math("SINE", phase, 0.0), a)
+        height = wave if height is None else math("ADD", height, wave)
+    z = math("ADD", height, depth)
+    combine = nodes.new("ShaderNodeCombineXYZ")
+    links.new(x, combine.inputs["X"])
+    links.new(y, combine.inputs["Y"])
+    links.new(z, combine.inputs["Z"])
+    links.new(gin.outputs[0], setpos.inputs["Geometry"])
+    links.new(combine.outputs[0], setpos.inputs["Position"])
+    links.new(setpos.outputs["Geometry"], gout.inputs[0])
+    for i, node in enumerate(nodes):
+        node.location = (200.0 * (i % 8), -160.0 * (i // 8))
+    return tree
+
+
 def build_water_scene(scene=None, n: int = 96, size: float = 2.0, depth: float = 1.0):
-    """An open water surface (a grid with a few waves, Glass BSDF IOR 1.33: one interface, SHEET)
-    ``depth`` m above a pool floor, under a sun slightly off vertical."""
+    """An open water surface (a grid, Glass BSDF IOR 1.33: one interface, SHEET) ``depth`` m above
+    a pool floor, under a sun slightly off vertical. Its waves travel with the frame (a Geometry
+    Nodes modifier, :func:`water_waves_node_group`; frames 1-48); the mesh holds them at t = 0."""
     import bpy
 
     scene = scene or bpy.context.scene
     x = np.linspace(-0.5 * size, 0.5 * size, n + 1)
     X, Y = np.meshgrid(x, x)
-    waves = ((0.02, 6.0, 3.0, 0.0), (0.015, -4.0, 7.0, 1.3), (0.01, 9.0, -5.0, 0.4))
-    Z = sum(a * np.sin(kx * X + ky * Y + p) for a, kx, ky, p in waves)
-    verts = np.column_stack([X.ravel(), Y.ravel(), depth + Z.ravel()])
+    Z = water_height(X, Y, 0.0, depth)
+    verts = np.column_stack([X.ravel(), Y.ravel(), Z.ravel()])
     i = np.arange(n)
     a = (i[None, :] + (n + 1) * i[:, None]).ravel()
     quads = np.column_stack([a, a + 1, a + n + 2, a + n + 1])
     me = samples.mesh_from_arrays("Water", verts, quads)
     me.materials.append(samples.glass_material("Water", ior=1.33))
     water = _link(scene, bpy.data.objects.new("Water", me))
+    waves = water.modifiers.new("Waves", "NODES")
+    waves.node_group = water_waves_node_group(depth)
+    scene.frame_start, scene.frame_end = WATER_FRAMES
+    scene.frame_set(WATER_FRAMES[0])
     floor = _floor(scene, "PoolFloor", size, color=(0.55, 0.75, 0.85, 1.0))
     sun = _light(scene, "SUN", 4.0, (0.0, 0.0, 3.0), (8.0, 4.0, 0.0))
     _camera(scene, (2.3, -2.3, 2.2), (55.0, 0.0, 45.0))
