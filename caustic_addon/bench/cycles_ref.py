@@ -289,6 +289,16 @@ class CyclesScene:
         from mathutils import Vector
 
         L = self.scene.light
+        if L.kind in ("SPOT", "AREA") or L.has_extent:
+            # the light as it is, with its own size (lights with extent, spots, area lights)
+            from .light_units import blender_light
+
+            obj = blender_light(L, "bench_light")
+            obj.visible_camera = False
+            self._data.append(obj.data)
+            self.light_data = obj.data
+            self.light = self._link(obj)
+            return
         if L.kind == "SUN":
             ld = bpy.data.lights.new("bench_sun", "SUN")
             ld.energy = float(L.strength)

@@ -6,6 +6,14 @@ with a smooth blend); a sun of strength S [W/m^2] gives irradiance S on a surfac
 caustic image holds texel-averaged irradiance [W/m^2]: flux landing in a texel over the texel's
 world-space area.
 
+Lights with extent are emitted as Cycles emits them (measured against Cycles in
+tests/test_light_units.py; :mod:`caustic_addon.core.lights` samples them for the bake): a point or
+spot light of radius r is a sphere of uniform radiance L = P / (4 pi^2 r^2) (``soft_falloff`` off)
+or, with Blender's default Soft Falloff, a disk of that radiance facing the lit point; a spot's
+blend applies to each direction it emits along; a sun of angle a is a cone of directions of
+radiance S / (pi sin^2(a/2)); an area light of power P and area A is a one-sided Lambertian
+emitter of flux P (radiance L = P / (pi A)), times Blender's spread profile (which keeps the flux).
+
 Everything is float64 here. :meth:`CausticScene.localized` moves the scene to a local origin (the
 glass's bounding-box centre) so that what reaches float32 (the GPU) is small numbers.
 """
@@ -16,9 +24,19 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-__all__ = ["Light", "Glass", "Receiver", "CausticScene", "BakeSettings", "BakeResult", "SceneError"]
+__all__ = [
+    "Light",
+    "spread_profile",
+    "Glass",
+    "Receiver",
+    "CausticScene",
+    "BakeSettings",
+    "BakeResult",
+    "SceneError",
+]
 
-LIGHT_KINDS = ("POINT", "SPOT", "SUN")
+LIGHT_KINDS = ("POINT", "SPOT", "SUN", "AREA")
+AREA_SHAPES = ("SQUARE", "RECTANGLE", "DISK", "ELLIPSE")
 GLASS_MODELS = ("SOLID", "SHEET", "MIRROR")
 
 
@@ -37,21 +55,41 @@ def _f64(a, shape_tail, what):
 
 @dataclass
 class Light:
-    """One light. ``direction`` is where the light travels (spot axis, sun rays), unit length."""
+    """One light. ``direction`` is where the light travels (spot axis, sun rays, the side an area
+    light emits to), unit length.
+
+    The extent fields default to today's ideal lights (radius 0, angle 0): such a light is a point
+    or a single direction. ``AREA``: ``size`` x ``size_y`` metres in the world (the object's scale
+    applied) along ``axis_u`` and ``axis_v = cross(-direction, axis_u)`` (Blender's local X and Y),
+    ``power`` is Blender's power P. A ``POINT`` light with ``area_patch`` set is a piece of an area
+    light (one light sample): it emits with a cosine about ``direction`` and the area light's
+    ``spread``, and ``power`` is its flux.
+    """
 
     kind: str
     position: np.ndarray = field(default_factory=lambda: np.zeros(3))
     direction: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, -1.0]))
-    power: float = 1000.0  #: W, point and spot
+    power: float = 1000.0  #: W, point, spot and area
     strength: float = 1.0  #: W/m^2, sun
     spot_size: float = np.pi / 4  #: full cone angle [rad], spot
     spot_blend: float = 0.15  #: Blender's spot blend in [0, 1], spot
     color: np.ndarray = field(default_factory=lambda: np.ones(3))
     name: str = "Light"
+    radius: float = 0.0  #: m, point and spot (Blender's Radius, shadow_soft_size)
+    soft_falloff: bool = True  #: point and spot: Blender's Soft Falloff (a disk facing the lit point)
+    angle: float = 0.0  #: rad, sun: the angular diameter of its disk
+    shape: str = "SQUARE"  #: area: one of AREA_SHAPES
+    size: float = 0.0  #: m, area: world extent along axis_u
+    size_y: float = 0.0  #: m, area: world extent along axis_v (square and disk: = size)
+    spread: float = np.pi  #: rad, area: Blender's spread (pi: a plain Lambertian emitter)
+    axis_u: np.ndarray = field(default_factory=lambda: np.array([1.0, 0.0, 0.0]))  #: area: local X
+    area_patch: bool = False  #: a POINT sample of an area light (cosine and spread profile)
 
     def __post_init__(self):
         if self.kind not in LIGHT_KINDS:
-            raise SceneError(f"Light '{self.name}' is a {self.kind.lower()} light; use a point, spot or sun.")
+            raise SceneError(
+                f"Light '{self.name}' is a {self.kind.lower()} light; use a point, spot, sun or area light."
+            )
         self.position = _f64(self.position, (3,), f"Light '{self.name}' position")
         d = _f64(self.direction, (3,), f"Light '{self.name}' direction")
         n = np.linalg.norm(d)
@@ -59,6 +97,44 @@ class Light:
             raise SceneError(f"Light '{self.name}' has no direction.")
         self.direction = d / n
         self.color = _f64(self.color, (3,), f"Light '{self.name}' colour")
+        for what in ("radius", "angle", "size", "size_y", "spread", "power", "strength"):
+            v = float(getattr(self, what))
+            if not np.isfinite(v) or v < 0:
+                raise SceneError(f"Light '{self.name}' has a negative or invalid {what.replace('_', ' ')}.")
+        if self.kind == "AREA":
+            if self.shape not in AREA_SHAPES:
+                raise SceneError(f"Area light '{self.name}' has an unknown shape {self.shape!r}.")
+            if self.shape in ("SQUARE", "DISK"):
+                self.size_y = self.size
+            if self.size <= 0 or self.size_y <= 0:
+                raise SceneError(f"Area light '{self.name}' has no size; give it a size above zero.")
+        u = _f64(self.axis_u, (3,), f"Light '{self.name}' axis")
+        u = u - (u @ self.direction) * self.direction
+        nu = np.linalg.norm(u)
+        if nu < 1e-12:
+            u = np.cross(self.direction, [1.0, 0.0, 0.0] if abs(self.direction[0]) < 0.9 else [0.0, 1.0, 0.0])
+            nu = np.linalg.norm(u)
+        self.axis_u = u / nu
+
+    @property
+    def axis_v(self) -> np.ndarray:
+        """Blender's local Y of an area light: Z x X with Z = -direction."""
+        return np.cross(-self.direction, self.axis_u)
+
+    @property
+    def area(self) -> float:
+        """m^2 of an area light (an ellipse is pi/4 of its rectangle)."""
+        a = float(self.size) * float(self.size_y)
+        return a * np.pi / 4 if self.shape in ("DISK", "ELLIPSE") else a
+
+    @property
+    def has_extent(self) -> bool:
+        """Whether the light has a size (needs more than one light sample to bake)."""
+        if self.kind == "AREA":
+            return True
+        if self.kind == "SUN":
+            return self.angle > 0
+        return self.radius > 0
 
     @property
     def intensity(self) -> float:
@@ -69,9 +145,12 @@ class Light:
         """Fraction of ``intensity`` sent along unit ``directions`` (1 for a point light).
 
         Blender's spot: zero outside the half angle, a smoothstep ramp over the inner ``blend``
-        part of the cone (in the cosine of the angle).
+        part of the cone (in the cosine of the angle). An area patch: 4 cos(theta) times the spread
+        profile (:func:`spread_profile`), so that its flux is ``power``.
         """
         d = np.asarray(directions, dtype=np.float64)
+        if self.area_patch:
+            return 4.0 * spread_profile(d @ self.direction, self.spread)
         if self.kind != "SPOT":
             return np.ones(d.shape[:-1])
         cos_t = d @ self.direction
@@ -80,6 +159,29 @@ class Light:
         spotmask = np.clip((cos_t - outer) / max(self.spot_blend * (1.0 - outer), 1e-12), 0.0, 1.0)
         smooth = spotmask * spotmask * (3.0 - 2.0 * spotmask)
         return np.where(cos_t > outer, smooth if self.spot_blend > 0 else 1.0, 0.0)
+
+
+def spread_profile(cos_t, spread: float) -> np.ndarray:
+    """cos(theta) times Cycles' spread attenuation of an area light at angle theta from its normal.
+
+    Cycles models a soft-box grid: the radiance is scaled by max(0, (tan h - tan theta) / (tan h - h))
+    with h = spread / 2 (the third-order series 3 / h^3 below h = 0.05), which keeps the flux of
+    every spread that of a plain Lambertian emitter: the integral of this over the hemisphere is
+    pi. Spread pi: the plain cosine. Zero behind the emitter.
+    """
+    c = np.asarray(cos_t, dtype=np.float64)
+    front = c > 0
+    cc = np.where(front, c, 1.0)
+    h = 0.5 * max(float(spread), 0.0)
+    if h >= 0.5 * np.pi * (1 - 1e-7):
+        att = np.ones_like(cc)
+    elif h <= 0:
+        raise SceneError("An area light with spread 0 emits along one direction only; give it a spread.")
+    else:
+        tan_t = np.sqrt(np.clip(1.0 - cc * cc, 0.0, None)) / cc
+        norm = 1.0 / (np.tan(h) - h) if h > 0.05 else 3.0 / h**3
+        att = np.clip((np.tan(h) - tan_t) * norm, 0.0, None)
+    return np.where(front, cc * att, 0.0)
 
 
 @dataclass
