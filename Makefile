@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 VENV42 ?= .venv42
 PY42 := $(VENV42)/bin/python
 
-.PHONY: setup setup42 demo test test42 test-all lint bench validate extension samples
+.PHONY: setup setup42 demo test test42 test-all lint bench validate extension samples flamenco
 
 setup:
 	@bash tools/setup.sh
@@ -41,3 +41,7 @@ validate: setup
 
 extension: setup
 	$(PY) tools/build_extension.py
+
+# Flamenco's Manager and Worker (render farm), built with Go into build/flamenco/ (reused when built).
+flamenco: setup
+	$(PY) tools/flamenco.py build

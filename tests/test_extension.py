@@ -39,7 +39,8 @@ def test_build_leaves_out_tests_samples_and_tooling(package):
     names = zipfile.ZipFile(package).namelist()
     assert "blender_manifest.toml" in names and "__init__.py" in names
     assert "caustic_addon/ui/operators.py" in names and "caustic_addon/blender/mesh_curvature.py" in names
-    for excluded in ("tests/", "sample_blends/", ".venv/", ".ci/", "out/", "dist/", "tools/", "docs/"):
+    excluded_dirs = ("tests/", "sample_blends/", ".venv/", ".ci/", "out/", "dist/", "tools/", "docs/")
+    for excluded in (*excluded_dirs, "contrib/", "build/"):
         assert not any(n.startswith(excluded) for n in names), excluded
     for excluded in ("Makefile", "pyproject.toml"):
         assert excluded not in names
