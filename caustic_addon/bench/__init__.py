@@ -14,7 +14,7 @@ BENCHMARKS = {
     "curvature": "mesh-space curvature (normal rays) vs cotangent Laplacian and angle defect",
     "caustics": "caustic bake (flux per ray triangle) vs photon histograms, against an exact trace",
     "preview": "live viewport preview: ms per update (passes + draw) against the ray grid (needs bpy)",
-    "all": "every benchmark, written to docs/benchmarks.md with PNG plots (bench/report.py)",
+    "all": "every benchmark, written to docs/benchmarks.md with PNG plots (bench/report/)",
 }
 
 
