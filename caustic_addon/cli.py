@@ -31,7 +31,7 @@ import json
 import os
 import sys
 
-from .blender.files import FileError, ensure_registered, open_scene, save
+from .blender.files import FileError, open_scene, save
 
 
 class CliError(FileError):
@@ -266,6 +266,17 @@ def _names(text: str | None) -> list[str] | None:
     return names
 
 
+def ensure_registered() -> None:
+    """Register the add-on unless it is: its properties (``scene.caustic``: a bake's roles and
+    settings) must exist before a scene's are read."""
+    import bpy
+
+    from . import register
+
+    if not hasattr(bpy.types.Scene, "caustic"):
+        register()
+
+
 def _overrides(args) -> dict:
     names = ("rays", "size", "backend", "ior", "absorption", "dispersion", "abbe", "epsilon", "energy_scale")
     return {**{n: getattr(args, n) for n in names}, "margin": args.margin}
@@ -347,6 +358,7 @@ def _bake_frames(args, context, settings, roles, where) -> int:
 def cmd_demo(args) -> int:
     from .blender import demo
 
+    ensure_registered()  # the caustics sample's settings live in scene.caustic
     return demo.run(args.out)
 
 

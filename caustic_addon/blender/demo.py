@@ -113,13 +113,14 @@ def _caustics_figure(path: str, image: np.ndarray, extent, summary: str, zoom: f
 
 
 def run_caustics(out_dir: str) -> tuple[int, list[str]]:
-    """Bake the caustics sample into ``out_dir`` (its scene's settings, as *Bake Caustics* would);
-    returns (exit status, files written)."""
+    """Bake the caustics sample into ``out_dir`` (its scene's settings, as *Bake Caustics* would;
+    the caller has registered the add-on, as the command line does); returns (exit status, files
+    written)."""
     import bpy
 
     from ..core.scene import SceneError
     from . import caustic_bake, extract, imageio, samples
-    from .files import FileError, ensure_registered, open_scene, save
+    from .files import FileError, open_scene, save
 
     if not extract.bake_available():
         print(
@@ -127,7 +128,6 @@ def run_caustics(out_dir: str) -> tuple[int, list[str]]:
             file=sys.stderr,
         )
         return 0, []
-    ensure_registered()
     try:
         where = open_scene(None, "caustics")
         roles = extract.roles_from_names(

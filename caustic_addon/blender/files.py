@@ -71,14 +71,3 @@ def save(path: str) -> None:
         bpy.ops.wm.save_as_mainfile(filepath=os.path.abspath(path), compress=True, copy=True)
     except RuntimeError as exc:
         raise FileError(f"Cannot save '{path}': {str(exc).strip().splitlines()[0]}") from exc
-
-
-def ensure_registered() -> None:
-    """Register the add-on unless it is: its properties (``scene.caustic``: a bake's roles and
-    settings) must exist before a scene's are read."""
-    import bpy
-
-    from .. import register
-
-    if not hasattr(bpy.types.Scene, "caustic"):
-        register()
