@@ -120,7 +120,7 @@ class LocalFarm:
         self.logs: list[Path] = []
 
     # --- processes ----------------------------------------------------------------------------------------
-    def start(self, binaries: dict[str, Path] | None = None, timeout: float = 60.0) -> LocalFarm:
+    def start(self, binaries: dict[str, Path] | None = None, timeout: float = 120.0) -> LocalFarm:
         binaries = binaries or build()
         manager_dir = self.folder / "manager"
         (manager_dir / "scripts").mkdir(parents=True)
