@@ -9,7 +9,6 @@ The reference's own noise is measured from its two independent halves and must s
 third of the 1% target, so an error near the target is the bake's, not the reference's.
 """
 
-import numpy as np
 import pytest
 from caustic_reference import Reference, rel_l1
 
@@ -21,22 +20,21 @@ RAYS, SIZE, PHOTONS = 256, 64, 1448
 TARGET = 0.01
 
 
-def compare(scene, rays=RAYS, size=SIZE, photons=PHOTONS):
+def compare(scene, rays=RAYS, size=SIZE, photons=PHOTONS, channel=1):
+    """The bake's image against the mean of two independent photon halves, and that mean's noise
+    (L1(a - b) / 2 / L1(mean)); the reference's books are the halves' mean (a dict per book)."""
     ref = Reference(scene, size)
-    a, books_a = ref.image(photons, seed=1)
-    b, books_b = ref.image(photons, seed=2)
-    a, b = a[1], b[1]
-    mean = 0.5 * (a + b)
-    noise = float(np.abs(a - b).sum() / 2 / mean.sum())  # noise of the mean of the two halves
+    pair, noise = ref.pair(photons, seed=1, channels=(channel,))
     r = bake_caustics(scene, BakeSettings(rays=rays, size=size))
-    books = 0.5 * (books_a[1] + books_b[1])
-    return r, rel_l1(r.image[..., 1], mean), noise, books
+    return r, rel_l1(r.image[..., channel], pair.images[0, ..., channel]), noise[channel], pair.books[channel]
 
 
 def check_books(r, books):
-    # emitted toward the glass and landed on the texture: bake vs photons, within 1%
-    assert abs(r.flux_emitted / books[0] - 1) < 0.01
-    assert abs(r.flux_received / books[1] - 1) < 0.01
+    # landed on the texture: bake vs photons, within 1%
+    assert abs(r.flux_received / books["received"] - 1) < 0.01
+    # books: paths11 makes these count (emitted becomes the light's flux into the ray frustum;
+    # today it is the flux of the ray triangles on the glass = the photons' flux that met glass)
+    assert abs(r.flux_emitted / (books["emitted"] - books["missed_glass"]) - 1) < 0.01
     assert abs(r.flux_received + r.flux_dropped + r.flux_lost - r.flux_emitted) < 1e-9 * r.flux_emitted
 
 

@@ -6,6 +6,7 @@ must stay under a third of the 1% target).
 """
 
 import numpy as np
+import pytest
 from test_caustics_reference import TARGET, check_books, compare
 
 from caustic_addon.core import caustic_scenes as cs
@@ -23,7 +24,12 @@ def test_receiver_cutting_the_fold_ring_before_the_focus():
     check_books(r, books)
 
 
-def test_total_internal_reflection_in_a_prism_is_dropped_and_counted():
+@pytest.mark.xfail(
+    strict=True,
+    reason="two-surface transport (issue 11, branch paths11): the bake drops the light that total "
+    "internal reflection keeps in the prism, the reference follows it to the floor (17% L1)",
+)
+def test_total_internal_reflection_in_a_prism_is_followed():
     v, f, n = cs.prism(length=1.2, side=0.5, center=(0, 0, 0.8))
     light = Light("SUN", direction=(0, 0.5, -1.0), strength=1.0)
     sc = CausticScene([Glass(v, f, n, ior=1.5)], light, cs.plane_receiver(half=(2.0, 2.0)))
@@ -32,8 +38,4 @@ def test_total_internal_reflection_in_a_prism_is_dropped_and_counted():
     assert noise < TARGET / 3
     assert err < TARGET
     check_books(r, books)
-    # the photons that hit TIR (books[2], before any Fresnel loss) are what the bake drops,
-    # after the entry's Fresnel transmission (between 90% and 100% of it at these angles)
-    assert books[2] > 0.1 * r.flux_emitted
-    assert 0.9 * books[2] < r.flux_dropped <= books[2] * (1 + 1e-3)
     assert np.isfinite(r.image).all()

@@ -82,6 +82,8 @@ def scenes(models):
 
 def _key(scene, size, m):
     h = hashlib.sha1()
+    # a cached reference is stale when the tracer's transport changes
+    h.update(str(getattr(sys.modules.get("caustic_reference"), "VERSION", 1)).encode())
     for g in scene.glasses:
         h.update(np.ascontiguousarray(g.vertices).tobytes())
         h.update(np.ascontiguousarray(g.faces).tobytes())

@@ -1,7 +1,8 @@
 """Exact references and the photon-histogram baseline, both from the tests' photon tracer.
 
-The tracer is ``tests/caustic_reference.py`` (the caustics tests' independent exact trace:
-its own Embree scene, Snell and Fresnel, stratified jittered photons histogrammed into texels).
+The tracer is ``tests/caustic_reference.py`` (the caustics tests' independent exact trace of
+TRANSPORT.md: its own light model, Embree scene, Snell, Fresnel and medium stack, every surface
+and TIR followed, stratified jittered photons histogrammed into texels).
 It is loaded from the repository's ``tests/`` folder rather than copied, so the report, the tests
 and the caustics benchmark share one reference.
 
@@ -14,8 +15,8 @@ and the caustics benchmark share one reference.
   traced exactly and binned per texel; plain (independent random photons, the paper's photon
   mapping without a gather filter, ``stratified=False``) or stratified (one jittered photon per
   cell of an m x m grid over the light's cone: the stronger variant, noise ~ K^-3/4 per texel).
-  Its seconds are the whole :meth:`Reference.image` call (light sampling, two Embree
-  traversals, Snell/Fresnel, the histogram), after the Embree scene is built (as the bake's
+  Its seconds are the whole :meth:`Reference.image` call (light sampling, one Embree
+  traversal per surface met, Snell/Fresnel, the histogram), after the Embree scene is built (as the bake's
   timings include its own build, this favours the baseline slightly).
 """
 
