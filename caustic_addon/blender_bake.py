@@ -34,6 +34,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import blender_scene
+from .core import optics
 from .core.scene import BakeSettings, SceneError
 
 __all__ = [
@@ -43,7 +44,6 @@ __all__ = [
     "resolve_roles",
     "check_roles",
     "effective_settings",
-    "dispersive_ior",
     "output_path",
     "bake",
     "extend_material",
@@ -260,23 +260,6 @@ def effective_settings(settings, prefs=None) -> Effective:
     )
 
 
-#: Wavelengths [nm] of the R, G, B passes of a dispersive bake and of the Abbe number's lines.
-WAVELENGTHS = (610.0, 550.0, 465.0)
-_LINE_D, _LINE_F, _LINE_C = 587.6, 486.1, 656.3
-
-
-def dispersive_ior(n_d: float, abbe: float) -> tuple[float, float, float]:
-    """R, G, B indices from an IOR at the d line and an Abbe number (Cauchy's n = A + B / lambda^2).
-
-    V = (n_d - 1) / (n_F - n_C); crown glass is V ~ 60, flint ~ 30, water ~ 56.
-    """
-    if abbe <= 0:
-        raise SceneError("The Abbe number must be positive (crown glass ~ 60, flint ~ 30).")
-    b = (n_d - 1.0) / abbe / (1.0 / _LINE_F**2 - 1.0 / _LINE_C**2)
-    a = n_d - b / _LINE_D**2
-    return tuple(float(a + b / lam**2) for lam in WAVELENGTHS)
-
-
 def apply_overrides(cs, eff: Effective) -> None:
     """Scene-wide IOR, absorption and dispersion onto the extracted glass (in place)."""
     for g in cs.glasses:
@@ -289,7 +272,9 @@ def apply_overrides(cs, eff: Effective) -> None:
         if eff.absorption is not None:
             g.absorption = np.asarray(eff.absorption, dtype=np.float64)
         if eff.dispersion and not g.dispersive:
-            g.ior = np.asarray(dispersive_ior(float(g.ior[1]), eff.abbe))
+            if not eff.abbe > 0:
+                raise SceneError("The Abbe number must be positive (crown glass ~ 60, flint ~ 30).")
+            g.ior = optics.ior_from_abbe(float(g.ior[1]), eff.abbe)
 
 
 # --- outputs ---------------------------------------------------------------------------------------------

@@ -286,13 +286,19 @@ def test_energy_scale_multiplies_and_margin_dilates(scene, fake_bake):
     np.testing.assert_array_equal(px[:, 0, 0], 2.0 * np.arange(4))
 
 
-def test_dispersive_ior_follows_the_abbe_number():
-    r, g, b = blender_bake.dispersive_ior(1.5168, 64.17)  # N-BK7
-    assert r < g < b and (g - 1.5168) < 2e-3
-    lo = blender_bake.dispersive_ior(1.5, 20.0)
-    assert lo[2] - lo[0] > b - r  # a lower Abbe number spreads more
+def test_dispersion_override_takes_the_one_abbe_to_ior():
+    from caustic_addon.core import caustic_scenes as cs
+    from caustic_addon.core import optics
+
+    sc = cs.sphere_scene("POINT", segments=8, rings=4, ior=1.5168)
+    blender_bake.apply_overrides(sc, blender_bake.Effective(dispersion=True, abbe=64.17))  # N-BK7
+    np.testing.assert_array_equal(sc.glasses[0].ior, optics.ior_from_abbe(1.5168, 64.17))
+    r, g, b = sc.glasses[0].ior
+    assert r < g < b
     with pytest.raises(SceneError, match="Abbe"):
-        blender_bake.dispersive_ior(1.5, 0.0)
+        blender_bake.apply_overrides(
+            cs.sphere_scene("POINT", segments=8, rings=4), blender_bake.Effective(dispersion=True, abbe=0.0)
+        )
 
 
 def test_preferences_id_is_the_package_root_and_supplies_the_backend(scene, fake_bake):

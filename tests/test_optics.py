@@ -123,6 +123,49 @@ def test_beer_lambert():
     )
 
 
+def _sellmeier(lam_nm, b, c):
+    l2 = (np.asarray(lam_nm, float) / 1000.0) ** 2
+    return np.sqrt(1 + sum(bi * l2 / (l2 - ci) for bi, ci in zip(b, c, strict=True)))
+
+
+#: Schott's catalogue: Sellmeier B1..B3, C1..C3 [um^2], and the n_d, V_d the catalogue quotes
+CATALOGUE = {
+    "N-BK7": (
+        (1.03961212, 0.231792344, 1.01046945),
+        (0.00600069867, 0.0200179144, 103.560653),
+        1.5168,
+        64.17,
+    ),
+    "N-SF11": ((1.73759695, 0.313747346, 1.89878101), (0.013188707, 0.0623068142, 155.23629), 1.78472, 25.68),
+}
+
+
+@pytest.mark.parametrize(
+    "glass, tol, spread_tol",
+    # bounds: 2.5x and 1.9x the measured worst channel (7.6e-5 at 465 nm, 1.07e-3 at 465 nm), and
+    # ~2x the measured error of the R-B spread (0.9%, 2.9%): a wrong Abbe line, sign or
+    # wavelength moves these by 10x more
+    [("N-BK7", 2e-4, 0.02), ("N-SF11", 2e-3, 0.06)],
+)
+def test_abbe_to_ior_against_the_glass_catalogue(glass, tol, spread_tol):
+    b, c, n_d, v_d = CATALOGUE[glass]
+    # the catalogue's own n_d and V_d from its Sellmeier formula (checks the constants)
+    assert _sellmeier(optics.LAMBDA_D, b, c) == pytest.approx(n_d, abs=2e-6)
+    v = (_sellmeier(optics.LAMBDA_D, b, c) - 1) / (
+        _sellmeier(optics.LAMBDA_F, b, c) - _sellmeier(optics.LAMBDA_C, b, c)
+    )
+    assert v == pytest.approx(v_d, abs=0.01)
+    want = _sellmeier(optics.RGB_WAVELENGTHS, b, c)
+    got = optics.ior_from_abbe(n_d, v_d)
+    assert np.abs(got - want).max() < tol, got - want
+    assert abs((got[2] - got[0]) / (want[2] - want[0]) - 1) < spread_tol
+
+
+def test_channel_wavelengths_are_the_srgb_primaries_dominant_wavelengths():
+    # README: "three passes at 610/550/465 nm"
+    assert optics.RGB_WAVELENGTHS == (610.0, 550.0, 465.0)
+
+
 def test_abbe_cauchy_fit():
     n_d, v = 1.5168, 64.17  # N-BK7
     a, b = optics.cauchy_from_abbe(n_d, v)

@@ -16,7 +16,10 @@ two-interface model drops the ray, it reads the mask).
 * :func:`beer_lambert`: exp(-Ka d).
 * :func:`cauchy_from_abbe` / :func:`ior_from_abbe`: a two-term Cauchy fit n(lambda) = A + B /
   lambda^2 through n_d at 587.56 nm with the Abbe number V_d = (n_d - 1) / (n_F - n_C)
-  (F 486.13 nm, C 656.27 nm), evaluated at the colour channels' wavelengths.
+  (F 486.13 nm, C 656.27 nm), evaluated at the colour channels' wavelengths (610, 550, 465 nm).
+  The one Abbe -> IOR of the add-on (a dispersive bake's three IORs come from here); it is within
+  7.6e-5 of Schott's Sellmeier values for N-BK7 and 1.07e-3 for N-SF11 at those wavelengths
+  (a two-term Cauchy fit bends too little in the blue of a dense flint).
 """
 
 from __future__ import annotations
@@ -42,7 +45,8 @@ __all__ = [
 LAMBDA_D = 587.56  #: nm, helium d line (n_d)
 LAMBDA_F = 486.13  #: nm, hydrogen F line
 LAMBDA_C = 656.27  #: nm, hydrogen C line
-RGB_WAVELENGTHS = (650.0, 550.0, 450.0)  #: nm, R, G, B channels
+#: nm, R, G, B channels: the dominant wavelengths of the sRGB primaries (about 611, 549, 464 nm)
+RGB_WAVELENGTHS = (610.0, 550.0, 465.0)
 
 
 def _float(x) -> np.ndarray:
