@@ -283,3 +283,101 @@ def test_dini_coarse_mesh_of_the_paper():
     assert np.abs(d.K - k_true).max() < 1e-9  # the truth is pseudospherical
     rel = np.abs(res.K[inner] - k_true) / abs(k_true)
     assert np.median(rel) < 0.05
+
+
+# --- the fast per-vertex path, principal directions and scale (issue 16) ---------------------
+
+
+def test_fast_face_kernel_equals_the_reference_coefficients():
+    """The unnormalised, shared-cross-product form used per vertex is the same algebra."""
+    from caustic_addon.core.curvature import face_curvature
+
+    rng = np.random.default_rng(3)
+    for m in (sf.torus(24, 12), sf.dini(16, 16)):
+        v = m.vertices + 1e-3 * rng.normal(size=m.vertices.shape)  # no symmetry to lean on
+        n, _ = vertex_normals(v, m.faces)
+        a, b, c, _ = face_coefficients(v[m.faces], n[m.faces])
+        h, k, valid, _ = face_curvature(v, m.faces, n)
+        assert valid.all()
+        assert np.abs(h - 0.5 * b / c).max() <= 1e-11 * np.abs(h).max()
+        assert np.abs(k - a / c).max() <= 1e-11 * np.abs(k).max()
+
+
+def test_principal_curvatures_and_directions_on_a_torus():
+    from caustic_addon.core.curvature import principal_curvatures, principal_directions
+
+    t = sf.torus(96, 48, R=1.0, r=0.4)
+    res = vertex_curvature(t.vertices, t.faces)
+    k1, k2 = principal_curvatures(res.H, res.K)
+    assert (k1 >= k2).all()
+    # around the tube the curvature is 1/r everywhere, the largest; the other follows cos v
+    assert np.median(np.abs(k1 - 2.5)) < 2e-3
+    d1, d2 = principal_directions(t.vertices, t.faces, res)
+    phi = np.arctan2(t.vertices[:, 1], t.vertices[:, 0])
+    along_ring = np.stack([-np.sin(phi), np.cos(phi), 0 * phi], axis=1)
+    assert np.percentile(np.abs(np.einsum("ij,ij->i", d1, along_ring)), 95) < 5e-3
+    assert np.percentile(np.abs(np.einsum("ij,ij->i", d2, along_ring)), 5) > 0.9999
+    # unit, tangent, and d2 = n x d1
+    assert np.allclose(np.linalg.norm(d1, axis=1), 1.0)
+    assert np.abs(np.einsum("ij,ij->i", d1, res.normals)).max() < 1e-12
+    assert np.allclose(d2, np.cross(res.normals, d1))
+
+
+def test_principal_curvatures_of_an_umbilic_are_equal():
+    from caustic_addon.core.curvature import principal_curvatures
+
+    k1, k2 = principal_curvatures(np.array([1.0, 0.5]), np.array([1.0 + 1e-15, -0.75]))
+    assert k1[0] == k2[0] == 1.0  # H^2 - K slightly negative by rounding: no NaN
+    assert np.allclose([k1[1], k2[1]], [1.5, -0.5])
+
+
+def _noisy(mesh, amplitude, seed=0):
+    rng = np.random.default_rng(seed)
+    return mesh.vertices + mesh.normals * rng.normal(0.0, amplitude, (len(mesh.vertices), 1))
+
+
+def test_radius_removes_noise_and_keeps_the_shape():
+    s = sf.sphere(128, 64, R=1.0)
+    edge = 2 * np.pi / 128
+    noisy = _noisy(s, 0.1 * edge)
+    raw = vertex_curvature(noisy, s.faces)
+    scaled = vertex_curvature(noisy, s.faces, radius=8 * edge)
+    err_raw = np.median(np.abs(raw.H - 1.0))
+    err_scaled = np.median(np.abs(scaled.H - 1.0))
+    assert err_raw > 0.3  # the noise really dominates at radius 0
+    assert err_scaled < 0.05 * err_raw, (err_raw, err_scaled)
+    assert np.median(np.abs(scaled.K - 1.0)) < 0.1
+    # on the clean sphere a radius changes little (averaged normals stay radial) but at the
+    # poles' needle fans, where the Laplacian is poor (3.6% on the first ring, 10% at the pole)
+    clean = vertex_curvature(s.vertices, s.faces, radius=8 * edge)
+    away = np.abs(s.vertices[:, 2]) < 0.95
+    assert np.median(np.abs(clean.H - 1.0)) < 1e-3
+    assert np.abs(clean.H[away] - 1.0).max() < 3e-3
+    assert clean.radius == 8 * edge
+
+
+def test_radius_zero_is_todays_estimate_and_bad_radii_are_refused():
+    t = sf.torus(32, 16)
+    a = vertex_curvature(t.vertices, t.faces)
+    b = vertex_curvature(t.vertices, t.faces, radius=0.0)
+    assert (a.H == b.H).all() and (a.K == b.K).all()
+    for bad in (-1.0, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="radius"):
+            vertex_curvature(t.vertices, t.faces, radius=bad)
+
+
+def test_smoothing_follows_the_surface_not_euclidean_balls():
+    """Two sheets 1/100 apart with opposite normals (a thin wing): averaging over the surface
+    keeps each side's normal; a Euclidean ball of the same radius would cancel them."""
+    from caustic_addon.core.curvature import smooth_normals
+
+    p = sf.plane(24, 24, size=1.0)
+    n = len(p.vertices)
+    top = p.vertices + [0, 0, 0.005]
+    bottom = p.vertices - [0, 0, 0.005]
+    v = np.vstack([top, bottom])
+    f = np.vstack([p.faces, p.faces[:, ::-1] + n])
+    nrm, valid = smooth_normals(v, f, radius=0.2)
+    assert valid.all()
+    assert np.allclose(nrm[:n], [0, 0, 1], atol=1e-9)
+    assert np.allclose(nrm[n:], [0, 0, -1], atol=1e-9)

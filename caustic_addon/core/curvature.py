@@ -9,7 +9,16 @@ The coefficients are computed in a frame-free vector form that is algebraically 
 :func:`caustic_addon.core.rayspace.triplet_coefficients_from_rays`: with d the unit frame axis,
 w_k = n_k / (d . n_k) (the ray direction scaled to z = 1) and x_k the ray's crossing of the uv
 plane, the in-plane differences give A = d . (dw1 x dw2), B = d . (dw1 x dx2 + dx1 x dw2) and
-C = d . (dx1 x dx2). No basis is built, so it runs at numpy speed on 250k triangles.
+C = d . (dx1 x dx2). No basis is built, so it runs at numpy speed on 250k triangles. The per-vertex
+path (:func:`vertex_curvature`) goes one step further: it never normalises d (D = n0 + n1 + n2
+enters only through dot products, and the powers of |D| are put back at the end), measures every
+triangle's cross product once for the dropped-face test, the normals and the area weights, and
+scatters with one ``bincount`` per quantity and corner.
+
+Scale (:func:`smooth_normals`, ``vertex_curvature(radius=...)``): the normals are first averaged
+over a geodesic neighbourhood of the given radius (one implicit heat step on the mesh), so that
+bumps narrower than the radius (scan noise) are flattened while wider shapes and edges keep their
+curvature; the triplets then measure the curvature of that smoothed normal field.
 
 All work is float64 relative to a local origin (the vertices' bounding-box centre), so a mesh 10 km
 from the world origin gives the curvature of the same geometry at the origin.
@@ -27,6 +36,9 @@ __all__ = [
     "face_coefficients",
     "face_curvature",
     "vertex_curvature",
+    "smooth_normals",
+    "principal_curvatures",
+    "principal_directions",
 ]
 
 NORMAL_WEIGHTINGS = ("max", "area", "angle")
@@ -43,8 +55,9 @@ class CurvatureResult(tuple):
     its normal did not cancel to zero and at least one of its faces gave finite coefficients),
     ``boundary`` (vertex lies on an open border, or its faces are wound inconsistently),
     ``face_H``, ``face_K`` and ``face_valid`` for the kept faces, ``faces`` (the faces that were
-    used, after dropping degenerate and duplicated ones) and ``dropped_faces`` (how many input
-    faces were dropped).
+    used, after dropping degenerate and duplicated ones), ``dropped_faces`` (how many input
+    faces were dropped), ``normals`` (the unit normal rays used, after smoothing when a radius
+    was given) and ``radius``.
     """
 
     def __new__(cls, h, k, **extra):
@@ -101,18 +114,6 @@ def _run_chunks(fn, m):
         fn(sl)
 
 
-def _corners(v, f):
-    """Values of ``v`` (n, 3) at the three corners of every face as component tuples:
-    ``out[k][i]`` is component i at corner k, an (m,) array."""
-    vt = np.ascontiguousarray(v.T)
-    return tuple(tuple(vt[i][f[:, k]] for i in range(3)) for k in range(3))
-
-
-def _part(p, sl):
-    """A chunk of corner component tuples (views, no copies)."""
-    return tuple(tuple(x[sl] for x in pk) for pk in p)
-
-
 def _sub(a, b):
     return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
 
@@ -133,6 +134,107 @@ def _cross(a, b):
     return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
 
 
+def _gather(vt, idx):
+    """Rows of the (3, n) component array ``vt`` at ``idx``, as a component tuple."""
+    return (vt[0].take(idx), vt[1].take(idx), vt[2].take(idx))
+
+
+class _Faces:
+    """The kept faces of a checked mesh, with what the first pass over them measured.
+
+    ``ft`` (3, m) corner-major indices, ``cross`` (3, m) the cross products (p1 - p0) x (p2 - p0),
+    ``edge2`` (3, m) the squared lengths of the edges k -> k + 1, ``area`` (m,).
+    """
+
+    __slots__ = ("ft", "cross", "edge2", "area")
+
+    def __init__(self, ft, cross, edge2, area):
+        self.ft, self.cross, self.edge2, self.area = ft, cross, edge2, area
+
+    @property
+    def faces(self):
+        return np.ascontiguousarray(self.ft.T)
+
+
+def _hash(key, bits):
+    """Fibonacci hash of int64 keys into ``bits`` bits."""
+    h = key.astype(np.uint64) * np.uint64(0x9E3779B97F4A7C15)
+    return (h >> np.uint64(64 - bits)).astype(np.intp)
+
+
+def _duplicate_mask(lo, mid, hi, n):
+    """The faces (sorted corner indices lo <= mid <= hi) that repeat an earlier face's three
+    vertices. One sort of the faces' keys says whether any repeat; only then are the repeated
+    keys put in a small hash table, the faces that hit it checked exactly, and the first face
+    of each repeated key kept."""
+    m = lo.size
+    dup = np.zeros(m, bool)
+    if m < 2:
+        return dup
+    if n >= 2**21:  # huge meshes: rows as bytes for uniqueness, one full sort
+        rows = np.ascontiguousarray(np.stack([lo, mid, hi], axis=1))
+        _, first = np.unique(rows.view(np.dtype((np.void, 24))).ravel(), return_index=True)
+        dup[:] = True
+        dup[first] = False
+        return dup
+    key = (lo * n + mid) * n + hi
+    ordered = np.sort(key)
+    same = ordered[1:] == ordered[:-1]
+    if not same.any():
+        return dup
+    repeated = np.unique(ordered[1:][same])
+    bits = max(8, int(np.ceil(np.log2(repeated.size))) + 3)
+    table = np.zeros(1 << bits, bool)
+    table[_hash(repeated, bits)] = True
+    cand = np.flatnonzero(table[_hash(key, bits)])
+    ck = key[cand]
+    pos = np.minimum(np.searchsorted(repeated, ck), repeated.size - 1)
+    cand = cand[repeated[pos] == ck]
+    _, first = np.unique(key[cand], return_index=True)  # first occurrence of each key
+    dup[cand] = True
+    dup[cand[first]] = False
+    return dup
+
+
+def _prepare(vertices, faces):
+    """``(v, vt, faces, origin, dropped)``: checked float64 vertices about the local origin (also
+    as a (3, n) array) and the kept :class:`_Faces`."""
+    v, f = _check_arrays(vertices, faces)
+    origin = 0.5 * (v.min(axis=0) + v.max(axis=0))
+    v = v - origin
+    vt = np.ascontiguousarray(v.T)
+    ft = np.ascontiguousarray(f.T)
+    m0 = ft.shape[1]
+    a, b, c = ft
+    lo = np.minimum(np.minimum(a, b), c)
+    hi = np.maximum(np.maximum(a, b), c)
+    mid = a + b + c - lo - hi
+    cross = np.empty((3, m0))
+    edge2 = np.empty((3, m0))
+
+    def measure(sl):
+        p0, p1, p2 = (_gather(vt, ft[k, sl]) for k in range(3))
+        e0, e1, e2 = _sub(p1, p0), _sub(p2, p1), _sub(p0, p2)
+        cr = _cross(e2, e0)  # (p0 - p2) x (p1 - p0) = (p1 - p0) x (p2 - p0)
+        for i in range(3):
+            cross[i, sl] = cr[i]
+        edge2[0, sl] = _dot(e0, e0)
+        edge2[1, sl] = _dot(e1, e1)
+        edge2[2, sl] = _dot(e2, e2)
+
+    _run_chunks(measure, m0)
+    area2 = cross[0] ** 2 + cross[1] ** 2 + cross[2] ** 2
+    keep = (lo != mid) & (mid != hi)
+    keep &= area2 > (np.finfo(np.float64).eps * float(edge2.max())) ** 2
+    # (a repeat of a dropped face is dropped with it: same corners, same area)
+    keep &= ~_duplicate_mask(lo, mid, hi, np.int64(v.shape[0]))
+    if not keep.all():
+        sel = np.flatnonzero(keep)
+        ft, cross, edge2 = ft.take(sel, axis=1), cross.take(sel, axis=1), edge2.take(sel, axis=1)
+        area2 = area2.take(sel)
+    return v, vt, _Faces(ft, cross, edge2, 0.5 * np.sqrt(area2)), origin, int(m0 - ft.shape[1])
+
+
 def prepare_mesh(vertices, faces):
     """Checked float64 vertices about a local origin, and the faces worth using.
 
@@ -140,45 +242,39 @@ def prepare_mesh(vertices, faces):
     three vertices as an earlier face (a double-sided duplicate, whose normal would cancel its
     twin's) are dropped; ``dropped`` counts them.
     """
-    v, f = _check_arrays(vertices, faces)
-    origin = 0.5 * (v.min(axis=0) + v.max(axis=0))
-    v = v - origin
-    vt = np.ascontiguousarray(v.T)
-    m0 = f.shape[0]
-    a, b, c = f[:, 0], f[:, 1], f[:, 2]
-    lo = np.minimum(np.minimum(a, b), c)
-    hi = np.maximum(np.maximum(a, b), c)
-    mid = a + b + c - lo - hi
-    keep = (lo != mid) & (mid != hi)
-    area2 = np.empty(m0)
-    edge2 = np.empty(m0)
-    p_all = _corners(v, f)
+    v, _vt, fd, origin, dropped = _prepare(vertices, faces)
+    return v, fd.faces, origin, dropped
 
-    def measure(sl):
-        p = _part(p_all, sl)
-        e1, e2 = _sub(p[1], p[0]), _sub(p[2], p[0])
-        cr = _cross(e1, e2)
-        area2[sl] = _dot(cr, cr)
-        edge2[sl] = np.maximum(_dot(e1, e1), _dot(e2, e2))
 
-    _run_chunks(measure, m0)
-    edge2 = float(edge2.max())
-    keep &= area2 > (np.finfo(np.float64).eps * edge2) ** 2
-    n = np.int64(v.shape[0])
-    idx = np.flatnonzero(keep)
-    if n < 2**21:
-        key = (lo[idx] * n + mid[idx]) * n + hi[idx]
-    else:  # huge meshes: rows as bytes for uniqueness
-        rows = np.ascontiguousarray(np.stack([lo[idx], mid[idx], hi[idx]], axis=1))
-        key = rows.view(np.dtype((np.void, 24))).ravel()
-    ordered = np.sort(key)
-    if (ordered[1:] == ordered[:-1]).any():  # duplicates are rare: find which only then
-        _, first = np.unique(key, return_index=True)
-        keep[:] = False
-        keep[idx[first]] = True
-    if not keep.all():
-        f = f.take(np.flatnonzero(keep), axis=0)
-    return vt.T, f, origin, int(m0 - f.shape[0])
+def _normals(vt, fd: _Faces, weighting="max"):
+    """Unit vertex normals (3, n) and their validity from the measured faces (see
+    :func:`vertex_normals`)."""
+    if weighting not in NORMAL_WEIGHTINGS:
+        raise ValueError(f"Unknown normal weighting {weighting!r}; use one of {NORMAL_WEIGHTINGS}.")
+    n = vt.shape[1]
+    ft, cr, l2 = fd.ft, fd.cross, fd.edge2
+    m = ft.shape[1]
+    twice_area = 2.0 * fd.area
+    acc = np.zeros((4, n))
+    for k in range(3):  # corner k lies between edges k - 1 and k
+        if weighting == "max":
+            w = 1.0 / (l2[k] * l2[k - 1])
+        elif weighting == "area":
+            w = np.ones(m)
+        else:
+            e_in = _sub(_gather(vt, ft[k]), _gather(vt, ft[k - 1]))
+            e_out = _sub(_gather(vt, ft[(k + 1) % 3]), _gather(vt, ft[k]))
+            cos = -_dot(e_in, e_out) / np.sqrt(l2[k] * l2[k - 1])
+            w = np.arccos(np.clip(cos, -1.0, 1.0)) / twice_area
+        idx = ft[k]
+        for i in range(3):
+            acc[i] += np.bincount(idx, weights=cr[i] * w, minlength=n)
+        acc[3] += np.bincount(idx, weights=twice_area * w, minlength=n)
+    length = np.sqrt(acc[0] ** 2 + acc[1] ** 2 + acc[2] ** 2)
+    # A sum that cancelled down to rounding (the two sides of a sheet) is no normal either.
+    valid = (length > 0) & (length > 1e-9 * acc[3])
+    inv = np.divide(1.0, length, out=np.zeros(n), where=valid)
+    return acc[:3] * inv, valid
 
 
 def vertex_normals(v, f, weighting="max"):
@@ -188,44 +284,24 @@ def vertex_normals(v, f, weighting="max"):
     lengths squared; exact for vertices on a sphere), ``"area"`` (plain cross products) or
     ``"angle"`` (unit face normals weighted by the corner angle).
     """
-    if weighting not in NORMAL_WEIGHTINGS:
-        raise ValueError(f"Unknown normal weighting {weighting!r}; use one of {NORMAL_WEIGHTINGS}.")
-    n = v.shape[0]
-    m = f.shape[0]
-    contrib = np.empty((4, 3, m))  # x, y, z and length of each corner's weighted cross product
-    p_all = _corners(v, f)
+    v = np.asarray(v, dtype=np.float64)
+    vt = np.ascontiguousarray(v.T)
+    ft = np.ascontiguousarray(np.asarray(f, dtype=np.int64).T)
+    m = ft.shape[1]
+    cross, edge2 = np.empty((3, m)), np.empty((3, m))
 
-    def weigh(sl):
-        p = _part(p_all, sl)
-        e = [_sub(p[(k + 1) % 3], p[k]) for k in range(3)]  # edge k runs from corner k to k + 1
-        cr = _cross(e[0], _sub(p[2], p[0]))  # the same at every corner of a face
-        if weighting == "max":
-            l2 = [_dot(x, x) for x in e]
-            w = [1.0 / (l2[k] * l2[k - 1]) for k in range(3)]  # corner k: edges k and k - 1
-        elif weighting == "area":
-            w = [np.ones(sl.stop - sl.start)] * 3
-        else:
-            ln = [np.sqrt(_dot(x, x)) for x in e]
-            twice_area = np.sqrt(_dot(cr, cr))
-            w = [
-                np.arccos(np.clip(-_dot(e[k], e[k - 1]) / (ln[k] * ln[k - 1]), -1.0, 1.0)) / twice_area
-                for k in range(3)
-            ]
-        length = np.sqrt(_dot(cr, cr))
-        for k in range(3):
-            for i in range(3):
-                contrib[i, k, sl] = cr[i] * w[k]
-            contrib[3, k, sl] = length * w[k]
+    def measure(sl):
+        p0, p1, p2 = (_gather(vt, ft[k, sl]) for k in range(3))
+        e0, e1, e2 = _sub(p1, p0), _sub(p2, p1), _sub(p0, p2)
+        cr = _cross(e2, e0)
+        for i in range(3):
+            cross[i, sl] = cr[i]
+        edge2[0, sl], edge2[1, sl], edge2[2, sl] = _dot(e0, e0), _dot(e1, e1), _dot(e2, e2)
 
-    _run_chunks(weigh, m)
-    idx = f.T.ravel()
-    acc = [np.bincount(idx, weights=contrib[i].ravel(), minlength=n) for i in range(4)]
-    length = np.sqrt(acc[0] ** 2 + acc[1] ** 2 + acc[2] ** 2)
-    # A sum that cancelled down to rounding (the two sides of a sheet) is no normal either.
-    valid = (length > 0) & (length > 1e-9 * acc[3])
-    out = np.zeros((n, 3))
-    out[valid] = np.stack([acc[i][valid] / length[valid] for i in range(3)], axis=1)
-    return out, valid
+    _run_chunks(measure, m)
+    area = 0.5 * np.sqrt(cross[0] ** 2 + cross[1] ** 2 + cross[2] ** 2)
+    nt, valid = _normals(vt, _Faces(ft, cross, edge2, area), weighting)
+    return np.ascontiguousarray(nt.T), valid
 
 
 def face_coefficients(p, nrm, on_surface=True):
@@ -244,7 +320,10 @@ def face_coefficients(p, nrm, on_surface=True):
 
 
 def _face_coefficients(p, nr, on_surface=True):
-    """:func:`face_coefficients` on component tuples: ``p[k]`` and ``nr[k]`` are corner k's (x, y, z)."""
+    """:func:`face_coefficients` on component tuples: ``p[k]`` and ``nr[k]`` are corner k's (x, y, z).
+
+    This is the reference form, written as the paper reads; :func:`_face_hk` is the same
+    algebra rearranged for speed, and a test holds the two together."""
     d = _add(_add(nr[0], nr[1]), nr[2])
     with np.errstate(divide="ignore", invalid="ignore"):
         d = _scale(d, 1.0 / np.sqrt(_dot(d, d)))
@@ -272,59 +351,180 @@ def _face_coefficients(p, nr, on_surface=True):
     return a, b, c, d
 
 
+def _in_plane(vt, nt, ft, sl):
+    """The in-plane differences of one chunk of faces, unnormalised (see :func:`_face_hk`):
+    ``(D, dw1, dw2, dx1, dx2)`` as component tuples."""
+    i0, i1, i2 = ft[0, sl], ft[1, sl], ft[2, sl]
+    p0 = _gather(vt, i0)
+    e1, e2 = _sub(_gather(vt, i1), p0), _sub(_gather(vt, i2), p0)
+    n0, n1, n2 = _gather(nt, i0), _gather(nt, i1), _gather(nt, i2)
+    d = _add(_add(n0, n1), n2)
+    ia0, ia1, ia2 = 1.0 / _dot(n0, d), 1.0 / _dot(n1, d), 1.0 / _dot(n2, d)
+    t1, t2 = _dot(e1, d), _dot(e2, d)
+    r0 = (t1 + t2) * (-1.0 / 3.0)  # (p0 - centroid) . D
+    s0, s1, s2 = r0 * ia0, (r0 + t1) * ia1, (r0 + t2) * ia2
+    w0 = _scale(n0, ia0)
+    dw1, dw2 = _sub(_scale(n1, ia1), w0), _sub(_scale(n2, ia2), w0)
+    q0 = _scale(n0, s0)
+    dx1 = _sub(e1, _sub(_scale(n1, s1), q0))
+    dx2 = _sub(e2, _sub(_scale(n2, s2), q0))
+    return d, dw1, dw2, dx1, dx2
+
+
+def _face_hk(vt, nt, ft, h, k):
+    """Per-face H and K (eq. 13, with the on-surface shift of :func:`_face_coefficients`) into
+    ``h`` and ``k``, for the faces ``ft`` (3, m) of positions ``vt`` (3, n) and unit normals
+    ``nt`` (3, n).
+
+    With D = n0 + n1 + n2 unnormalised, w^_k = n_k / (n_k . D) and x_k = rel_k - (rel_k . D) w^_k
+    (the same crossing points as with the unit axis), the coefficients of the unit frame are
+    A = |D| D.(dw^1 x dw^2), B = D.(dw^1 x dx2 + dx1 x dw^2), C = D.(dx1 x dx2) / |D| and the
+    shift s = |D| S / 18 with S the corners' pairwise products; so H = |D| B' / (2 C') and
+    K = |D|^2 A^ / C' with C' = C^ + q (B^ + q A^), B' = B^ + 2 q A^, q = |D|^2 S / 18, and one
+    square root per face. The triple products D.(a x b) = (D x a).b share two cross products.
+    """
+    m = ft.shape[1]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for sl in _chunks(m):
+            d, dw1, dw2, dx1, dx2 = _in_plane(vt, nt, ft, sl)
+            cx, cw = _cross(d, dx1), _cross(d, dw1)
+            a = _dot(cw, dw2)
+            b = _dot(cw, dx2) + _dot(cx, dw2)
+            c = _dot(cx, dx2)
+            dd = _dot(d, d)
+            pairs = 2.0 * (_dot(dx1, dw1) + _dot(dx2, dw2)) - (_dot(dx1, dw2) + _dot(dx2, dw1))
+            q = dd * pairs * (1.0 / 18.0)
+            bq = b + q * a
+            c = c + q * bq
+            b = bq + q * a
+            h[sl] = (0.5 * np.sqrt(dd)) * b / c
+            k[sl] = dd * a / c
+
+
 def face_curvature(v, f, normals):
     """Per-face ``(H, K, valid, area)`` from the normal-ray triplets (eq. 13)."""
-    m = f.shape[0]
-    h, k, area = np.empty(m), np.empty(m), np.empty(m)
-    p_all, n_all = _corners(v, f), _corners(normals, f)
-
-    def estimate(sl):
-        p, nr = _part(p_all, sl), _part(n_all, sl)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            a, b, c, _ = _face_coefficients(p, nr)
-            h[sl] = 0.5 * b / c
-            k[sl] = a / c
-        cr = _cross(_sub(p[1], p[0]), _sub(p[2], p[0]))
-        area[sl] = 0.5 * np.sqrt(_dot(cr, cr))
-
-    _run_chunks(estimate, m)
+    v = np.asarray(v, dtype=np.float64)
+    f = np.asarray(f, dtype=np.int64)
+    vt = np.ascontiguousarray(v.T)
+    nt = np.ascontiguousarray(np.asarray(normals, dtype=np.float64).T)
+    ft = np.ascontiguousarray(f.T)
+    m = ft.shape[1]
+    h, k = np.empty(m), np.empty(m)
+    _face_hk(vt, nt, ft, h, k)
+    p0 = _gather(vt, ft[0])
+    cr = _cross(_sub(_gather(vt, ft[1]), p0), _sub(_gather(vt, ft[2]), p0))
+    area = 0.5 * np.sqrt(_dot(cr, cr))
     valid = np.isfinite(h) & np.isfinite(k)
     h[~valid] = 0.0
     k[~valid] = 0.0
     return h, k, valid, area
 
 
-def _on_any_corner(mask, f):
-    return mask[f[:, 0]] | mask[f[:, 1]] | mask[f[:, 2]]
+def _on_any_corner(mask, ft):
+    return mask[ft[0]] | mask[ft[1]] | mask[ft[2]]
 
 
-def _on_all_corners(mask, f):
-    return mask[f[:, 0]] & mask[f[:, 1]] & mask[f[:, 2]]
+def _on_all_corners(mask, ft):
+    return mask[ft[0]] & mask[ft[1]] & mask[ft[2]]
 
 
-def _boundary_vertices(f, n):
+def _boundary_vertices(ft, n):
     """Vertices whose fan of faces does not close: an open border, or faces wound inconsistently.
 
     Around a vertex of a closed, consistently wound fan every neighbour follows the vertex in one
     face and precedes it in another. Each vertex gets a random integer label; the sum of the
     labels that follow minus the sum of those that precede is exactly zero (integers below 2**53
     add exactly in float64) for a closed fan and nonzero for an open one, but for a chance of
-    2**-40 per vertex. Two bincounts instead of sorting every edge.
+    2**-40 per vertex. One bincount instead of sorting every edge.
     """
     label = np.random.default_rng(0x5EED).integers(1, 2**40, size=n).astype(np.float64)
-    idx = f.ravel()
-    after = label[np.roll(f, -1, axis=1).ravel()]
-    before = label[np.roll(f, 1, axis=1).ravel()]
-    return np.bincount(idx, weights=after, minlength=n) != np.bincount(idx, weights=before, minlength=n)
+    l0, l1, l2 = label.take(ft[0]), label.take(ft[1]), label.take(ft[2])
+    # corner k: the next corner follows it, the previous one precedes it
+    acc = np.bincount(ft[0], weights=l1 - l2, minlength=n)
+    acc += np.bincount(ft[1], weights=l2 - l0, minlength=n)
+    acc += np.bincount(ft[2], weights=l0 - l1, minlength=n)
+    return acc != 0
 
 
-def vertex_curvature(vertices, faces, normals=None, *, weighting="max", boundary="interior"):
+def _mean_over(ft, weights, values, n, faces=None):
+    """Weighted means per vertex of per-face ``values`` (a list of (m,) arrays) over the faces
+    (all, or the indices ``faces``); returns ``(means, ok)``."""
+    if faces is not None:
+        ft = ft[:, faces]
+        weights = weights[faces]
+        values = [x[faces] for x in values]
+    wsum = np.zeros(n)
+    sums = [np.zeros(n) for _ in values]
+    wv = [weights * x for x in values]
+    for c in range(3):
+        idx = ft[c]
+        wsum += np.bincount(idx, weights=weights, minlength=n)
+        for s, x in zip(sums, wv, strict=True):
+            s += np.bincount(idx, weights=x, minlength=n)
+    ok = wsum > 0
+    inv = np.divide(1.0, wsum, out=np.zeros(n), where=ok)
+    return [s * inv for s in sums], ok
+
+
+def _vertex_means(ft, area, fvalid, face_values, on_border, used, n, boundary):
+    """Per-vertex area-weighted means of ``face_values`` with the border treatment of
+    :func:`vertex_curvature`; returns ``(means, ok)``."""
+    if boundary == "plain" or not on_border.any():
+        return _mean_over(ft, np.where(fvalid, area, 0.0), face_values, n)
+    interior_face = fvalid & ~_on_any_corner(on_border, ft)
+    means, ok = _mean_over(ft, np.where(interior_face, area, 0.0), face_values, n)
+    ok &= ~on_border
+    means = [np.where(ok, x, 0.0) for x in means]
+    # Vertices left without an interior face: the mean of their neighbours that have one,
+    # then (for wide borders) the plain mean of their own faces.
+    todo = ~ok & used
+    if todo.any():
+        near = ft[:, np.flatnonzero(_on_any_corner(todo, ft))]
+        e = np.concatenate([near[[0, 1]], near[[1, 2]], near[[2, 0]]], axis=1)
+        e = np.concatenate([e, e[::-1]], axis=1)
+        src_ok = ok[e[1]] & todo[e[0]]
+        dst, src = e[0, src_ok], e[1, src_ok]
+        cnt = np.bincount(dst, minlength=n)
+        got = todo & (cnt > 0)
+        for x in means:
+            s = np.bincount(dst, weights=x[src], minlength=n)
+            x[got] = s[got] / cnt[got]
+        ok = ok | got
+        rest = todo & ~got
+        if rest.any():
+            sel = np.flatnonzero(fvalid & _on_any_corner(rest, ft))
+            plain, okp = _mean_over(ft, area, face_values, n, faces=sel)
+            take = rest & okp
+            for x, p in zip(means, plain, strict=True):
+                x[take] = p[take]
+            ok = ok | take
+    return means, ok
+
+
+def _given_normals(normals, shape):
+    nrm = np.asarray(normals, dtype=np.float64)
+    if nrm.shape != shape:
+        raise MeshError(f"Normals must have the vertices' shape {shape}, got {nrm.shape}.")
+    ln = np.linalg.norm(nrm, axis=1)
+    valid = np.isfinite(ln) & (ln > 0)
+    nrm = np.where(valid[:, None], nrm / np.where(valid, ln, 1.0)[:, None], 0.0)
+    return np.ascontiguousarray(nrm.T), valid
+
+
+def vertex_curvature(
+    vertices, faces, normals=None, *, weighting="max", boundary="interior", radius: float = 0.0
+):
     """Per-vertex mean and Gaussian curvature ``(H, K)`` from normal-ray triplets.
 
     ``vertices`` (n, 3) and ``faces`` (m, 3) are any real / integer arrays (float32 is fine: the
     work is float64 about a local origin). ``normals`` (n, 3), if given, are used as the normal
     rays (they need not be unit length); otherwise they are computed with ``weighting`` (see
     :func:`vertex_normals`; Max's weights are the default, see the README for the measurements).
+
+    ``radius`` (scene units): the curvature at that scale. The normals are averaged over a
+    geodesic neighbourhood of about that radius first (:func:`smooth_normals`), so scan noise
+    and bumps narrower than the radius are flattened and wider shapes keep their curvature;
+    0 (default) is the per-triangle estimate of the mesh as it is.
 
     Open borders: a vertex on a border has a one-sided normal, which biases every triangle that
     touches it. With ``boundary="interior"`` (default) a vertex averages only its triangles whose
@@ -340,73 +540,35 @@ def vertex_curvature(vertices, faces, normals=None, *, weighting="max", boundary
     """
     if boundary not in ("interior", "plain"):
         raise ValueError(f"Unknown boundary treatment {boundary!r}; use 'interior' or 'plain'.")
-    v, f, _origin, dropped = prepare_mesh(vertices, faces)
+    radius = float(radius)
+    if not np.isfinite(radius) or radius < 0:
+        raise ValueError(f"The curvature radius must be 0 or positive, got {radius!r}.")
+    v, vt, fd, _origin, dropped = _prepare(vertices, faces)
     n = v.shape[0]
-    if f.shape[0] == 0:
+    ft = fd.ft
+    if ft.shape[1] == 0:
         raise MeshError("The mesh has no faces with area.")
     if normals is None:
-        nrm, nvalid = vertex_normals(v, f, weighting)
+        nt, nvalid = _normals(vt, fd, weighting)
     else:
-        nrm = np.asarray(normals, dtype=np.float64)
-        if nrm.shape != v.shape:
-            raise MeshError(f"Normals must have the vertices' shape {v.shape}, got {nrm.shape}.")
-        ln = np.linalg.norm(nrm, axis=1)
-        nvalid = np.isfinite(ln) & (ln > 0)
-        nrm = np.where(nvalid[:, None], nrm / np.where(nvalid, ln, 1.0)[:, None], 0.0)
+        nt, nvalid = _given_normals(normals, v.shape)
+    if radius > 0:
+        nt, nvalid = _smooth(vt, fd, nt, nvalid, radius)
 
-    on_border = _boundary_vertices(f, n)
-
-    fh, fk, fvalid, area = face_curvature(v, f, nrm)
+    on_border = _boundary_vertices(ft, n)
+    m = ft.shape[1]
+    fh, fk = np.empty(m), np.empty(m)
+    _face_hk(vt, nt, ft, fh, fk)
+    fvalid = np.isfinite(fh) & np.isfinite(fk)
+    if not fvalid.all():
+        fh[~fvalid] = 0.0
+        fk[~fvalid] = 0.0
     if not nvalid.all():
-        fvalid &= _on_all_corners(nvalid, f)
+        fvalid &= _on_all_corners(nvalid, ft)
 
     used = np.zeros(n, bool)
-    used[f] = True
-
-    def mean_over(face_mask):
-        w = np.where(face_mask, area, 0.0)
-        wh, wk = w * fh, w * fk
-        wsum, hsum, ksum = np.zeros(n), np.zeros(n), np.zeros(n)
-        for c in range(3):
-            idx = f[:, c]
-            wsum += np.bincount(idx, weights=w, minlength=n)
-            hsum += np.bincount(idx, weights=wh, minlength=n)
-            ksum += np.bincount(idx, weights=wk, minlength=n)
-        ok = wsum > 0
-        ws = np.where(ok, wsum, 1.0)
-        return hsum / ws, ksum / ws, ok
-
-    if boundary == "plain" or not on_border.any():
-        h, k, ok = mean_over(fvalid)
-    else:
-        interior_face = fvalid & ~_on_any_corner(on_border, f)
-        h, k, ok = mean_over(interior_face)
-        ok &= ~on_border
-        h = np.where(ok, h, 0.0)
-        k = np.where(ok, k, 0.0)
-        # Vertices left without an interior face: the mean of their neighbours that have one,
-        # then (for wide borders) the plain mean of their own faces.
-        todo = ~ok & used
-        if todo.any():
-            near = f.take(np.flatnonzero(_on_any_corner(todo, f)), axis=0)
-            e = np.concatenate([near[:, [0, 1]], near[:, [1, 2]], near[:, [2, 0]]])
-            e = np.concatenate([e, e[:, ::-1]])
-            src_ok = ok[e[:, 1]] & todo[e[:, 0]]
-            cnt = np.bincount(e[src_ok, 0], minlength=n)
-            hn = np.bincount(e[src_ok, 0], weights=h[e[src_ok, 1]], minlength=n)
-            kn = np.bincount(e[src_ok, 0], weights=k[e[src_ok, 1]], minlength=n)
-            got = todo & (cnt > 0)
-            h[got] = hn[got] / cnt[got]
-            k[got] = kn[got] / cnt[got]
-            ok |= got
-            rest = todo & ~got
-            if rest.any():
-                hp, kp, okp = mean_over(fvalid & _on_any_corner(rest, f))
-                take = rest & okp
-                h[take] = hp[take]
-                k[take] = kp[take]
-                ok |= take
-
+    used[ft.ravel()] = True
+    (h, k), ok = _vertex_means(ft, fd.area, fvalid, [fh, fk], on_border, used, n, boundary)
     valid = ok & used & nvalid
     h = np.where(valid, h, 0.0)
     k = np.where(valid, k, 0.0)
@@ -418,6 +580,206 @@ def vertex_curvature(vertices, faces, normals=None, *, weighting="max", boundary
         face_H=fh,
         face_K=fk,
         face_valid=fvalid,
-        faces=f,
+        faces=fd.faces,
         dropped_faces=dropped,
+        normals=np.ascontiguousarray(nt.T),
+        radius=radius,
     )
+
+
+# --------------------------------------------------------------------------------------------
+# Scale: normals averaged over a geodesic neighbourhood
+# --------------------------------------------------------------------------------------------
+
+
+def _edges_and_weights(vt, fd: _Faces):
+    """Undirected edges (2, e) with cotangent weights clamped at 0 (a Laplacian that is
+    positive semi-definite on any mesh), and the vertex areas (a third of each face's)."""
+    ft, l2 = fd.ft, fd.edge2
+    n = vt.shape[1]
+    twice = 2.0 * fd.area
+    # edge k runs k -> k+1; the corner opposite it is k+2, whose cosine side is
+    # (l2[k+1] + l2[k+2] - l2[k]) / 2; cot = that / (2A)
+    rows, cols, wts = [], [], []
+    for k in range(3):
+        dotp = 0.5 * (l2[(k + 1) % 3] + l2[(k + 2) % 3] - l2[k])
+        rows.append(ft[k])
+        cols.append(ft[(k + 1) % 3])
+        wts.append(np.maximum(dotp / twice, 0.0) * 0.5)
+    i, j, w = np.concatenate(rows), np.concatenate(cols), np.concatenate(wts)
+    lo, hi = np.minimum(i, j), np.maximum(i, j)
+    key = lo * np.int64(n) + hi
+    uniq, inv = np.unique(key, return_inverse=True)
+    w = np.bincount(inv, weights=w, minlength=uniq.size)
+    mass = np.zeros(n)
+    for k in range(3):
+        mass += np.bincount(ft[k], weights=fd.area / 3.0, minlength=n)
+    return np.stack([uniq // n, uniq % n]), w, mass
+
+
+def _smooth(vt, fd: _Faces, nt, nvalid, radius, tol=1e-3, max_iter=400):
+    """:func:`smooth_normals` on the internal arrays; returns ``(nt, valid)``.
+
+    The three components are solved together (one conjugate-gradient iteration updates all
+    three, each with its own step); ``tol`` is the residual relative to the right-hand side in
+    the preconditioned norm."""
+    n = vt.shape[1]
+    (ei, ej), w, mass = _edges_and_weights(vt, fd)
+    wt = (0.5 * radius) ** 2 * w
+    diag = mass + np.bincount(ei, weights=wt, minlength=n) + np.bincount(ej, weights=wt, minlength=n)
+    inv_diag = np.divide(1.0, diag, out=np.zeros(n), where=diag > 0)
+
+    def apply(x):  # (M + tau L) x per row, L the cotangent Laplacian (positive semi-definite)
+        d = wt * (x.take(ei, axis=1) - x.take(ej, axis=1))
+        y = mass * x
+        for c in range(3):
+            y[c] += np.bincount(ei, weights=d[c], minlength=n) - np.bincount(ej, weights=d[c], minlength=n)
+        return y
+
+    b = mass * np.where(nvalid, nt, 0.0)
+    x = b * inv_diag
+    r = b - apply(x)
+    z = r * inv_diag
+    p = z.copy()
+    rz = np.einsum("ij,ij->i", r, z)
+    stop = tol * tol * np.einsum("ij,ij->i", b, b * inv_diag)
+    for _ in range(max_iter):
+        if (rz <= stop).all():
+            break
+        ap = apply(p)
+        pap = np.einsum("ij,ij->i", p, ap)
+        alpha = np.divide(rz, pap, out=np.zeros(3), where=pap > 0)
+        x += alpha[:, None] * p
+        r -= alpha[:, None] * ap
+        z = r * inv_diag
+        rz_new = np.einsum("ij,ij->i", r, z)
+        beta = np.divide(rz_new, rz, out=np.zeros(3), where=rz > 0)
+        p = z + beta[:, None] * p
+        rz = rz_new
+    length = np.sqrt(x[0] ** 2 + x[1] ** 2 + x[2] ** 2)
+    used = np.zeros(n, bool)
+    used[fd.ft.ravel()] = True
+    valid = used & (length > 1e-6)
+    x *= np.divide(1.0, length, out=np.zeros(n), where=valid)
+    return x, valid
+
+
+def smooth_normals(vertices, faces, normals=None, radius: float = 0.0, *, weighting="max"):
+    """Unit normals averaged over a geodesic neighbourhood of ``radius`` (scene units), and their
+    validity mask.
+
+    One implicit heat step on the mesh: (M + tau L) n = M n0, with M the vertex areas, L the
+    cotangent Laplacian (weights clamped at 0) and tau = (radius / 2)^2, solved per component by
+    conjugate gradients with a Jacobi preconditioner. The result is a weighted mean of the
+    normals over the surface around each vertex that falls off over about ``radius / 2`` and
+    follows the surface, so the two sides of a thin part (a wing, an ear) do not mix as they
+    would in a Euclidean ball. Normals that average out to (nearly) zero are marked invalid.
+    ``radius`` 0 returns the normals as they are.
+    """
+    v, vt, fd, _origin, _dropped = _prepare(vertices, faces)
+    if normals is None:
+        nt, nvalid = _normals(vt, fd, weighting)
+    else:
+        nt, nvalid = _given_normals(normals, v.shape)
+    if radius > 0:
+        nt, nvalid = _smooth(vt, fd, nt, nvalid, float(radius))
+    return np.ascontiguousarray(nt.T), nvalid
+
+
+# --------------------------------------------------------------------------------------------
+# Principal curvatures and directions
+# --------------------------------------------------------------------------------------------
+
+
+def principal_curvatures(h, k):
+    """``(k1, k2)`` with k1 >= k2 from H and K; H^2 - K slightly negative (an umbilic, rounding)
+    counts as 0."""
+    h = np.asarray(h, dtype=np.float64)
+    d = np.sqrt(np.maximum(h * h - np.asarray(k, dtype=np.float64), 0.0))
+    return h + d, h - d
+
+
+def principal_directions(vertices, faces, result: CurvatureResult):
+    """Unit principal directions ``(d1, d2)`` (n, 3) per vertex for a :func:`vertex_curvature`
+    result: d1 is the direction of k1 (the larger principal curvature), d2 = n x d1 of k2.
+
+    Each face's ray triplet gives the derivative J of its normal-ray field in the frame plane
+    (dx -> dw, the 2x2 map whose trace and determinant are 2H and K, eq. 13); shifted onto the
+    surface like H and K, symmetrised, lifted to a 3x3 tensor and averaged over the vertex's
+    faces with area weights; the eigenvector of its restriction to the vertex's tangent plane
+    with the larger eigenvalue is d1. Umbilics (k1 = k2) get an arbitrary tangent direction;
+    invalid vertices get zeros.
+    """
+    v, vt, fd, _origin, _dropped = _prepare(vertices, faces)
+    n = v.shape[0]
+    nt = np.ascontiguousarray(np.asarray(result.normals, dtype=np.float64).T)
+    ft = fd.ft
+    m = ft.shape[1]
+    tens = np.zeros((6, m))  # xx, yy, zz, xy, xz, yz
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for sl in _chunks(m):
+            d, dw1, dw2, dx1, dx2 = _in_plane(vt, nt, ft, sl)
+            dd = _dot(d, d)
+            ln = np.sqrt(dd)
+            # orthonormal in-plane basis b1 along dx1, b2 = d^ x b1
+            l1 = np.sqrt(_dot(dx1, dx1))
+            b1 = _scale(dx1, 1.0 / l1)
+            b2 = _scale(_cross(d, b1), 1.0 / ln)
+            # 2D coordinates: G = [dx1 dx2], W = [dw1 dw2] (dw = |D| dw^)
+            g11, g12, g22 = l1, _dot(dx2, b1), _dot(dx2, b2)
+            w11, w12 = ln * _dot(dw1, b1), ln * _dot(dw2, b1)
+            w21, w22 = ln * _dot(dw1, b2), ln * _dot(dw2, b2)
+            # J = W G^-1, G upper triangular [[g11, g12], [0, g22]]
+            j11 = w11 / g11
+            j21 = w21 / g11
+            j12 = (w12 - j11 * g12) / g22
+            j22 = (w22 - j21 * g12) / g22
+            # onto the surface: J (I + s J)^-1, s the shift of _face_hk in unit-frame terms
+            pairs = 2.0 * (_dot(dx1, dw1) + _dot(dx2, dw2)) - (_dot(dx1, dw2) + _dot(dx2, dw1))
+            s = ln * pairs * (1.0 / 18.0)
+            a11, a12, a21, a22 = 1.0 + s * j11, s * j12, s * j21, 1.0 + s * j22
+            det = a11 * a22 - a12 * a21
+            i11, i12, i21, i22 = a22 / det, -a12 / det, -a21 / det, a11 / det
+            t11 = j11 * i11 + j12 * i21
+            t12 = j11 * i12 + j12 * i22
+            t21 = j21 * i11 + j22 * i21
+            t22 = j21 * i12 + j22 * i22
+            sym = 0.5 * (t12 + t21)
+            # S = t11 b1 b1' + sym (b1 b2' + b2 b1') + t22 b2 b2'
+            for row, (i, j) in enumerate(((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))):
+                tens[row, sl] = (
+                    t11 * b1[i] * b1[j] + sym * (b1[i] * b2[j] + b2[i] * b1[j]) + t22 * b2[i] * b2[j]
+                )
+    fvalid = np.isfinite(tens).all(axis=0) & np.asarray(result.face_valid)
+    tens[:, ~fvalid] = 0.0
+    on_border = np.asarray(result.boundary)
+    used = np.zeros(n, bool)
+    used[ft.ravel()] = True
+    means, ok = _vertex_means(ft, fd.area, fvalid, list(tens), on_border, used, n, "interior")
+    sxx, syy, szz, sxy, sxz, syz = means
+    nrm = nt.T
+    # tangent basis at each vertex
+    helper = np.where(np.abs(nrm[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
+    t1 = np.cross(nrm, helper)
+    t1 /= np.maximum(np.linalg.norm(t1, axis=1, keepdims=True), 1e-300)
+    t2 = np.cross(nrm, t1)
+
+    def quad(a, b):
+        return (
+            sxx * a[:, 0] * b[:, 0]
+            + syy * a[:, 1] * b[:, 1]
+            + szz * a[:, 2] * b[:, 2]
+            + sxy * (a[:, 0] * b[:, 1] + a[:, 1] * b[:, 0])
+            + sxz * (a[:, 0] * b[:, 2] + a[:, 2] * b[:, 0])
+            + syz * (a[:, 1] * b[:, 2] + a[:, 2] * b[:, 1])
+        )
+
+    e, f, g = quad(t1, t1), quad(t1, t2), quad(t2, t2)
+    theta = 0.5 * np.arctan2(2.0 * f, e - g)  # the eigenvector of the larger eigenvalue
+    c, s = np.cos(theta)[:, None], np.sin(theta)[:, None]
+    d1 = c * t1 + s * t2
+    d2 = np.cross(nrm, d1)
+    good = ok & np.asarray(result.valid)
+    d1[~good] = 0.0
+    d2[~good] = 0.0
+    return d1, d2
