@@ -1,17 +1,32 @@
-"""UV-space curvature bake (DESIGN.md section 4): H, K and coverage per texel of a UV layout.
+"""UV-space curvature bakes (DESIGN.md section 4): curvature per texel of a UV layout.
 
-1. Rasterise the mesh into its UV layout (gl_Position from UV): per texel the world position
-   (float32, relative to a local origin, so a mesh 10 km from the world origin keeps its
-   precision), the interpolated and normalised normal, and the texel's world footprint (the
-   largest stretch of the face's UV->world map, times one texel).
-2. A full-screen pass forms the four normal-ray triplets (p, right, up), (p, up, left),
-   (p, left, down), (p, down, right) around each texel from the neighbours that are covered and
-   continuous with it on the surface (3D step within twice the footprint, normals within 60
-   degrees: texels of another island that happen to touch in UV are not neighbours), computes
-   A, B, C (rs_triplet_coefficients_from_rays) and H, K (eq. 13) for each and averages the valid
-   ones. At seams and island borders the one-sided triplets that exist are used.
-3. Dilation by ``margin`` pixels: each step gives every empty texel the mean of its filled
-   4-neighbours.
+Two bakes, one margin:
+
+* **Own UVs** (:func:`bake_uv_curvature`). The per-vertex curvature of the mesh
+  (:func:`caustic_addon.core.curvature.vertex_curvature`, at the chosen radius, with principal
+  curvatures and directions when asked) is rasterised into the mesh's UV layout as vertex
+  attributes (gl_Position from UV), so each texel gets the linear interpolation of its
+  triangle's corner values: second order inside triangles, and continuous across UV seams since
+  the values belong to the welded 3D vertices. ``method="texel"`` keeps the earlier estimate
+  (position and normal per texel, the four normal-ray triplets of the neighbouring texels,
+  ``rs_triplet_coefficients_from_rays``), which is first order inside a triangle (the
+  interpolated normals have one constant derivative per triangle); the benchmark compares both.
+* **Selected to active** (:func:`bake_selected_to_active`). The target (low-poly) mesh is
+  rasterised into its UV layout with its position and normal per texel; each texel casts a ray
+  as Blender's *Selected to Active* bake does (from the surface pushed out by ``extrusion`` along
+  the normal, inward, up to ``max_ray_distance``; or from the matching point of a ``cage`` mesh
+  towards the target's point) against the source (high-poly) mesh, whose triangles sit in an
+  implicit BVH in float textures (:mod:`caustic_addon.core.bvh`), traversed in the fragment
+  shader; the nearest hit's barycentrics interpolate the source's per-vertex curvature.
+
+Margin: a jump flood (Rong and Tan 2006) finds, for every texel within ``margin`` texels of a
+baked one, the nearest baked texel (Euclidean, in texels), in ceil(log2(margin)) + 1 passes
+instead of one pass per pixel of margin, and one more pass copies that texel's values.
+
+Layout of the float targets (RGBA32F): target 0 = (H, K, k1, flag) and, when directions are
+asked, target 1 = (d1, 0) and target 2 = (d2, 0) (world space, unit, a line field: the sign is
+arbitrary but consistent inside a triangle); k2 = 2H - k1 is formed on the CPU. ``flag`` is 1
+on a texel with its own value, 0.5 in the margin, 0 elsewhere.
 
 Input is plain numpy (no bpy); output numpy with row 0 at v = 0 (an EXR writer flips it so that
 row 0 of the file is the top, v = 1).
@@ -19,11 +34,20 @@ row 0 of the file is the top, v = 1).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from ..host import Host, ShaderSpec
+
+SCALARS = ("H", "K", "k1", "k2")
+DIRECTIONS = ("d1", "d2")
+OUTPUTS = SCALARS + DIRECTIONS
+METHODS = ("vertex", "texel")
+
+# ---------------------------------------------------------------------------------------------
+# shaders
+# ---------------------------------------------------------------------------------------------
 
 RASTER = ShaderSpec(
     name="caustic_uv_raster",
@@ -102,7 +126,7 @@ void main()
     }
   }
   if (m > 0.0) {
-    out_curv = vec4(h / m, k / m, 1.0, m);
+    out_curv = vec4(h / m, k / m, m, 1.0);
   }
 }
 """,
@@ -112,51 +136,317 @@ void main()
     samplers=("tex_pos", "tex_nrm"),
 )
 
-DILATE = ShaderSpec(
-    name="caustic_uv_dilate",
+
+def _values_raster(targets: int) -> ShaderSpec:
+    """Per-corner vec4 values interpolated into ``targets`` colour targets; flag 1 in target 0."""
+    outs = tuple(f"o{i}" for i in range(targets))
+    body = "".join(f"  o{i} = w{i};\n" for i in range(targets))
+    return ShaderSpec(
+        name=f"caustic_uv_values{targets}",
+        vertex_source="void main()\n{\n"
+        + "".join(f"  w{i} = a{i};\n" for i in range(targets))
+        + "  gl_Position = vec4(uv * 2.0 - 1.0, 0.0, 1.0);\n}\n",
+        fragment_source="void main()\n{\n" + body + "  o0.w = 1.0;\n}\n",
+        vertex_in=(("vec2", "uv"),) + tuple(("vec4", f"a{i}") for i in range(targets)),
+        varyings=tuple(("smooth", "vec4", f"w{i}") for i in range(targets)),
+        fragment_out=outs,
+        libraries=(),
+    )
+
+
+TARGET_RASTER = ShaderSpec(
+    name="caustic_uv_target_rays",
+    vertex_source="""
+void main()
+{
+  v_pos = position;
+  v_nrm = normal;
+  v_cage = cage;
+  gl_Position = vec4(uv * 2.0 - 1.0, 0.0, 1.0);
+}
+""",
+    fragment_source="""
+void main()
+{
+  vec3 n = normalize(v_nrm);
+  vec3 o, d;
+  if (use_cage > 0) {
+    o = v_cage;
+    d = v_pos - v_cage;
+    float len = length(d);
+    d = len > 0.0 ? d / len : -n;
+  }
+  else {
+    o = v_pos + n * extrusion;
+    d = -n;
+  }
+  out_origin = vec4(o, 1.0);
+  out_dir = vec4(d, ray_length);
+}
+""",
+    vertex_in=(("vec2", "uv"), ("vec3", "position"), ("vec3", "normal"), ("vec3", "cage")),
+    varyings=(("smooth", "vec3", "v_pos"), ("smooth", "vec3", "v_nrm"), ("smooth", "vec3", "v_cage")),
+    fragment_out=("out_origin", "out_dir"),
+    uniforms=(("float", "extrusion"), ("float", "ray_length"), ("int", "use_cage")),
+    libraries=(),
+)
+
+
+def _ray_cast(targets: int, directions: bool) -> ShaderSpec:
+    """Nearest hit of each texel's ray against the source's BVH; the hit triangle's per-vertex
+    values interpolated by the barycentrics into ``targets`` colour targets (flag 1 on a hit)."""
+    outs = tuple(f"o{i}" for i in range(targets))
+    clear = "".join(f"  o{i} = vec4(0.0);\n" for i in range(targets))
+    interp = ""
+    for i in range(targets):
+        interp += f"  vec4 a{i} = texelFetch(tex_vals, at(i0 * {targets} + {i}), 0);\n"
+        interp += f"  vec4 b{i} = texelFetch(tex_vals, at(i1 * {targets} + {i}), 0);\n"
+        interp += f"  vec4 c{i} = texelFetch(tex_vals, at(i2 * {targets} + {i}), 0);\n"
+        if directions and i > 0:  # a line field: align the corners' signs to the first corner
+            interp += f"  if (dot(a{i}.xyz, b{i}.xyz) < 0.0) b{i} = -b{i};\n"
+            interp += f"  if (dot(a{i}.xyz, c{i}.xyz) < 0.0) c{i} = -c{i};\n"
+        interp += f"  o{i} = (1.0 - hu - hv) * a{i} + hu * b{i} + hv * c{i};\n"
+    return ShaderSpec(
+        name=f"caustic_uv_ray_cast{targets}{'d' if directions else ''}",
+        vertex_source="void main() { gl_Position = vec4(pos, 0.0, 1.0); }\n",
+        fragment_source="""
+ivec2 at(int i)
+{
+  return ivec2(i % data_width, i / data_width);
+}
+
+float box_near(int node, vec3 o, vec3 inv, float t_max)
+{
+  vec3 lo = texelFetch(tex_nodes, at(2 * node), 0).xyz;
+  vec3 hi = texelFetch(tex_nodes, at(2 * node + 1), 0).xyz;
+  vec3 t0 = (lo - o) * inv;
+  vec3 t1 = (hi - o) * inv;
+  vec3 tn = min(t0, t1);
+  vec3 tf = max(t0, t1);
+  float near = max(max(tn.x, tn.y), tn.z);
+  float far = min(min(tf.x, tf.y), tf.z);
+  return (near <= far && far >= 0.0 && near <= t_max) ? max(near, 0.0) : 1e30;
+}
+
+void main()
+{
+  ivec2 c = ivec2(gl_FragCoord.xy);
+"""
+        + clear
+        + """
+  vec4 ro = texelFetch(tex_origin, c, 0);
+  if (ro.w <= 0.0) {
+    return;
+  }
+  vec4 rd = texelFetch(tex_dir, c, 0);
+  vec3 o = ro.xyz;
+  vec3 d = rd.xyz;
+  float best = rd.w;
+  vec3 inv = vec3(abs(d.x) > 1e-30 ? 1.0 / d.x : 1e30,
+                  abs(d.y) > 1e-30 ? 1.0 / d.y : 1e30,
+                  abs(d.z) > 1e-30 ? 1.0 / d.z : 1e30);
+  int stack_node[64];
+  float stack_near[64];
+  int sp = 0;
+  float root = box_near(0, o, inv, best);
+  if (root < 1e30) {
+    stack_node[0] = 0;
+    stack_near[0] = root;
+    sp = 1;
+  }
+  int hit = -1;
+  float hu = 0.0, hv = 0.0;
+  int leaf0 = first_leaf - 1;
+  while (sp > 0) {
+    sp -= 1;
+    int node = stack_node[sp];
+    if (stack_near[sp] > best) {
+      continue;
+    }
+    if (node >= leaf0) {
+      int base = (node - leaf0) * leaf_size;
+      for (int k = 0; k < leaf_size; k++) {
+        int slot = base + k;
+        vec4 p0 = texelFetch(tex_tris, at(3 * slot), 0);
+        if (p0.w < 0.0) {
+          break;
+        }
+        vec3 e1 = texelFetch(tex_tris, at(3 * slot + 1), 0).xyz - p0.xyz;
+        vec3 e2 = texelFetch(tex_tris, at(3 * slot + 2), 0).xyz - p0.xyz;
+        vec3 pv = cross(d, e2);
+        float det = dot(e1, pv);
+        if (det == 0.0) {
+          continue;
+        }
+        float id = 1.0 / det;
+        vec3 tv = o - p0.xyz;
+        float u = dot(tv, pv) * id;
+        if (u < 0.0 || u > 1.0) {
+          continue;
+        }
+        vec3 qv = cross(tv, e1);
+        float v = dot(d, qv) * id;
+        if (v < 0.0 || u + v > 1.0) {
+          continue;
+        }
+        float t = dot(e2, qv) * id;
+        if (t >= 0.0 && t <= best && (hit < 0 || t < best)) {
+          best = t;
+          hit = slot;
+          hu = u;
+          hv = v;
+        }
+      }
+    }
+    else if (sp < 62) {
+      int l = 2 * node + 1;
+      float nl = box_near(l, o, inv, best);
+      float nr = box_near(l + 1, o, inv, best);
+      if (nl <= nr) {
+        if (nr < 1e30) { stack_node[sp] = l + 1; stack_near[sp] = nr; sp += 1; }
+        if (nl < 1e30) { stack_node[sp] = l; stack_near[sp] = nl; sp += 1; }
+      }
+      else {
+        if (nl < 1e30) { stack_node[sp] = l; stack_near[sp] = nl; sp += 1; }
+        if (nr < 1e30) { stack_node[sp] = l + 1; stack_near[sp] = nr; sp += 1; }
+      }
+    }
+  }
+  if (hit < 0) {
+    return;
+  }
+  int i0 = int(texelFetch(tex_tris, at(3 * hit), 0).w);
+  int i1 = int(texelFetch(tex_tris, at(3 * hit + 1), 0).w);
+  int i2 = int(texelFetch(tex_tris, at(3 * hit + 2), 0).w);
+"""
+        + interp
+        + "  o0.w = 1.0;\n}\n",
+        vertex_in=(("vec2", "pos"),),
+        fragment_out=outs,
+        uniforms=(("int", "first_leaf"), ("int", "leaf_size"), ("int", "data_width")),
+        samplers=("tex_origin", "tex_dir", "tex_nodes", "tex_tris", "tex_vals"),
+        libraries=(),
+    )
+
+
+JFA_INIT = ShaderSpec(
+    name="caustic_jfa_init",
     vertex_source="void main() { gl_Position = vec4(pos, 0.0, 1.0); }\n",
     fragment_source="""
 void main()
 {
   ivec2 c = ivec2(gl_FragCoord.xy);
-  ivec2 size = textureSize(tex_src, 0);
-  vec4 v = texelFetch(tex_src, c, 0);
-  if (v.z > 0.0) {
-    out_color = v;
-    return;
-  }
-  vec2 sum = vec2(0.0);
-  float m = 0.0;
-  ivec2 d[4] = ivec2[4](ivec2(1, 0), ivec2(-1, 0), ivec2(0, 1), ivec2(0, -1));
-  for (int i = 0; i < 4; i++) {
-    ivec2 q = c + d[i];
-    if (q.x >= 0 && q.y >= 0 && q.x < size.x && q.y < size.y) {
-      vec4 w = texelFetch(tex_src, q, 0);
-      if (w.z > 0.0) {
-        sum += w.xy;
-        m += 1.0;
-      }
-    }
-  }
-  out_color = (m > 0.0) ? vec4(sum / m, 0.5, 0.0) : vec4(0.0);
+  out_seed = texelFetch(tex_src, c, 0).w > 0.0 ? vec4(vec2(c), 1.0, 0.0) : vec4(0.0);
 }
 """,
     vertex_in=(("vec2", "pos"),),
-    fragment_out=("out_color",),
+    fragment_out=("out_seed",),
     samplers=("tex_src",),
     libraries=(),
 )
 
+JFA_STEP = ShaderSpec(
+    name="caustic_jfa_step",
+    vertex_source="void main() { gl_Position = vec4(pos, 0.0, 1.0); }\n",
+    fragment_source="""
+void main()
+{
+  ivec2 c = ivec2(gl_FragCoord.xy);
+  ivec2 size = textureSize(tex_seed, 0);
+  vec4 best = texelFetch(tex_seed, c, 0);
+  vec2 here = vec2(c);
+  float bd = 1e30;
+  if (best.z > 0.0) {
+    vec2 e = best.xy - here;
+    bd = dot(e, e);
+    if (bd == 0.0) {
+      out_seed = best;
+      return;
+    }
+  }
+  for (int dy = -1; dy <= 1; dy++) {
+    for (int dx = -1; dx <= 1; dx++) {
+      ivec2 q = c + ivec2(dx, dy) * step;
+      if ((dx == 0 && dy == 0) || q.x < 0 || q.y < 0 || q.x >= size.x || q.y >= size.y) {
+        continue;
+      }
+      vec4 s = texelFetch(tex_seed, q, 0);
+      if (s.z > 0.0) {
+        vec2 e = s.xy - here;
+        float d = dot(e, e);
+        if (d < bd) {
+          bd = d;
+          best = s;
+        }
+      }
+    }
+  }
+  out_seed = bd <= reach2 ? best : vec4(0.0);
+}
+""",
+    vertex_in=(("vec2", "pos"),),
+    fragment_out=("out_seed",),
+    uniforms=(("int", "step"), ("float", "reach2")),
+    samplers=("tex_seed",),
+    libraries=(),
+)
+
+
+def _jfa_fill(targets: int) -> ShaderSpec:
+    """Every texel takes the values of its seed texel; margin texels get flag 0.5."""
+    outs = tuple(f"o{i}" for i in range(targets))
+    samplers = ("tex_seed",) + tuple(f"tex_v{i}" for i in range(targets))
+    body = "".join(f"  o{i} = texelFetch(tex_v{i}, q, 0);\n" for i in range(targets))
+    return ShaderSpec(
+        name=f"caustic_jfa_fill{targets}",
+        vertex_source="void main() { gl_Position = vec4(pos, 0.0, 1.0); }\n",
+        fragment_source="void main()\n{\n  ivec2 c = ivec2(gl_FragCoord.xy);\n"
+        "  vec4 s = texelFetch(tex_seed, c, 0);\n"
+        + "".join(f"  o{i} = vec4(0.0);\n" for i in range(targets))
+        + "  if (s.z <= 0.0) {\n    return;\n  }\n  ivec2 q = ivec2(s.xy);\n"
+        + body
+        + "  if (q != c) {\n    o0.w = 0.5;\n  }\n}\n",
+        vertex_in=(("vec2", "pos"),),
+        fragment_out=outs,
+        samplers=samplers,
+        libraries=(),
+    )
+
+
+# ---------------------------------------------------------------------------------------------
+# results and inputs
+# ---------------------------------------------------------------------------------------------
+
 
 @dataclass
 class UVCurvature:
-    """Result of :func:`bake_uv_curvature`: (height, width) float32 arrays, row 0 at v = 0."""
+    """Result of a UV bake: (height, width) float32 arrays, row 0 at v = 0.
+
+    ``H`` and ``K`` always; ``k1``, ``k2`` (k1 >= k2) always for the vertex and selected-to-
+    active bakes; ``d1``, ``d2`` (height, width, 3) when asked, else None. ``coverage`` is 1
+    where the texel has its own value (inside a triangle; for selected to active, whose ray hit
+    the source), 0 elsewhere (margin included); ``filled`` is True where the maps hold a value
+    (coverage or margin). ``triplets`` (texel method only): triplets averaged per texel.
+    ``covered`` (selected to active): texels inside a target triangle, hit or not.
+    """
 
     H: np.ndarray
     K: np.ndarray
-    coverage: np.ndarray  #: 1 where the texel has its own curvature, 0 elsewhere (margin included)
-    filled: np.ndarray  #: True where H/K hold a value (coverage or the dilated margin)
-    triplets: np.ndarray  #: number of triplets averaged per texel (0 to 4)
+    coverage: np.ndarray
+    filled: np.ndarray
+    triplets: np.ndarray | None = None
+    k1: np.ndarray | None = None
+    k2: np.ndarray | None = None
+    d1: np.ndarray | None = None
+    d2: np.ndarray | None = None
+    covered: np.ndarray | None = None
+    stats: dict = field(default_factory=dict)
+
+    def channel(self, name: str) -> np.ndarray:
+        value = getattr(self, name)
+        if value is None:
+            raise KeyError(f"the bake did not produce {name!r}")
+        return value
 
 
 def corner_arrays(vertices, normals, uv, faces):
@@ -164,16 +454,20 @@ def corner_arrays(vertices, normals, uv, faces):
     faces = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
     v = np.asarray(vertices, dtype=np.float64)
     nrm = np.asarray(normals, dtype=np.float64)
+    cuv = corner_uv(uv, faces, len(v))
+    return v[faces], nrm[faces], cuv
+
+
+def corner_uv(uv, faces, n_vertices):
+    """``uv`` per vertex (n, 2) or per corner (m, 3, 2) as per-corner (m, 3, 2) float64."""
     uv = np.asarray(uv, dtype=np.float64)
     if uv.ndim == 3:
         if uv.shape != (len(faces), 3, 2):
             raise ValueError(f"corner UVs of shape {uv.shape} for {len(faces)} faces")
-        cuv = uv
-    elif uv.shape == (len(v), 2):
-        cuv = uv[faces]
-    else:
-        raise ValueError(f"UVs of shape {uv.shape}: give (n_vertices, 2) or (n_faces, 3, 2)")
-    return v[faces], nrm[faces], cuv
+        return uv
+    if uv.shape == (n_vertices, 2):
+        return uv[faces]
+    raise ValueError(f"UVs of shape {uv.shape}: give (n_vertices, 2) or (n_faces, 3, 2)")
 
 
 def face_footprint(cpos, cuv, width, height):
@@ -195,6 +489,176 @@ def face_footprint(cpos, cuv, width, height):
     return np.where(ok, smax, 0.0)
 
 
+def _size(size):
+    width, height = (size, size) if np.isscalar(size) else (int(size[0]), int(size[1]))
+    if width < 2 or height < 2:
+        raise ValueError("the bake needs at least 2x2 texels")
+    return int(width), int(height)
+
+
+def _check_outputs(outputs):
+    outputs = tuple(outputs)
+    bad = [o for o in outputs if o not in OUTPUTS]
+    if bad:
+        raise ValueError(f"unknown curvature outputs {bad}: choose from {OUTPUTS}")
+    return outputs
+
+
+def weld(vertices):
+    """Vertices at exactly the same position merged: ``(unique, inverse)`` with
+    ``unique[inverse] == vertices`` (meshes split along UV seams get one curvature per point)."""
+    v = np.ascontiguousarray(np.asarray(vertices, dtype=np.float64))
+    rows = v.view(np.dtype((np.void, 24))).ravel()
+    _, first, inverse = np.unique(rows, return_index=True, return_inverse=True)
+    return v[first], inverse.reshape(-1)
+
+
+def vertex_values(vertices, faces, normals=None, *, radius=0.0, directions=False, weld_seams=True):
+    """Per-vertex curvature channels for a bake: ``(values (n, T, 4) float64, result)``.
+
+    Slot 0 = (H, K, k1, 0); with ``directions`` slot 1 = (d1, 0) and slot 2 = (d2, 0). With
+    ``weld_seams`` the curvature is estimated on the mesh with coincident vertices merged and
+    handed back to every copy. ``normals`` (n, 3) are used as the normal rays when given.
+    """
+    from ...core.curvature import principal_curvatures, principal_directions, vertex_curvature
+
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+    if weld_seams:
+        uniq, inverse = weld(v)
+    else:
+        uniq, inverse = v, np.arange(len(v))
+    wf = inverse[f]
+    nrm = None
+    if normals is not None:
+        nrm = np.zeros((len(uniq), 3))
+        np.add.at(nrm, inverse, np.asarray(normals, dtype=np.float64))
+    res = vertex_curvature(uniq, wf, nrm, radius=radius)
+    k1, _k2 = principal_curvatures(res.H, res.K)
+    slots = 3 if directions else 1
+    vals = np.zeros((len(uniq), slots, 4))
+    vals[:, 0, 0], vals[:, 0, 1], vals[:, 0, 2] = res.H, res.K, k1
+    if directions:
+        d1, d2 = principal_directions(uniq, wf, res)
+        vals[:, 1, :3], vals[:, 2, :3] = d1, d2
+    return vals[inverse], res
+
+
+def _align_corners(cvals, directions):
+    """Per face, flip the direction slots of corners 1 and 2 that point against corner 0's."""
+    if directions:
+        for s in (1, 2):
+            for k in (1, 2):
+                flip = np.einsum("ij,ij->i", cvals[:, k, s, :3], cvals[:, 0, s, :3]) < 0
+                cvals[flip, k, s] *= -1.0
+    return cvals
+
+
+# ---------------------------------------------------------------------------------------------
+# shared GPU steps
+# ---------------------------------------------------------------------------------------------
+
+
+def jfa_steps(margin: int) -> list[int]:
+    """Jump-flood step lengths for a margin of ``margin`` texels: powers of two from the largest
+    below the margin down to 1, and one more pass of 1 (JFA+1, which mends the rare seed the
+    coarse steps lose)."""
+    if margin <= 0:
+        return []
+    steps = []
+    s = 1 << int(np.floor(np.log2(margin)))
+    while s >= 1:
+        steps.append(s)
+        s //= 2
+    return steps + [1]
+
+
+class _Gpu:
+    """Owns what a bake makes on a host and frees it all at the end."""
+
+    def __init__(self, host: Host):
+        self.host = host
+        self.made = []
+
+    def keep(self, *objs):
+        self.made += objs
+        return objs[0] if len(objs) == 1 else objs
+
+    def texture(self, w, h, data=None):
+        return self.keep(self.host.texture(w, h, data))
+
+    def framebuffer(self, targets, depth=False):
+        return self.keep(self.host.framebuffer(targets, depth))
+
+    def program(self, spec):
+        return self.keep(self.host.program(spec))
+
+    def mesh(self, program, attrs):
+        return self.keep(self.host.mesh(program, attrs))
+
+    def quad(self, program):
+        return self.keep(self.host.fullscreen_mesh(program))
+
+    def release(self):
+        self.host.release(*reversed(self.made))
+        self.made.clear()
+
+
+def _margin(g: _Gpu, sources, width, height, margin):
+    """Jump-flood ``sources`` (textures; flag in target 0's w) out to ``margin`` texels; returns
+    the textures to read (the sources themselves for margin 0)."""
+    steps = jfa_steps(int(margin))
+    if not steps:
+        return sources
+    host = g.host
+    seed_a, seed_b = g.texture(width, height), g.texture(width, height)
+    fb_a, fb_b = g.framebuffer([seed_a]), g.framebuffer([seed_b])
+    p_init, p_step = g.program(JFA_INIT), g.program(JFA_STEP)
+    p_fill = g.program(_jfa_fill(len(sources)))
+    q_init, q_step, q_fill = g.quad(p_init), g.quad(p_step), g.quad(p_fill)
+    host.draw(fb_a, p_init, q_init, textures={"tex_src": sources[0]})
+    src, dst = (seed_a, fb_a), (seed_b, fb_b)
+    reach2 = float(margin) ** 2
+    for s in steps:
+        host.draw(
+            dst[1], p_step, q_step, uniforms={"step": s, "reach2": reach2}, textures={"tex_seed": src[0]}
+        )
+        src, dst = dst, src
+    outs = [g.texture(width, height) for _ in sources]
+    fb = g.framebuffer(outs)
+    tex = {"tex_seed": src[0]}
+    tex.update({f"tex_v{i}": t for i, t in enumerate(sources)})
+    host.draw(fb, p_fill, q_fill, textures=tex)
+    return outs
+
+
+def _read_result(host, textures, directions, stats):
+    """Read the targets back into a :class:`UVCurvature` (vertex and selected-to-active layout)."""
+    t0 = host.read_texture(textures[0])
+    flag = t0[..., 3]
+    filled = flag > 0
+    H = np.ascontiguousarray(t0[..., 0])
+    k1 = np.ascontiguousarray(t0[..., 2])
+    res = UVCurvature(
+        H=H,
+        K=np.ascontiguousarray(t0[..., 1]),
+        coverage=(flag >= 1.0).astype(np.float32),
+        filled=filled,
+        k1=k1,
+        k2=np.where(filled, 2.0 * H - k1, 0.0).astype(np.float32),
+        stats=stats,
+    )
+    if directions:
+        res.d1 = np.ascontiguousarray(host.read_texture(textures[1])[..., :3])
+        res.d2 = np.ascontiguousarray(host.read_texture(textures[2])[..., :3])
+    return res
+
+
+# ---------------------------------------------------------------------------------------------
+# own-UV bake
+# ---------------------------------------------------------------------------------------------
+
+
 def bake_uv_curvature(
     host: Host,
     vertices,
@@ -206,22 +670,59 @@ def bake_uv_curvature(
     origin=None,
     max_step: float = 2.0,
     min_cos: float = 0.5,
+    *,
+    method: str = "vertex",
+    outputs=("H", "K"),
+    radius: float = 0.0,
 ) -> UVCurvature:
-    """Bake H and K of a triangle mesh into its UV layout on ``host``.
+    """Bake the curvature of a triangle mesh into its UV layout on ``host``.
 
-    ``vertices`` (n, 3) world positions, ``normals`` (n, 3) vertex normals (smooth shading),
-    ``uv`` (n, 2) per vertex or (m, 3, 2) per face corner (Blender's loops: needed wherever a
-    vertex sits on a seam), ``faces`` (m, 3). ``size``: an int (square) or (width, height).
-    ``origin``: the local origin positions are stored relative to (default: bounding-box centre).
+    ``vertices`` (n, 3) world positions, ``normals`` (n, 3) vertex normals (smooth shading; the
+    normal rays), ``uv`` (n, 2) per vertex or (m, 3, 2) per face corner (Blender's loops: needed
+    wherever a vertex sits on a seam), ``faces`` (m, 3). ``size``: an int (square) or
+    (width, height). ``outputs``: any of H, K, k1, k2, d1, d2 (only the direction textures cost
+    extra). ``radius``: the curvature's scale in scene units (see
+    :func:`caustic_addon.core.curvature.vertex_curvature`). ``method``: "vertex" (default,
+    interpolated per-vertex curvature) or "texel" (per-texel triplets; H and K only, no radius).
+    ``origin``, ``max_step``, ``min_cos``: the texel method's local origin and neighbour tests.
     """
-    width, height = (size, size) if np.isscalar(size) else (int(size[0]), int(size[1]))
-    if width < 2 or height < 2:
-        raise ValueError("the bake needs at least 2x2 texels")
+    if method not in METHODS:
+        raise ValueError(f"unknown UV bake method {method!r}: use one of {METHODS}")
+    width, height = _size(size)
+    outputs = _check_outputs(outputs)
     cpos, cnrm, cuv = corner_arrays(vertices, normals, uv, faces)
     if cpos.size == 0:
         raise ValueError("the mesh has no faces")
     if not (np.isfinite(cpos).all() and np.isfinite(cnrm).all() and np.isfinite(cuv).all()):
         raise ValueError("the mesh has non-finite positions, normals or UVs")
+    if method == "texel":
+        if set(outputs) - {"H", "K"} or radius:
+            raise ValueError("the texel method bakes H and K at radius 0 only")
+        return _bake_texel(host, cpos, cnrm, cuv, width, height, margin, origin, max_step, min_cos)
+    directions = bool(set(outputs) & set(DIRECTIONS))
+    vals, res = vertex_values(vertices, faces, normals, radius=radius, directions=directions)
+    f = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+    cvals = _align_corners(vals[f], directions)  # (m, 3, T, 4)
+    targets = cvals.shape[2]
+    attrs = {"uv": cuv.reshape(-1, 2).astype(np.float32)}
+    for i in range(targets):
+        attrs[f"a{i}"] = cvals[:, :, i].reshape(-1, 4).astype(np.float32)
+    g = _Gpu(host)
+    try:
+        texs = [g.texture(width, height) for _ in range(targets)]
+        fb = g.framebuffer(texs)
+        prog = g.program(_values_raster(targets))
+        mesh = g.mesh(prog, attrs)
+        host.clear(fb)
+        host.draw(fb, prog, mesh)
+        outs = _margin(g, texs, width, height, margin)
+        stats = {"method": "vertex", "radius": float(radius), "invalid_vertices": int((~res.valid).sum())}
+        return _read_result(host, outs, directions, stats)
+    finally:
+        g.release()
+
+
+def _bake_texel(host, cpos, cnrm, cuv, width, height, margin, origin, max_step, min_cos):
     if origin is None:
         origin = 0.5 * (cpos.reshape(-1, 3).min(0) + cpos.reshape(-1, 3).max(0))
     foot = face_footprint(cpos, cuv, width, height)
@@ -232,47 +733,232 @@ def bake_uv_curvature(
         "normal": cnrm.reshape(-1, 3).astype(np.float32),
         "footprint": np.repeat(foot, 3).astype(np.float32).reshape(3 * m, 1),
     }
-    made = []
+    g = _Gpu(host)
     try:
-        t_pos = host.texture(width, height)
-        t_nrm = host.texture(width, height)
-        t_a = host.texture(width, height)
-        t_b = host.texture(width, height)
-        fb_geo = host.framebuffer([t_pos, t_nrm])
-        fb_a = host.framebuffer([t_a])
-        fb_b = host.framebuffer([t_b])
-        made += [t_pos, t_nrm, t_a, t_b, fb_geo, fb_a, fb_b]
-        p_raster = host.program(RASTER)
-        p_curv = host.program(CURVATURE)
-        p_dil = host.program(DILATE)
-        made += [p_raster, p_curv, p_dil]
-        mesh = host.mesh(p_raster, attrs)
-        quad_c = host.fullscreen_mesh(p_curv)
-        quad_d = host.fullscreen_mesh(p_dil)
-        made += [mesh, quad_c, quad_d]
-
+        t_pos, t_nrm, t_a = (g.texture(width, height) for _ in range(3))
+        fb_geo, fb_a = g.framebuffer([t_pos, t_nrm]), g.framebuffer([t_a])
+        p_raster, p_curv = g.program(RASTER), g.program(CURVATURE)
+        mesh = g.mesh(p_raster, attrs)
+        quad = g.quad(p_curv)
         host.clear(fb_geo)
         host.draw(fb_geo, p_raster, mesh)
         host.clear(fb_a)
         host.draw(
             fb_a,
             p_curv,
-            quad_c,
+            quad,
             uniforms={"max_step": max_step, "min_cos": min_cos},
             textures={"tex_pos": t_pos, "tex_nrm": t_nrm},
         )
-        own = host.read(fb_a)
-        src, dst = (t_a, fb_a), (t_b, fb_b)
-        for _ in range(int(margin)):
-            host.draw(dst[1], p_dil, quad_d, textures={"tex_src": src[0]})
-            src, dst = dst, src
-        out = host.read(src[1]) if margin else own
+        own = host.read_texture(t_a)
+        out = host.read_texture(_margin(g, [t_a], width, height, margin)[0]) if margin else own
     finally:
-        host.release(*reversed(made))
+        g.release()
     return UVCurvature(
         H=np.ascontiguousarray(out[..., 0]),
         K=np.ascontiguousarray(out[..., 1]),
-        coverage=(own[..., 2] > 0).astype(np.float32),
-        filled=out[..., 2] > 0,
-        triplets=own[..., 3].astype(np.int8),
+        coverage=(own[..., 3] > 0).astype(np.float32),
+        filled=out[..., 3] > 0,
+        triplets=own[..., 2].astype(np.int8),
+        stats={"method": "texel"},
     )
+
+
+# ---------------------------------------------------------------------------------------------
+# selected to active
+# ---------------------------------------------------------------------------------------------
+
+DATA_WIDTH = 2048  # texels per row of the BVH and value textures
+
+
+def _data_texture(g: _Gpu, rows: np.ndarray):
+    """(k, 4) float32 rows as a DATA_WIDTH-wide texture (index i at (i % W, i // W))."""
+    k = max(1, len(rows))
+    h = -(-k // DATA_WIDTH)
+    data = np.zeros((h * DATA_WIDTH, 4), np.float32)
+    data[: len(rows)] = rows
+    return g.texture(DATA_WIDTH, h, data.reshape(h, DATA_WIDTH, 4))
+
+
+class _Source:
+    """A source mesh ready for the ray-cast pass: its BVH and per-vertex values as rows."""
+
+    def __init__(self, vertices, faces, values, leaf_size=4):
+        from ...core.bvh import build_bvh
+
+        v = np.asarray(vertices, dtype=np.float64)
+        f = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+        if len(v) >= 2**24:
+            raise ValueError("the source has more than 16.7 million vertices")
+        self.bvh = bvh = build_bvh(v, f, leaf_size)
+        self.values = np.asarray(values, dtype=np.float32).reshape(len(v), -1, 4)
+        nodes = np.zeros((2 * len(bvh.node_min), 4), np.float32)
+        empty = bvh.node_min[:, 0] > bvh.node_max[:, 0]
+        nodes[0::2, :3] = np.where(empty[:, None], 1e30, bvh.node_min)
+        nodes[1::2, :3] = np.where(empty[:, None], -1e30, bvh.node_max)
+        slots = bvh.triangles
+        tris = np.zeros((3 * len(slots), 4), np.float32)
+        real = np.flatnonzero(slots >= 0)
+        corners = f[slots[real]]
+        for k in range(3):
+            tris[3 * real + k, :3] = v[corners[:, k]] - bvh.origin
+            tris[3 * real + k, 3] = corners[:, k]
+        tris[3 * np.flatnonzero(slots < 0), 3] = -1.0  # padding: the leaf's loop stops there
+        self.nodes, self.tris = nodes, tris
+
+    def cast(self, g: _Gpu, t_origin, t_dir, width, height, directions):
+        """The ray-cast pass over ray textures (origin.xyz, flag) and (direction.xyz, t_max),
+        positions relative to ``bvh.origin``; returns the value textures."""
+        targets = self.values.shape[1]
+        t_nodes, t_tris = _data_texture(g, self.nodes), _data_texture(g, self.tris)
+        t_vals = _data_texture(g, self.values.reshape(-1, 4))
+        outs = [g.texture(width, height) for _ in range(targets)]
+        fb = g.framebuffer(outs)
+        prog = g.program(_ray_cast(targets, directions))
+        quad = g.quad(prog)
+        g.host.clear(fb)
+        g.host.draw(
+            fb,
+            prog,
+            quad,
+            uniforms={
+                "first_leaf": self.bvh.first_leaf,
+                "leaf_size": self.bvh.leaf_size,
+                "data_width": DATA_WIDTH,
+            },
+            textures={
+                "tex_origin": t_origin,
+                "tex_dir": t_dir,
+                "tex_nodes": t_nodes,
+                "tex_tris": t_tris,
+                "tex_vals": t_vals,
+            },
+        )
+        return outs
+
+
+def gpu_ray_cast(host: Host, vertices, faces, values, origins, directions, t_max, leaf_size=4):
+    """The selected-to-active ray cast on its own, for given rays (world space): the nearest hit
+    of each ray (two-sided, 0 <= t <= t_max) on the mesh, and there the barycentric mix of the
+    per-vertex ``values`` (n, 3) (the fourth channel carries the hit flag). Returns
+    ``(hit (k,) bool, value (k, 3))``; the k rays are laid out in a square texture."""
+    vals = np.zeros((len(vertices), 1, 4))
+    vals[:, 0, :3] = np.asarray(values, dtype=np.float64).reshape(len(vertices), 3)
+    src = _Source(vertices, faces, vals, leaf_size)
+    o = np.asarray(origins, dtype=np.float64) - src.bvh.origin
+    d = np.asarray(directions, dtype=np.float64)
+    k = len(o)
+    side = max(2, int(np.ceil(np.sqrt(k))))
+    ro = np.zeros((side * side, 4), np.float32)
+    rd = np.zeros((side * side, 4), np.float32)
+    ro[:k, :3], ro[:k, 3] = o, 1.0
+    rd[:k, :3], rd[:k, 3] = d, np.broadcast_to(np.asarray(t_max, dtype=np.float64), (k,))
+    g = _Gpu(host)
+    try:
+        t_o = g.texture(side, side, ro.reshape(side, side, 4))
+        t_d = g.texture(side, side, rd.reshape(side, side, 4))
+        out = host.read_texture(src.cast(g, t_o, t_d, side, side, False)[0]).reshape(-1, 4)[:k]
+    finally:
+        g.release()
+    return out[:, 3] > 0, out[:, :3]
+
+
+def bake_selected_to_active(
+    host: Host,
+    target_vertices,
+    target_normals,
+    target_uv,
+    target_faces,
+    source_vertices,
+    source_faces,
+    size=1024,
+    margin: int = 16,
+    *,
+    extrusion: float = 0.0,
+    max_ray_distance: float = 0.0,
+    cage_vertices=None,
+    source_normals=None,
+    outputs=("H", "K"),
+    radius: float = 0.0,
+    leaf_size: int = 4,
+) -> UVCurvature:
+    """Bake the curvature of a source (high-poly) mesh onto a target (low-poly) mesh's UV layout.
+
+    Each texel of the target casts a ray as Blender's Selected to Active bake does: from the
+    target's point pushed out by ``extrusion`` along its normal, against the normal, at most
+    ``max_ray_distance`` far (0: no limit); with ``cage_vertices`` (the target's vertices moved,
+    same topology) from the cage's matching point towards the target's point instead (extrusion
+    is ignored). The nearest hit on the source, from either side, gives the texel the source's
+    per-vertex curvature there (:func:`vertex_values`: ``radius``, ``source_normals``), linearly
+    interpolated. Texels whose ray misses get no value (coverage 0) and take the nearest hit's
+    values when within ``margin``. All positions are world space; the work is float32 about the
+    source's bounding-box centre.
+    """
+    width, height = _size(size)
+    outputs = _check_outputs(outputs)
+    tf = np.asarray(target_faces, dtype=np.int64).reshape(-1, 3)
+    tv = np.asarray(target_vertices, dtype=np.float64)
+    tn = np.asarray(target_normals, dtype=np.float64)
+    sv = np.asarray(source_vertices, dtype=np.float64)
+    sf = np.asarray(source_faces, dtype=np.int64).reshape(-1, 3)
+    if tf.size == 0 or sf.size == 0:
+        raise ValueError("the target and the source need faces")
+    if not (np.isfinite(tv).all() and np.isfinite(tn).all() and np.isfinite(sv).all()):
+        raise ValueError("the target or the source has non-finite positions or normals")
+    if extrusion < 0 or max_ray_distance < 0 or not np.isfinite(extrusion + max_ray_distance):
+        raise ValueError("extrusion and max ray distance must be 0 or positive")
+    cuv = corner_uv(target_uv, tf, len(tv))
+    if not np.isfinite(cuv).all():
+        raise ValueError("the target has non-finite UVs")
+    cage = None
+    if cage_vertices is not None:
+        cage = np.asarray(cage_vertices, dtype=np.float64)
+        if cage.shape != tv.shape or not np.isfinite(cage).all():
+            raise ValueError(f"the cage must have the target's {len(tv)} vertices, finite")
+    directions = bool(set(outputs) & set(DIRECTIONS))
+    vals, res = vertex_values(sv, sf, source_normals, radius=radius, directions=directions)
+    source = _Source(sv, sf, vals, leaf_size)
+    # ray length: the limit, else the whole scene's diagonal and the extrusion
+    allv = np.vstack([tv, sv] + ([cage] if cage is not None else []))
+    diag = float(np.linalg.norm(allv.max(0) - allv.min(0)))
+    ray_length = max_ray_distance if max_ray_distance > 0 else 2.0 * diag + 2.0 * extrusion + 1.0
+    origin = source.bvh.origin
+    attrs = {
+        "uv": cuv.reshape(-1, 2).astype(np.float32),
+        "position": (tv - origin)[tf].reshape(-1, 3).astype(np.float32),
+        "normal": tn[tf].reshape(-1, 3).astype(np.float32),
+        "cage": ((cage if cage is not None else tv) - origin)[tf].reshape(-1, 3).astype(np.float32),
+    }
+    g = _Gpu(host)
+    try:
+        t_o, t_d = g.texture(width, height), g.texture(width, height)
+        fb_rays = g.framebuffer([t_o, t_d])
+        p_rays = g.program(TARGET_RASTER)
+        mesh = g.mesh(p_rays, attrs)
+        host.clear(fb_rays)
+        host.draw(
+            fb_rays,
+            p_rays,
+            mesh,
+            uniforms={
+                "extrusion": float(extrusion),
+                "ray_length": float(ray_length),
+                "use_cage": int(cage is not None),
+            },
+        )
+        outs = source.cast(g, t_o, t_d, width, height, directions)
+        covered = host.read_texture(t_o)[..., 3] > 0
+        final = _margin(g, outs, width, height, margin)
+        stats = {
+            "method": "selected_to_active",
+            "radius": float(radius),
+            "invalid_vertices": int((~res.valid).sum()),
+            "bvh_leaves": source.bvh.first_leaf,
+        }
+        out = _read_result(host, final, directions, stats)
+    finally:
+        g.release()
+    out.covered = covered
+    hits = out.coverage > 0
+    out.stats["hit_fraction"] = float(hits.sum() / max(1, covered.sum()))
+    return out
