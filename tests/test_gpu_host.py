@@ -142,3 +142,16 @@ def test_cull_and_clear_rect(name):
     with pytest.raises(ValueError, match="cull"):
         h.draw(fb, prog, mesh, cull="both")
     h.release(mesh, prog, fb, t)
+
+
+@pytest.mark.parametrize("name", HOST_NAMES)
+def test_new_textures_are_zero_even_where_memory_was_used(name):
+    """texture() without data is zero (cleared on the GPU, not uploaded), also when the memory
+    it gets was a released texture's."""
+    h = host_or_skip(name)
+    for _ in range(3):
+        t = h.texture(64, 32, np.full((32, 64, 4), 7.0, np.float32))
+        h.release(t)
+        z = h.texture(64, 32)
+        assert np.array_equal(h.read_texture(z), np.zeros((32, 64, 4), np.float32))
+        h.release(z)

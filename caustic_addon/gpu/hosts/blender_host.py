@@ -121,7 +121,13 @@ class BlenderHost(Host):
         return self._gpu.types.Buffer("FLOAT", a.size, a.reshape(-1))  # flat: shaped copies scramble
 
     def texture(self, width, height, data=None) -> Texture:
-        a = np.zeros((height, width, 4), np.float32) if data is None else as_image(data, width, height)
+        if data is None:  # zero it on the GPU: uploading zeros costs 1 s at 4096^2 on llvmpipe
+            t = self._gpu.types.GPUTexture((width, height), format="RGBA32F")
+            fb = self._gpu.types.GPUFrameBuffer(color_slots=(t,))
+            with fb.bind():
+                fb.clear(color=(0.0, 0.0, 0.0, 0.0))
+            return Texture(t, width, height)
+        a = as_image(data, width, height)
         t = self._gpu.types.GPUTexture((width, height), format="RGBA32F", data=self._buffer(a))
         return Texture(t, width, height)
 

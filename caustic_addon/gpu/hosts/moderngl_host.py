@@ -136,8 +136,10 @@ class ModernGLHost(Host):
         with self._current():
             raw = None if data is None else as_image(data, width, height).tobytes()
             t = self.ctx.texture((width, height), 4, data=raw, dtype="f4")
-            if raw is None:
-                t.write(np.zeros((height, width, 4), np.float32).tobytes())
+            if raw is None:  # zero it on the GPU: uploading zeros costs 1 s at 4096^2 on llvmpipe
+                fbo = self.ctx.framebuffer(color_attachments=[t])
+                fbo.clear(0.0, 0.0, 0.0, 0.0)
+                fbo.release()
             t.filter = (self._mgl.NEAREST, self._mgl.NEAREST)
             t.repeat_x = t.repeat_y = False
         return self._keep(Texture(t, width, height))

@@ -20,8 +20,9 @@ Two bakes, one margin:
   shader; the nearest hit's barycentrics interpolate the source's per-vertex curvature.
 
 Margin: a jump flood (Rong and Tan 2006) finds, for every texel within ``margin`` texels of a
-baked one, the nearest baked texel (Euclidean, in texels), in ceil(log2(margin)) + 1 passes
-instead of one pass per pixel of margin, and one more pass copies that texel's values.
+baked one, the nearest baked texel (Euclidean, in texels; JFA+1, whose rare misses pick a seed
+a fraction of a texel farther), in floor(log2(margin)) + 2 passes instead of one pass per pixel
+of margin; the bake writes the seeds alongside its values and the last pass copies the values.
 
 Layout of the float targets (RGBA32F): target 0 = (H, K, k1, flag) and, when directions are
 asked, target 1 = (d1, 0) and target 2 = (d2, 0) (world space, unit, a line field: the sign is
@@ -138,15 +139,18 @@ void main()
 
 
 def _values_raster(targets: int) -> ShaderSpec:
-    """Per-corner vec4 values interpolated into ``targets`` colour targets; flag 1 in target 0."""
-    outs = tuple(f"o{i}" for i in range(targets))
+    """Per-corner vec4 values interpolated into ``targets`` colour targets (flag 1 in target 0)
+    and the texel's own jump-flood seed in one more."""
+    outs = tuple(f"o{i}" for i in range(targets)) + ("o_seed",)
     body = "".join(f"  o{i} = w{i};\n" for i in range(targets))
     return ShaderSpec(
         name=f"caustic_uv_values{targets}",
         vertex_source="void main()\n{\n"
         + "".join(f"  w{i} = a{i};\n" for i in range(targets))
         + "  gl_Position = vec4(uv * 2.0 - 1.0, 0.0, 1.0);\n}\n",
-        fragment_source="void main()\n{\n" + body + "  o0.w = 1.0;\n}\n",
+        fragment_source="void main()\n{\n"
+        + body
+        + "  o0.w = 1.0;\n  o_seed = vec4(floor(gl_FragCoord.xy), 1.0, 0.0);\n}\n",
         vertex_in=(("vec2", "uv"),) + tuple(("vec4", f"a{i}") for i in range(targets)),
         varyings=tuple(("smooth", "vec4", f"w{i}") for i in range(targets)),
         fragment_out=outs,
@@ -195,8 +199,8 @@ void main()
 def _ray_cast(targets: int, directions: bool) -> ShaderSpec:
     """Nearest hit of each texel's ray against the source's BVH; the hit triangle's per-vertex
     values interpolated by the barycentrics into ``targets`` colour targets (flag 1 on a hit)."""
-    outs = tuple(f"o{i}" for i in range(targets))
-    clear = "".join(f"  o{i} = vec4(0.0);\n" for i in range(targets))
+    outs = tuple(f"o{i}" for i in range(targets)) + ("o_seed",)
+    clear = "".join(f"  o{i} = vec4(0.0);\n" for i in range(targets)) + "  o_seed = vec4(0.0);\n"
     interp = ""
     for i in range(targets):
         interp += f"  vec4 a{i} = texelFetch(tex_vals, at(i0 * {targets} + {i}), 0);\n"
@@ -320,7 +324,7 @@ void main()
   int i2 = int(texelFetch(tex_tris, at(3 * hit + 2), 0).w);
 """
         + interp
-        + "  o0.w = 1.0;\n}\n",
+        + "  o0.w = 1.0;\n  o_seed = vec4(floor(gl_FragCoord.xy), 1.0, 0.0);\n}\n",
         vertex_in=(("vec2", "pos"),),
         fragment_out=outs,
         uniforms=(("int", "first_leaf"), ("int", "leaf_size"), ("int", "data_width")),
@@ -345,13 +349,9 @@ void main()
     libraries=(),
 )
 
-JFA_STEP = ShaderSpec(
-    name="caustic_jfa_step",
-    vertex_source="void main() { gl_Position = vec4(pos, 0.0, 1.0); }\n",
-    fragment_source="""
-void main()
+_JFA_SEARCH = """
+vec4 nearest_seed(ivec2 c)
 {
-  ivec2 c = ivec2(gl_FragCoord.xy);
   ivec2 size = textureSize(tex_seed, 0);
   vec4 best = texelFetch(tex_seed, c, 0);
   vec2 here = vec2(c);
@@ -360,8 +360,7 @@ void main()
     vec2 e = best.xy - here;
     bd = dot(e, e);
     if (bd == 0.0) {
-      out_seed = best;
-      return;
+      return best;
     }
   }
   for (int dy = -1; dy <= 1; dy++) {
@@ -381,9 +380,14 @@ void main()
       }
     }
   }
-  out_seed = bd <= reach2 ? best : vec4(0.0);
+  return bd <= reach2 ? best : vec4(0.0);
 }
-""",
+"""
+
+JFA_STEP = ShaderSpec(
+    name="caustic_jfa_step",
+    vertex_source="void main() { gl_Position = vec4(pos, 0.0, 1.0); }\n",
+    fragment_source=_JFA_SEARCH + "void main() { out_seed = nearest_seed(ivec2(gl_FragCoord.xy)); }\n",
     vertex_in=(("vec2", "pos"),),
     fragment_out=("out_seed",),
     uniforms=(("int", "step"), ("float", "reach2")),
@@ -392,22 +396,25 @@ void main()
 )
 
 
-def _jfa_fill(targets: int) -> ShaderSpec:
-    """Every texel takes the values of its seed texel; margin texels get flag 0.5."""
+def _jfa_last(targets: int) -> ShaderSpec:
+    """The last jump-flood step, which also copies the seed texel's values (flag 0.5 in the
+    margin)."""
     outs = tuple(f"o{i}" for i in range(targets))
     samplers = ("tex_seed",) + tuple(f"tex_v{i}" for i in range(targets))
     body = "".join(f"  o{i} = texelFetch(tex_v{i}, q, 0);\n" for i in range(targets))
     return ShaderSpec(
-        name=f"caustic_jfa_fill{targets}",
+        name=f"caustic_jfa_last{targets}",
         vertex_source="void main() { gl_Position = vec4(pos, 0.0, 1.0); }\n",
-        fragment_source="void main()\n{\n  ivec2 c = ivec2(gl_FragCoord.xy);\n"
-        "  vec4 s = texelFetch(tex_seed, c, 0);\n"
+        fragment_source=_JFA_SEARCH
+        + "void main()\n{\n  ivec2 c = ivec2(gl_FragCoord.xy);\n"
+        + "  vec4 s = nearest_seed(c);\n"
         + "".join(f"  o{i} = vec4(0.0);\n" for i in range(targets))
         + "  if (s.z <= 0.0) {\n    return;\n  }\n  ivec2 q = ivec2(s.xy);\n"
         + body
         + "  if (q != c) {\n    o0.w = 0.5;\n  }\n}\n",
         vertex_in=(("vec2", "pos"),),
         fragment_out=outs,
+        uniforms=(("int", "step"), ("float", "reach2")),
         samplers=samplers,
         libraries=(),
     )
@@ -604,31 +611,44 @@ class _Gpu:
         self.made.clear()
 
 
-def _margin(g: _Gpu, sources, width, height, margin):
+def _margin(g: _Gpu, sources, width, height, margin, seed=None):
     """Jump-flood ``sources`` (textures; flag in target 0's w) out to ``margin`` texels; returns
-    the textures to read (the sources themselves for margin 0)."""
+    the textures to read (the sources themselves for margin 0). ``seed``: a texture of the
+    baked texels' own seeds (x, y, 1) when the bake wrote one, else it is made from the flags.
+    The last step copies the values, so the passes are the steps alone."""
     steps = jfa_steps(int(margin))
     if not steps:
         return sources
     host = g.host
-    seed_a, seed_b = g.texture(width, height), g.texture(width, height)
-    fb_a, fb_b = g.framebuffer([seed_a]), g.framebuffer([seed_b])
-    p_init, p_step = g.program(JFA_INIT), g.program(JFA_STEP)
-    p_fill = g.program(_jfa_fill(len(sources)))
-    q_init, q_step, q_fill = g.quad(p_init), g.quad(p_step), g.quad(p_fill)
-    host.draw(fb_a, p_init, q_init, textures={"tex_src": sources[0]})
-    src, dst = (seed_a, fb_a), (seed_b, fb_b)
+    if seed is None:
+        seed = g.texture(width, height)
+        p_init = g.program(JFA_INIT)
+        host.draw(g.framebuffer([seed]), p_init, g.quad(p_init), textures={"tex_src": sources[0]})
+    spare = g.texture(width, height)
+    p_step = g.program(JFA_STEP)
+    q_step = g.quad(p_step)
+    src, dst = seed, spare
     reach2 = float(margin) ** 2
-    for s in steps:
+    for s in steps[:-1]:
         host.draw(
-            dst[1], p_step, q_step, uniforms={"step": s, "reach2": reach2}, textures={"tex_seed": src[0]}
+            g.framebuffer([dst]),
+            p_step,
+            q_step,
+            uniforms={"step": s, "reach2": reach2},
+            textures={"tex_seed": src},
         )
         src, dst = dst, src
-    outs = [g.texture(width, height) for _ in sources]
-    fb = g.framebuffer(outs)
-    tex = {"tex_seed": src[0]}
+    outs = [dst] + [g.texture(width, height) for _ in sources[1:]]
+    p_last = g.program(_jfa_last(len(sources)))
+    tex = {"tex_seed": src}
     tex.update({f"tex_v{i}": t for i, t in enumerate(sources)})
-    host.draw(fb, p_fill, q_fill, textures=tex)
+    host.draw(
+        g.framebuffer(outs),
+        p_last,
+        g.quad(p_last),
+        uniforms={"step": steps[-1], "reach2": reach2},
+        textures=tex,
+    )
     return outs
 
 
@@ -709,13 +729,12 @@ def bake_uv_curvature(
         attrs[f"a{i}"] = cvals[:, :, i].reshape(-1, 4).astype(np.float32)
     g = _Gpu(host)
     try:
-        texs = [g.texture(width, height) for _ in range(targets)]
+        texs = [g.texture(width, height) for _ in range(targets + 1)]  # values and the seeds
         fb = g.framebuffer(texs)
         prog = g.program(_values_raster(targets))
         mesh = g.mesh(prog, attrs)
-        host.clear(fb)
         host.draw(fb, prog, mesh)
-        outs = _margin(g, texs, width, height, margin)
+        outs = _margin(g, texs[:-1], width, height, margin, seed=texs[-1])
         stats = {"method": "vertex", "radius": float(radius), "invalid_vertices": int((~res.valid).sum())}
         return _read_result(host, outs, directions, stats)
     finally:
@@ -808,15 +827,15 @@ class _Source:
 
     def cast(self, g: _Gpu, t_origin, t_dir, width, height, directions):
         """The ray-cast pass over ray textures (origin.xyz, flag) and (direction.xyz, t_max),
-        positions relative to ``bvh.origin``; returns the value textures."""
+        positions relative to ``bvh.origin``; returns the value textures and, last, the hit
+        texels' jump-flood seeds."""
         targets = self.values.shape[1]
         t_nodes, t_tris = _data_texture(g, self.nodes), _data_texture(g, self.tris)
         t_vals = _data_texture(g, self.values.reshape(-1, 4))
-        outs = [g.texture(width, height) for _ in range(targets)]
+        outs = [g.texture(width, height) for _ in range(targets + 1)]  # values and the seeds
         fb = g.framebuffer(outs)
         prog = g.program(_ray_cast(targets, directions))
         quad = g.quad(prog)
-        g.host.clear(fb)
         g.host.draw(
             fb,
             prog,
@@ -935,7 +954,6 @@ def bake_selected_to_active(
         fb_rays = g.framebuffer([t_o, t_d])
         p_rays = g.program(TARGET_RASTER)
         mesh = g.mesh(p_rays, attrs)
-        host.clear(fb_rays)
         host.draw(
             fb_rays,
             p_rays,
@@ -948,7 +966,7 @@ def bake_selected_to_active(
         )
         outs = source.cast(g, t_o, t_d, width, height, directions)
         covered = host.read_texture(t_o)[..., 3] > 0
-        final = _margin(g, outs, width, height, margin)
+        final = _margin(g, outs[:-1], width, height, margin, seed=outs[-1])
         stats = {
             "method": "selected_to_active",
             "radius": float(radius),
