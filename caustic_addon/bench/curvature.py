@@ -26,6 +26,8 @@ import numpy as np
 from ..core import baselines, surfaces
 
 OURS, COTAN, DEFECT = "ray (ours)", "cotan", "angle-defect"
+IGL = "libigl quadric"
+POINTINESS = "Cycles pointiness"
 
 
 @dataclass
@@ -76,7 +78,11 @@ def _models_dir(arg):
         return Path(arg)
     if os.environ.get("CAUSTIC_MODELS"):
         return Path(os.environ["CAUSTIC_MODELS"])
-    return Path(__file__).resolve().parents[2].parent / "shared" / "models"
+    repo = Path(__file__).resolve().parents[2]
+    for up in (repo.parent, repo.parent.parent):  # a clone next to shared/, or a worktree below it
+        if (up / "shared" / "models").is_dir():
+            return up / "shared" / "models"
+    return repo.parent / "shared" / "models"
 
 
 def _model_cases(directory: Path, quick: bool, notes: list):
@@ -100,7 +106,7 @@ def _model_cases(directory: Path, quick: bool, notes: list):
     return cases
 
 
-def _methods(notes: list):
+def _methods(notes: list, igl: bool = True):
     methods = {}
     try:
         from ..core.curvature import vertex_curvature
@@ -110,7 +116,116 @@ def _methods(notes: list):
         notes.append(f"{OURS}: unavailable ({type(exc).__name__}: {exc})")
     methods[COTAN] = lambda V, F: baselines.cotan_mean_curvature(V, F)
     methods[DEFECT] = lambda V, F: baselines.angle_defect_gaussian_curvature(V, F)
+    if igl:
+        fn = _igl_method(notes)
+        if fn is not None:
+            methods[IGL] = fn
     return methods
+
+
+def _igl_method(notes: list):
+    """libigl's principal curvatures (quadric fitting on the 5-ring, its default), where the
+    ``libigl`` wheel is installed (``pip install libigl==2.6.3 scipy==1.13.1`` works with the
+    project's numpy 1.26). H = (k1 + k2) / 2, K = k1 k2; libigl's H is positive on a sphere
+    with outward normals, as ours."""
+    try:
+        import igl
+    except Exception as exc:
+        notes.append(f"{IGL}: not installed ({type(exc).__name__}); pip install libigl for its rows")
+        return None
+
+    def run(V, F):
+        _d1, _d2, k1, k2, bad = igl.principal_curvature(np.asarray(V, np.float64), np.asarray(F, np.int64))
+        valid = np.ones(len(V), bool)
+        valid[np.asarray(bad, np.int64)] = False
+        return 0.5 * (k1 + k2), k1 * k2, valid
+
+    return run
+
+
+def pointiness(V, F):
+    """Cycles' Pointiness per vertex, baked through Blender's own bake (EMIT into a float colour
+    attribute on the points, 1 sample, CPU): ``(values, seconds of the bake call)``. Needs bpy."""
+    import warnings
+
+    import bpy
+
+    scene = bpy.data.scenes.new("caustic_pointiness_bench")
+    me = bpy.data.meshes.new("caustic_pointiness_bench")
+    mat = bpy.data.materials.new("caustic_pointiness_bench")
+    ob = None
+    try:
+        scene.render.engine = "CYCLES"
+        scene.cycles.device = "CPU"
+        scene.cycles.samples = 1
+        V = np.asarray(V, np.float64)
+        F = np.asarray(F, np.int64)
+        me.vertices.add(len(V))
+        me.vertices.foreach_set("co", V.astype(np.float32).ravel())
+        me.loops.add(3 * len(F))
+        me.loops.foreach_set("vertex_index", F.astype(np.int32).ravel())
+        me.polygons.add(len(F))
+        me.polygons.foreach_set("loop_start", np.arange(0, 3 * len(F), 3, dtype=np.int32))
+        me.update(calc_edges=True)
+        ob = bpy.data.objects.new("caustic_pointiness_bench", me)
+        scene.collection.objects.link(ob)
+        attr = me.color_attributes.new("pointiness", "FLOAT_COLOR", "POINT")
+        me.color_attributes.active_color = attr
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", DeprecationWarning)  # use_nodes: needed in 4.2
+            mat.use_nodes = True
+        nt = mat.node_tree
+        nt.nodes.clear()
+        geo = nt.nodes.new("ShaderNodeNewGeometry")
+        em = nt.nodes.new("ShaderNodeEmission")
+        out = nt.nodes.new("ShaderNodeOutputMaterial")
+        nt.links.new(geo.outputs["Pointiness"], em.inputs["Color"])
+        nt.links.new(em.outputs["Emission"], out.inputs["Surface"])
+        me.materials.append(mat)
+        vl = scene.view_layers[0]
+        ctx = dict(scene=scene, view_layer=vl, active_object=ob, object=ob, selected_objects=[ob])
+        with bpy.context.temp_override(selected_editable_objects=[ob], **ctx):
+            ob.select_set(True, view_layer=vl)
+            vl.objects.active = ob
+            t0 = time.perf_counter()
+            bpy.ops.object.bake(type="EMIT", target="VERTEX_COLORS")
+            dt = time.perf_counter() - t0
+        col = np.empty(4 * len(V), np.float32)
+        attr.data.foreach_get("color", col)
+        return col.reshape(-1, 4)[:, 0].astype(np.float64), dt
+    finally:
+        if ob is not None:
+            bpy.data.objects.remove(ob)
+        bpy.data.meshes.remove(me)
+        bpy.data.materials.remove(mat)
+        bpy.data.scenes.remove(scene)
+
+
+def _pointiness_row(case: Case, repeat: int, notes: list):
+    """A row for Cycles' Pointiness: a unitless 0..1 value (0.5 flat) that scales with the edge
+    length, so its error is taken after the best affine map a + b p to H fitted on the truth
+    (no user can do that; it is the most any scaling could give)."""
+    try:
+        times = []
+        for _ in range(max(1, repeat)):
+            p, dt = pointiness(case.vertices, case.faces)
+            times.append(dt)
+    except Exception as exc:
+        notes.append(f"{POINTINESS}: {type(exc).__name__}: {exc}")
+        return None
+    row = Row(case.label, len(case.faces), POINTINESS, 1e3 * float(np.median(times)))
+    t = case.truth
+    if t is not None and np.std(t.H[~case.boundary]) > 1e-6 * (np.abs(t.H).max() + 1e-300):
+        inner = ~case.boundary
+        A = np.stack([np.ones(inner.sum()), p[inner]], axis=1)
+        coef, *_ = np.linalg.lstsq(A, t.H[inner], rcond=None)
+        fit = coef[0] + coef[1] * p
+        k_max = _scale(np.abs(t.H[inner]) + np.sqrt(np.maximum(t.H[inner] ** 2 - t.K[inner], 0)), 1.0)
+        row.H = _stats(fit, t.H, inner, _scale(t.H[inner], k_max))
+        row.note = f"affine fit H = {coef[0]:.3g} + {coef[1]:.3g} p"
+    elif t is not None:
+        row.note = "H is constant here: no fit to measure"
+    return row
 
 
 def _scale(values, fallback):
@@ -160,6 +275,9 @@ def _measure(case: Case, methods: dict, repeat: int):
         if name == OURS:
             H, K = res
             valid = np.asarray(getattr(res, "valid", np.ones(len(H), bool)))
+            row.invalid = int((~valid).sum())
+        elif name == IGL:
+            H, K, valid = res
             row.invalid = int((~valid).sum())
         elif name == COTAN:
             H, K, valid = res, None, np.ones(len(res), bool)
@@ -248,6 +366,12 @@ def _goals(cases, quick: bool) -> list[str]:
                 out.append(
                     f"  dragon: ours {o.ms:.1f} ms for H and K (goal < 100 ms), {o.invalid} invalid vertices"
                 )
+                if COTAN in by and DEFECT in by:
+                    both = by[COTAN].ms + by[DEFECT].ms
+                    out.append(
+                        f"  dragon: ours / (cotan + angle-defect) = {o.ms:.1f} / {both:.1f} = "
+                        f"{o.ms / both:.2f} (goal <= 0.6)"
+                    )
     return out
 
 
@@ -291,14 +415,24 @@ def main(argv=None) -> int:
     ap.add_argument(
         "--gpu", action="store_true", help="add the GPU rows: UV bake at 1024^2 and 2048^2 on each host"
     )
+    ap.add_argument(
+        "--cycles",
+        action="store_true",
+        help="add Cycles' Pointiness rows, baked through Blender's bake (needs bpy; about a second a mesh)",
+    )
+    ap.add_argument("--no-igl", action="store_true", help="leave out libigl even where it is installed")
     args = ap.parse_args(argv)
     repeat = args.repeat or (2 if args.quick else 7)
     notes: list[str] = []
-    methods = _methods(notes)
+    methods = _methods(notes, igl=not args.no_igl)
     cases = _analytic_cases(args.quick) + _model_cases(_models_dir(args.models), args.quick, notes)
     rows = []
     for case in cases:
         rows += _measure(case, methods, repeat)
+        if args.cycles:
+            extra = _pointiness_row(case, 1 if repeat > 1 else repeat, notes)
+            if extra is not None:
+                rows.append(extra)
     if args.gpu:
         from .gpu_uv import EXPLANATION, gpu_rows
 
@@ -309,8 +443,15 @@ def main(argv=None) -> int:
         "(max over the mesh's interior; for a truth that is 0 everywhere, e.g. catenoid H, the scale\n"
         "is the largest principal curvature |k|, or k^2 for K); 'bnd' columns: boundary vertices only;\n"
         "'invalid': vertices the estimator masks (left out of its statistics). cotan gives H only,\n"
-        "angle-defect K only (pi - angle sum on boundaries); ours gives both in one call."
+        "angle-defect K only (pi - angle sum on boundaries); ours gives both in one call; libigl\n"
+        "(quadric fit on the 5-ring, where installed) both, from its principal curvatures."
     )
+    if args.cycles:
+        print(
+            "Cycles pointiness (--cycles): Blender's bake of the Pointiness attribute (EMIT into a\n"
+            "point colour attribute, CPU, 1 sample), time of the bake call; a unitless 0..1 value, so\n"
+            "its H error is after the best affine map to the truth (fitted per mesh, see the note)."
+        )
     if args.gpu:
         print(EXPLANATION)
     print(format_table(rows))
