@@ -38,11 +38,19 @@ QUICK_SIZES = (128, 256)
 MARGIN = 16
 HOSTS = ("moderngl", "blender")
 SHORT = {"moderngl": "mgl", "blender": "bpy"}
+BIG = 4096  # the dragon's extra size (not with --quick)
+S2A_SIZES = (256, 1024)
+QUICK_S2A_SIZES = (128,)
 EXPLANATION = (
-    "GPU rows (--gpu): 'uvN mgl' / 'uvN bpy' = the UV-space bake at N x N texels (margin 16) on the\n"
-    "moderngl (EGL) / Blender gpu host, median ms of whole calls after a warm-up; sphere and torus\n"
-    "use UVs = parameters (errors over covered texels, 'bnd' = within 2 texels of the seams), bunny and\n"
-    "dragon a box projection (6 axis charts; no truth); 'invalid' = covered texels with a non-finite H."
+    "GPU rows (--gpu): 'uvN mgl' / 'uvN bpy' = the UV-space bake at N x N texels (margin 16, the\n"
+    "per-vertex curvature interpolated) on the moderngl (EGL) / Blender gpu host, median ms of whole\n"
+    "calls after a warm-up (the per-vertex estimate included); 'txN' the same with the per-texel\n"
+    "triplets (method='texel', first order inside a triangle); 's2aN' selected to active: the\n"
+    "curvature of this mesh cast onto a low-poly copy's UVs (torus 24x12 with UVs = parameters, errors\n"
+    "against the truth at the texel's parameters; dragon: a vertex-clustered copy, 3 mm cells, box\n"
+    "projection), BVH build and ray cast included, 'invalid' = covered texels whose ray missed. Sphere\n"
+    "and torus use UVs = parameters (errors over covered texels, 'bnd' = within 2 texels of the\n"
+    "seams), bunny and dragon a box projection (6 axis charts; no truth)."
 )
 
 
@@ -156,6 +164,78 @@ def _row(case, faces, method, ms, res, truth_mesh, n):
     return row
 
 
+def cluster_decimate(vertices, faces, cell: float):
+    """A crude low-poly copy: vertices merged per cubic cell of size ``cell`` (their mean),
+    faces that collapse dropped. (A stand-in for an artist's retopology in the benchmark.)"""
+    V = np.asarray(vertices, np.float64)
+    F = np.asarray(faces, np.int64)
+    key = np.floor((V - V.min(0)) / cell).astype(np.int64)
+    _, inv = np.unique(key, axis=0, return_inverse=True)
+    inv = inv.reshape(-1)
+    n = inv.max() + 1
+    cnt = np.bincount(inv, minlength=n)
+    nv = np.stack([np.bincount(inv, V[:, k], minlength=n) for k in range(3)], 1) / cnt[:, None]
+    nf = inv[F]
+    ok = (nf[:, 0] != nf[:, 1]) & (nf[:, 1] != nf[:, 2]) & (nf[:, 0] != nf[:, 2])
+    nf = nf[ok]
+    srt = np.sort(nf, axis=1)
+    _, first = np.unique(srt, axis=0, return_index=True)
+    return nv, nf[np.sort(first)]
+
+
+def s2a_rows(cases, repeat: int, notes: list, quick: bool = False, host_names=HOSTS):
+    """Selected-to-active rows: the finest torus onto a 24x12 torus, the dragon onto a clustered copy."""
+    from ..core import surfaces
+    from ..core.curvature import vertex_normals
+    from ..gpu.passes.uv_curvature import bake_selected_to_active
+    from .curvature import Row
+
+    sizes = QUICK_S2A_SIZES if quick else S2A_SIZES
+    hosts = _make_hosts(host_names, notes)
+    rows = []
+    tori = [c for c in cases if c.truth is not None and c.truth.name == "torus"]
+    try:
+        for case in cases:
+            t = case.truth
+            if tori and case is tori[-1]:  # the finest grid
+                low = surfaces.torus(24, 12, t.params["R"], t.params["r"])
+                target = (low.vertices, low.normals, parameter_corner_uv(low), low.faces)
+                kw = {"extrusion": 0.05}
+            elif case.label == "dragon":
+                lv, lf = cluster_decimate(case.vertices, case.faces, 0.003)
+                ln, _ = vertex_normals(lv, lf)
+                target = (lv, ln, box_projection_uv(lv, lf), lf)
+                kw = {"extrusion": 0.002, "max_ray_distance": 0.006}
+            else:
+                continue
+            for n in sizes:
+                for hname, host in hosts.items():
+                    label = f"s2a{n} {SHORT[hname]}"
+                    try:
+                        args = (*target, case.vertices, case.faces)
+                        res = bake_selected_to_active(host, *args, size=n, margin=MARGIN, **kw)
+                        times = []
+                        for _ in range(max(1, repeat)):
+                            t0 = time.perf_counter()
+                            res = bake_selected_to_active(host, *args, size=n, margin=MARGIN, **kw)
+                            times.append(time.perf_counter() - t0)
+                    except Exception as exc:
+                        rows.append(Row(case.label, len(case.faces), label, float("nan"), note=str(exc)))
+                        continue
+                    row = _row(case, len(case.faces), label, 1e3 * float(np.median(times)), res, t, n)
+                    missed = int((res.covered & (res.coverage == 0)).sum())
+                    row.invalid = missed
+                    row.note = (
+                        f"target {len(target[3])} faces, covered {100 * res.covered.mean():.1f}%, "
+                        f"hit {100 * res.stats['hit_fraction']:.2f}%"
+                    )
+                    rows.append(row)
+    finally:
+        for host in hosts.values():
+            host.close()
+    return rows
+
+
 def uv_rows(cases, repeat: int, notes: list, quick: bool = False, host_names=HOSTS):
     """Rows of the UV bake for the analytic sphere/torus of the finest grid and the scanned models."""
     from ..gpu.passes.uv_curvature import bake_uv_curvature
@@ -174,24 +254,26 @@ def uv_rows(cases, repeat: int, notes: list, quick: bool = False, host_names=HOS
             if inputs is None:
                 continue
             V, N, UV, F, truth = inputs
-            for n in sizes:
+            runs = [(n, "vertex") for n in sizes] + [(n, "texel") for n in sizes]
+            if not quick and case.label == "dragon":
+                runs.insert(len(sizes), (BIG, "vertex"))
+            for n, method in runs:
                 for hname, host in hosts.items():
+                    label = f"{'uv' if method == 'vertex' else 'tx'}{n} {SHORT[hname]}"
                     try:
-                        res = bake_uv_curvature(host, V, N, UV, F, size=n, margin=MARGIN)  # warm-up
+                        res = bake_uv_curvature(host, V, N, UV, F, size=n, margin=MARGIN, method=method)
                         times = []
-                        for _ in range(max(1, repeat)):
+                        for _ in range(max(1, repeat if n < BIG else 1)):
                             t0 = time.perf_counter()
-                            res = bake_uv_curvature(host, V, N, UV, F, size=n, margin=MARGIN)
+                            res = bake_uv_curvature(host, V, N, UV, F, size=n, margin=MARGIN, method=method)
                             times.append(time.perf_counter() - t0)
                     except Exception as exc:  # a host failing must not stop the benchmark
                         from .curvature import Row
 
-                        rows.append(
-                            Row(case.label, len(F), f"uv{n} {SHORT[hname]}", float("nan"), note=str(exc))
-                        )
+                        rows.append(Row(case.label, len(F), label, float("nan"), note=str(exc)))
                         continue
                     ms = 1e3 * float(np.median(times))
-                    rows.append(_row(case, len(F), f"uv{n} {SHORT[hname]}", ms, res, truth, n))
+                    rows.append(_row(case, len(F), label, ms, res, truth, n))
     finally:
         for host in hosts.values():
             host.close()
@@ -208,6 +290,7 @@ def gpu_rows(cases, rows, repeat: int, notes: list, quick: bool = False, host_na
     module is skipped silently, a failing call becomes a note.
     """
     extra = uv_rows(cases, repeat, notes, quick=quick, host_names=host_names)
+    extra += s2a_rows(cases, repeat, notes, quick=quick, host_names=host_names)
     try:
         from .gpu_overlay import overlay_rows
     except ImportError:
