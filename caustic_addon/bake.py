@@ -10,6 +10,10 @@ So is, under ``'auto'``, a glass the GPU passes cannot follow exactly (a ray fro
 it more than twice, measured on the GPU); an explicit GPU backend bakes it anyway and says so in
 ``extra['note']`` and ``extra['warning']`` (shown in the Blender report).
 Hosts are made once per process and kept.
+
+A light with extent (a radius, a sun's angle, an area light) is baked as light samples, each an
+ideal light baked as above, summed (:mod:`caustic_addon.core.lights`); ``extra['light_samples']``
+says how many. A light without extent is one bake, as before.
 """
 
 from __future__ import annotations
@@ -28,6 +32,13 @@ def bake_caustics(
     settings = settings or BakeSettings()
     if backend not in BACKENDS:
         raise ValueError(f"unknown caustic backend {backend!r}: use one of {', '.join(BACKENDS)}")
+    from .core.lights import bake_lights
+
+    return bake_lights(scene, settings, lambda sc, st: _bake_one(sc, st, backend))
+
+
+def _bake_one(scene: CausticScene, settings: BakeSettings, backend: str) -> BakeResult:
+    """One ideal light's bake on ``backend``."""
     if backend != "numpy":
         host = _host(backend)
         if host is not None:

@@ -13,6 +13,7 @@ __all__ = ["main", "BENCHMARKS"]
 BENCHMARKS = {
     "curvature": "mesh-space curvature (normal rays) vs cotangent Laplacian and angle defect",
     "caustics": "caustic bake (flux per ray triangle) vs photon histograms, against an exact trace",
+    "soft": "lights with extent over the ball: the bake's light samples vs Cycles path tracing (needs bpy)",
     "preview": "live viewport preview: ms per update (passes + draw) against the ray grid (needs bpy)",
     "all": "every benchmark, written to docs/benchmarks.md with PNG plots (bench/report.py)",
 }
@@ -36,6 +37,10 @@ def main(argv=None) -> int:
         from . import caustics
 
         return int(caustics.main(rest) or 0)
+    if name == "soft":
+        from . import soft_lights
+
+        return int(soft_lights.main(rest) or 0)
     if name == "preview":
         from . import preview
 

@@ -286,6 +286,7 @@ class BakeSettings:
     dispersion: bool = False
     supersample: int = 4  #: texel coverage samples per axis where the bake rasterises
     margin: int = 0  #: pixels to dilate the baked image by (islands' borders)
+    light_samples: int = 0  #: light samples per axis for a light with extent; 0: as the blur needs
 
 
 @dataclass

@@ -1,0 +1,301 @@
+"""Lights with extent in the bake: stratified light samples, each a caustic of its own.
+
+A point or spot light of radius r, a sun of angle a and an area light are baked as a set of ideal
+lights, each baked by the one core bake (any backend) and summed; a light without extent is one
+sample and the bake is exactly today's (the same call, bitwise).
+
+The samples follow Cycles' emission models (measured in tests/test_light_units.py, see
+:mod:`caustic_addon.core.scene`):
+
+* **Point / spot, radius r**: a sphere (Soft Falloff off) sends along every direction what a disk
+  of radius r perpendicular to it sends, at radiance L = P / (4 pi^2 r^2); a disk facing the lit
+  point (Soft Falloff on) the same. The samples are points on the disk of radius r facing the
+  glass (its bounding-box centre), stratified (k x k concentric strata, equal area), each an ideal
+  point (or spot: the blend applies along each sample's own directions, as Cycles evaluates it)
+  of power P / N. Their flux into the glass is scaled by one factor so that it matches the model's
+  at the glass's distance d: the sphere's I / d^2 (exact inverse square), the soft disk's
+  I / (d^2 + r^2), against the samples' mean of 1 / (d^2 + rho^2). What is left is the tilt of
+  that disk seen from the glass's edge, of order (glass radius / d)^2 in the blur's shape.
+* **Sun, angle a**: k x k directions stratified in solid angle over the cone of half angle a / 2,
+  each a sun of strength L dOmega = 2 S / (N (1 + cos(a / 2))), so that a surface facing the sun
+  gets S.
+* **Area light**: points stratified over its rectangle or ellipse (per axis in proportion to the
+  size), each a patch (``Light.area_patch``) of flux P / N that emits with a cosine and the
+  light's spread about its normal.
+
+How many: as many as the blur needs at the texel size. The blur on the receiver is estimated as
+the light's angular extent seen from the glass times the glass-to-receiver distance (the image of
+the light through the glass's centre); samples per axis ``k = ceil(blur / texel)``, at most
+``MAX_PER_AXIS``. The ray budget stays a budget: each sample gets ``rays / k`` rays per axis (at
+least ``MIN_RAYS``), so N samples cost about what one bake at the full budget costs, plus the
+per-bake overhead.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from .scene import BakeResult, CausticScene, Light, SceneError
+
+__all__ = ["LightPlan", "plan_light", "light_samples", "bake_lights", "MAX_PER_AXIS", "MIN_RAYS"]
+
+MAX_PER_AXIS = 16  #: light samples per axis at most (N <= 256)
+MIN_RAYS = 48  #: rays per axis of one light sample at least
+
+
+def _concentric(k: int) -> np.ndarray:
+    """Centres of k x k equal-area strata of the unit disk (Shirley-Chiu concentric map), (k*k, 2)."""
+    c = (2 * np.arange(k) + 1) / k - 1.0
+    a, b = np.meshgrid(c, c, indexing="ij")
+    a, b = a.reshape(-1), b.reshape(-1)
+    big = np.abs(a) > np.abs(b)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r = np.where(big, a, b)
+        phi = np.where(
+            big, np.pi / 4 * b / np.where(a == 0, 1, a), np.pi / 2 - np.pi / 4 * a / np.where(b == 0, 1, b)
+        )
+    r = np.where((a == 0) & (b == 0), 0.0, r)
+    return np.stack([r * np.cos(phi), r * np.sin(phi)], axis=1)
+
+
+def _square(ku: int, kv: int) -> np.ndarray:
+    """Centres of ku x kv cells of [-1, 1]^2, (ku*kv, 2)."""
+    a = (2 * np.arange(ku) + 1) / ku - 1.0
+    b = (2 * np.arange(kv) + 1) / kv - 1.0
+    A, B = np.meshgrid(a, b, indexing="ij")
+    return np.stack([A.reshape(-1), B.reshape(-1)], axis=1)
+
+
+def _perp(w):
+    w = np.asarray(w, float)
+    h = np.array([1.0, 0.0, 0.0]) if abs(w[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    e1 = np.cross(w, h)
+    e1 /= np.linalg.norm(e1)
+    return e1, np.cross(w, e1)
+
+
+def _glass_sphere(glasses):
+    v = np.concatenate([g.vertices[np.unique(g.faces)] for g in glasses])
+    c = 0.5 * (v.min(axis=0) + v.max(axis=0))
+    return c, float(np.sqrt(((v - c) ** 2).sum(axis=1).max())), v
+
+
+def _texel_metres(receiver, size: int) -> float:
+    """Side [m] of a texel on the receiver (its world area over its UV area, per texel)."""
+    p = receiver.vertices[receiver.faces]
+    wa = 0.5 * np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1).sum()
+    e1 = receiver.uv[:, 1] - receiver.uv[:, 0]
+    e2 = receiver.uv[:, 2] - receiver.uv[:, 0]
+    ua = 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]).sum()
+    if not (wa > 0 and ua > 0):
+        return np.inf
+    return float(np.sqrt(wa / (ua * size * size)))
+
+
+def _receiver_distance(c, w, receiver) -> float:
+    """Distance from the glass centre ``c`` to the receiver along the light's direction ``w`` (the
+    receiver's nearest vertex where the ray misses its plane or it is curved)."""
+    v = receiver.vertices[np.unique(receiver.faces)]
+    plane = receiver.plane()
+    if plane is not None:
+        p0, n = plane
+        den = float(w @ n)
+        if abs(den) > 1e-9:
+            t = float((p0 - c) @ n) / den
+            if t > 0:
+                return t
+    return float(np.linalg.norm(v - c, axis=1).min())
+
+
+@dataclass
+class LightPlan:
+    """How a light is baked: its samples, how many per axis, rays per axis of each, and why."""
+
+    samples: list
+    per_axis: int
+    rays: int
+    blur: float  #: m, the blur the light's extent makes on the receiver (estimate)
+    texel: float  #: m, a texel's side on the receiver
+
+    @property
+    def count(self) -> int:
+        return len(self.samples)
+
+
+def _check_reaches(light: Light, glasses):
+    """A light that cannot send anything to the glass is one sentence, before any work."""
+    c, r, v = _glass_sphere(glasses)
+    if light.kind == "AREA":
+        if ((v - light.position) @ light.direction <= 0).all():
+            raise SceneError(
+                f"The area light '{light.name}' faces away from the glass; turn it so that its arrow "
+                "points at the glass."
+            )
+    if light.kind == "SPOT":
+        to = c - light.position
+        d = float(np.linalg.norm(to))
+        if d > r + light.radius:
+            off = np.arccos(np.clip((to / d) @ light.direction, -1, 1))
+            reach = np.arcsin(min(1.0, (r + light.radius) / d))
+            if off - reach > 0.5 * light.spot_size:
+                raise SceneError(
+                    f"The spot light '{light.name}' points away from the glass (its cone misses it); "
+                    "aim it at the glass or widen its spot size."
+                )
+
+
+def light_samples(light: Light, k: int, glasses) -> list:
+    """The ideal lights (k per axis) that together emit as ``light`` does toward ``glasses``."""
+    if not light.has_extent or k <= 1 and light.kind != "AREA":
+        return [light]
+    c, _, _ = _glass_sphere(glasses)
+    if light.kind in ("POINT", "SPOT"):
+        to = c - light.position
+        d = float(np.linalg.norm(to))
+        e1, e2 = _perp(to / d)
+        xy = _concentric(k) * light.radius
+        rho2 = (xy**2).sum(axis=1)
+        target = 1.0 / (d * d + light.radius**2) if light.soft_falloff else 1.0 / (d * d)
+        scale = target / np.mean(1.0 / (d * d + rho2))
+        n = xy.shape[0]
+        return [
+            replace(
+                light,
+                position=light.position + x * e1 + y * e2,
+                power=light.power * scale / n,
+                radius=0.0,
+                name=f"{light.name} [{i + 1}/{n}]",
+            )
+            for i, (x, y) in enumerate(xy)
+        ]
+    if light.kind == "SUN":
+        h = 0.5 * light.angle
+        w = light.direction
+        e1, e2 = _perp(w)
+        xy = _concentric(k)
+        rho2 = (xy**2).sum(axis=1)
+        cos_t = 1.0 - rho2 * (1.0 - np.cos(h))  # equal solid angle per stratum
+        sin_t = np.sqrt(np.clip(1.0 - cos_t**2, 0.0, None))
+        phi = np.arctan2(xy[:, 1], xy[:, 0])
+        n = xy.shape[0]
+        s = 2.0 * light.strength / (n * (1.0 + np.cos(h)))
+        return [
+            replace(
+                light,
+                direction=ct * w + st * (np.cos(p) * e1 + np.sin(p) * e2),
+                strength=s,
+                angle=0.0,
+                name=f"{light.name} [{i + 1}/{n}]",
+            )
+            for i, (ct, st, p) in enumerate(zip(cos_t, sin_t, phi, strict=True))
+        ]
+    # AREA: stratified over the shape, per axis in proportion to its sides
+    su, sv = light.size, light.size_y
+    if light.shape in ("DISK", "ELLIPSE"):
+        xy = _concentric(k)
+    else:
+        long_ = max(su, sv)
+        xy = _square(max(1, int(np.ceil(k * su / long_))), max(1, int(np.ceil(k * sv / long_))))
+    n = xy.shape[0]
+    return [
+        Light(
+            "POINT",
+            position=light.position + (0.5 * su * x) * light.axis_u + (0.5 * sv * y) * light.axis_v,
+            direction=light.direction,
+            power=light.power / n,
+            color=light.color,
+            spread=light.spread,
+            area_patch=True,
+            name=f"{light.name} [{i + 1}/{n}]",
+        )
+        for i, (x, y) in enumerate(xy)
+    ]
+
+
+def plan_light(light: Light, glasses, receiver, settings) -> LightPlan:
+    """Samples per axis from the blur at the texel size (or ``settings.light_samples``), rays each."""
+    _check_reaches(light, glasses)
+    rays = int(settings.rays)
+    if not light.has_extent:
+        return LightPlan([light], 1, rays, 0.0, _texel_metres(receiver, int(settings.size)))
+    c, _, _ = _glass_sphere(glasses)
+    texel = _texel_metres(receiver, int(settings.size))
+    if light.kind == "SUN":
+        ang = light.angle
+        w = light.direction
+    else:
+        to = c - light.position
+        d = float(np.linalg.norm(to))
+        w = to / d
+        ext = 2 * light.radius if light.kind != "AREA" else max(light.size, light.size_y)
+        ang = ext / d
+    blur = ang * _receiver_distance(c, w, receiver)
+    k = int(getattr(settings, "light_samples", 0) or 0)
+    if k <= 0:
+        k = int(np.clip(np.ceil(blur / texel), 1, MAX_PER_AXIS)) if np.isfinite(texel) else 1
+    samples = light_samples(light, k, glasses)
+    if len(samples) == 1:
+        return LightPlan(samples, 1, rays, blur, texel)
+    per = max(MIN_RAYS, int(np.ceil(rays / np.sqrt(len(samples)))))
+    return LightPlan(samples, k, min(per, rays), blur, texel)
+
+
+def bake_lights(scene: CausticScene, settings, bake_one) -> BakeResult:
+    """Bake ``scene`` with its light sampled as :func:`plan_light` says, with ``bake_one(scene,
+    settings)`` (the one core bake of a backend) per sample; images and flux books summed.
+
+    A light without extent is ``bake_one(scene, settings)`` itself (the same image, bitwise).
+    """
+    t0 = time.perf_counter()
+    plan = plan_light(scene.light, scene.glasses, scene.receiver, settings)
+    if plan.count == 1 and plan.samples[0] is scene.light:
+        r = bake_one(scene, settings)
+        r.extra["light_samples"] = 1
+        return r
+    st = replace(settings, rays=plan.rays)
+    image = None
+    books = {"emitted": 0.0, "received": 0.0, "dropped": 0.0, "lost": 0.0}
+    rgb = None
+    first = None
+    for s in plan.samples:
+        r = bake_one(CausticScene(scene.glasses, s, scene.receiver, scene.origin), st)
+        first = first or r
+        image = r.image.astype(np.float64) if image is None else image + r.image
+        books["emitted"] += r.flux_emitted
+        books["received"] += r.flux_received
+        books["dropped"] += r.flux_dropped
+        books["lost"] += r.flux_lost
+        fr = r.extra.get("flux_rgb")
+        if fr is not None:
+            rgb = (
+                {k: np.array(v, float) for k, v in fr.items()}
+                if rgb is None
+                else {k: rgb[k] + np.asarray(fr[k], float) for k in rgb}
+            )
+    extra = {
+        k: v for k, v in first.extra.items() if k in ("texel_area", "origin", "coverage", "note", "warning")
+    }
+    extra.update(
+        light_samples=plan.count,
+        light_samples_per_axis=plan.per_axis,
+        rays_per_sample=plan.rays,
+        light_blur_m=plan.blur,
+        texel_m=plan.texel,
+    )
+    if rgb is not None:
+        extra["flux_rgb"] = rgb
+    return BakeResult(
+        image=image.astype(np.float32),
+        flux_emitted=books["emitted"],
+        flux_received=books["received"],
+        flux_dropped=books["dropped"],
+        flux_lost=books["lost"],
+        seconds=time.perf_counter() - t0,
+        rays=int(settings.rays),
+        size=first.size,
+        backend=first.backend,
+        extra=extra,
+    )

@@ -1,0 +1,177 @@
+"""Lights with extent in the bake (caustic_addon.core.lights): samples that emit as Cycles does.
+
+The samples' direct light on a floor is checked against the closed forms of
+caustic_addon.bench.light_units (written on their own and measured against Cycles in
+test_light_units.py); the bake of a radius-0 light is today's bake, bitwise.
+"""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from caustic_addon.bake import bake_caustics
+from caustic_addon.bench import light_units as lu
+from caustic_addon.core import caustic_scenes as cs
+from caustic_addon.core import caustics
+from caustic_addon.core.lights import light_samples, plan_light
+from caustic_addon.core.scene import BakeSettings, CausticScene, Glass, Light, SceneError, spread_profile
+
+
+def _ball(light, rec_half=1.0):
+    v, f, n = cs.uv_sphere(0.5, 32, 16, center=(0.0, 0.0, 1.0))
+    return CausticScene([Glass(v, f, n, ior=1.5)], light, cs.plane_receiver(half=(rec_half, rec_half)))
+
+
+def _samples_irradiance(samples, pts, normal):
+    """Direct irradiance of ideal sample lights at pts (no occluders)."""
+    e = np.zeros(pts.shape[0])
+    for s in samples:
+        if s.kind == "SUN":
+            e += s.strength * np.clip(-s.direction @ normal, 0, None)
+            continue
+        v = pts - s.position
+        d2 = (v * v).sum(axis=1)
+        om = v / np.sqrt(d2)[:, None]
+        e += s.intensity * s.spot_factor(om) * np.clip(-(om @ normal), 0, None) / d2
+    return e
+
+
+FAR_CASES = {
+    # lights whose samples are many spacings away from the floor: the sum of ideal samples must
+    # give the light's own irradiance (the closed form Cycles matches) to a fraction of a per cent
+    "point sphere": Light("POINT", position=(0.2, 0.1, 2.0), power=100.0, radius=0.2, soft_falloff=False),
+    "point soft": Light("POINT", position=(0.2, 0.1, 2.0), power=100.0, radius=0.2, soft_falloff=True),
+    "spot": Light(
+        "SPOT",
+        position=(0.0, 0.0, 2.0),
+        direction=(0.1, 0.0, -1.0),
+        power=100.0,
+        radius=0.15,
+        soft_falloff=False,
+        spot_size=np.radians(60),
+        spot_blend=0.5,
+    ),
+    "sun": Light("SUN", direction=(0.0, 0.3, -1.0), strength=2.0, angle=np.radians(8)),
+    "area rectangle": Light(
+        "AREA",
+        position=(0.0, 0.0, 2.0),
+        direction=(0.2, 0.0, -1.0),
+        power=100.0,
+        shape="RECTANGLE",
+        size=0.6,
+        size_y=0.3,
+    ),
+    "area disk spread": Light(
+        "AREA",
+        position=(0.0, 0.0, 2.0),
+        power=100.0,
+        shape="DISK",
+        size=0.5,
+        spread=np.radians(100),
+    ),
+    "area ellipse": Light(
+        "AREA",
+        position=(0.1, 0.0, 2.0),
+        power=100.0,
+        shape="ELLIPSE",
+        size=0.6,
+        size_y=0.2,
+        axis_u=(1, 1, 0),
+    ),
+}
+
+
+@pytest.mark.parametrize("name", list(FAR_CASES))
+def test_light_samples_emit_as_cycles(name):
+    light = FAR_CASES[name]
+    # the glass says where the samples face (a point light's disk faces it) and at what distance
+    # its flux is matched to the model's: here on the floor itself
+    v, f, _ = cs.uv_sphere(0.3, 16, 8, center=(0.0, 0.0, 0.0))
+    samples = light_samples(light, 8, [Glass(v, f)])
+    assert len(samples) > 30
+    assert all(not s.has_extent for s in samples)
+    # point and spot samples lie on the disk facing the glass: exact along the glass's axis, their
+    # emission directions narrower by cos(beta) at beta off it (a spot's blend sees that where its
+    # ramp is as narrow as the light: 1.7 % at beta = 16 deg for a 4-deg light on a 6-deg ramp);
+    # check them inside the cone of a glass (beta < 9 deg)
+    pts, w = lu.floor_points(1.0 if light.kind in ("SUN", "AREA") else 0.3, 8, k=2)
+    pts = pts.reshape(-1, 3)
+    truth = lu.closed_form(light, pts, np.array([0.0, 0.0, 1.0]))
+    got = _samples_irradiance(samples, pts, np.array([0.0, 0.0, 1.0]))
+    ok = truth > 0.2 * truth.max()  # away from a spot's edge, where the samples' blend differs most
+    rel = np.abs(got[ok] / truth[ok] - 1)
+    assert rel.max() < 0.006, (name, rel.max())
+    assert abs(got.sum() / truth.sum() - 1) < 0.003, (name, got.sum() / truth.sum())
+
+
+def test_area_patch_flux_is_its_power():
+    """An area patch emits its power: 4 cos(theta) times the spread profile integrates to 4 pi."""
+    for spread in (np.pi, np.radians(120), np.radians(40), np.radians(5)):
+        t = np.linspace(0, np.pi / 2, 200001)
+        prof = 4 * spread_profile(np.cos(t), spread)
+        y = prof * np.sin(t)
+        integral = float(((y[1:] + y[:-1]) * np.diff(t)).sum() / 2) * 2 * np.pi
+        assert abs(integral / (4 * np.pi) - 1) < 1e-3, (spread, integral)
+    p = Light("POINT", power=3.0, area_patch=True, spread=np.pi)
+    up = np.array([[0.0, 0.0, 1.0]])
+    assert p.spot_factor(up)[0] == 0.0  # one-sided: nothing behind the emitter
+    assert p.spot_factor(-up)[0] == pytest.approx(4.0)
+
+
+def test_area_light_samples_split_the_power():
+    light = FAR_CASES["area rectangle"]
+    v, f, _ = cs.uv_sphere(0.3, 16, 8, center=(0.0, 0.0, 0.8))
+    s = light_samples(light, 6, [Glass(v, f)])
+    assert sum(x.power for x in s) == pytest.approx(light.power)
+    assert len(s) == 6 * 3  # 0.6 x 0.3 m: per axis in proportion to its sides
+    # every patch lies on the light's rectangle
+    rel = np.array([x.position - light.position for x in s])
+    assert np.abs(rel @ light.direction).max() < 1e-12
+    assert np.abs(rel @ light.axis_u).max() <= 0.3 and np.abs(rel @ light.axis_v).max() <= 0.15
+
+
+def test_radius_zero_light_is_todays_bake_bitwise():
+    sc = _ball(Light("POINT", position=(0.1, 0.0, 4.0), power=1000.0))
+    st = BakeSettings(rays=48, size=32)
+    a = caustics.bake_caustics(sc, st)
+    b = bake_caustics(sc, st)
+    assert b.extra["light_samples"] == 1
+    assert np.array_equal(a.image, b.image)
+    assert a.flux_received == b.flux_received
+
+
+def test_samples_from_the_blur_at_the_texel_size():
+    sc = _ball(Light("POINT", position=(0.0, 0.0, 4.0), power=1000.0, radius=0.1))
+    # blur ~ 0.2 m / 3 m x 1 m = 0.067 m; texel 2 m / size
+    for size, k in ((16, 1), (64, 3), (128, 5), (256, 9)):
+        p = plan_light(sc.light, sc.glasses, sc.receiver, BakeSettings(rays=512, size=size))
+        assert p.per_axis == k, (size, p.per_axis, p.blur, p.texel)
+        assert p.count == (1 if k == 1 else k * k)
+    p = plan_light(sc.light, sc.glasses, sc.receiver, BakeSettings(rays=512, size=256))
+    assert p.rays == int(np.ceil(512 / 9))  # the ray budget is shared: rays / k per axis
+    p = plan_light(sc.light, sc.glasses, sc.receiver, BakeSettings(rays=512, size=256, light_samples=2))
+    assert p.count == 4
+
+
+def test_soft_light_bake_keeps_the_flux_and_blurs():
+    ideal = _ball(Light("POINT", position=(0.0, 0.0, 4.0), power=1000.0))
+    soft = replace(ideal, light=replace(ideal.light, radius=0.15, soft_falloff=False))
+    st = BakeSettings(rays=96, size=64)
+    a = bake_caustics(ideal, st)
+    b = bake_caustics(soft, st)
+    assert b.extra["light_samples"] > 1
+    # the same flux into the glass (a sphere light sends I / d^2 like the point) ...
+    assert b.flux_emitted == pytest.approx(a.flux_emitted, rel=2e-3)
+    # ... books that balance, and a softer, lower peak
+    assert b.flux_received + b.flux_dropped + b.flux_lost == pytest.approx(b.flux_emitted, rel=1e-9)
+    assert b.image.max() < 0.7 * a.image.max()
+
+
+def test_a_light_that_cannot_reach_the_glass_is_one_sentence():
+    away = Light("AREA", position=(0.0, 0.0, 4.0), direction=(0, 0, 1.0), power=100.0, size=0.5)
+    with pytest.raises(SceneError, match=r"^The area light 'Light' faces away from the glass; [^.]*\.$"):
+        bake_caustics(_ball(away), BakeSettings(rays=16, size=8))
+    spot = Light("SPOT", position=(0.0, 0.0, 4.0), direction=(1.0, 0, 0.0), spot_size=np.radians(30))
+    with pytest.raises(SceneError, match=r"^The spot light 'Light' points away from the glass"):
+        bake_caustics(_ball(spot), BakeSettings(rays=16, size=8))
