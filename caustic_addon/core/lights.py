@@ -243,59 +243,83 @@ def plan_light(light: Light, glasses, receiver, settings) -> LightPlan:
     return LightPlan(samples, k, min(per, rays), blur, texel)
 
 
-def bake_lights(scene: CausticScene, settings, bake_one) -> BakeResult:
-    """Bake ``scene`` with its light sampled as :func:`plan_light` says, with ``bake_one(scene,
-    settings)`` (the one core bake of a backend) per sample; images and flux books summed.
+def _sum_rgb(acc, fr):
+    if fr is None:
+        return acc
+    fr = {k: np.asarray(v, float) for k, v in fr.items()}
+    return fr if acc is None else {k: acc[k] + fr[k] for k in acc}
 
-    A light without extent is ``bake_one(scene, settings)`` itself (the same image, bitwise).
+
+def bake_lights(scene: CausticScene, settings, bake_one) -> BakeResult:
+    """Bake ``scene`` with every light (``scene.all_lights``), each sampled as :func:`plan_light`
+    says, with ``bake_one(scene, settings)`` (the one core bake of a backend) per sample; images and
+    flux books summed, and kept per light in ``extra['lights']``.
+
+    One light without extent is ``bake_one(scene, settings)`` itself (the same image, bitwise).
     """
     t0 = time.perf_counter()
-    plan = plan_light(scene.light, scene.glasses, scene.receiver, settings)
-    if plan.count == 1 and plan.samples[0] is scene.light:
-        r = bake_one(scene, settings)
+    lights = scene.all_lights
+    plans = [plan_light(L, scene.glasses, scene.receiver, settings) for L in lights]
+    if len(lights) == 1 and plans[0].count == 1 and plans[0].samples[0] is lights[0]:
+        r = bake_one(CausticScene(scene.glasses, lights[0], scene.receiver, scene.origin), settings)
         r.extra["light_samples"] = 1
+        r.extra["lights"] = [_light_books(lights[0], plans[0], [r], r.seconds)]
         return r
-    st = replace(settings, rays=plan.rays)
     image = None
-    books = {"emitted": 0.0, "received": 0.0, "dropped": 0.0, "lost": 0.0}
     rgb = None
     first = None
-    for s in plan.samples:
-        r = bake_one(CausticScene(scene.glasses, s, scene.receiver, scene.origin), st)
-        first = first or r
-        image = r.image.astype(np.float64) if image is None else image + r.image
-        books["emitted"] += r.flux_emitted
-        books["received"] += r.flux_received
-        books["dropped"] += r.flux_dropped
-        books["lost"] += r.flux_lost
-        fr = r.extra.get("flux_rgb")
-        if fr is not None:
-            rgb = (
-                {k: np.array(v, float) for k, v in fr.items()}
-                if rgb is None
-                else {k: rgb[k] + np.asarray(fr[k], float) for k in rgb}
-            )
-    extra = {
-        k: v for k, v in first.extra.items() if k in ("texel_area", "origin", "coverage", "note", "warning")
-    }
+    per_light = []
+    notes = []
+    for L, plan in zip(lights, plans, strict=True):
+        st = replace(settings, rays=plan.rays)
+        tl = time.perf_counter()
+        results = []
+        for s in plan.samples:
+            r = bake_one(CausticScene(scene.glasses, s, scene.receiver, scene.origin), st)
+            first = first or r
+            image = r.image.astype(np.float64) if image is None else image + r.image
+            rgb = _sum_rgb(rgb, r.extra.get("flux_rgb"))
+            results.append(r)
+            for k in ("note", "warning"):
+                if r.extra.get(k) and r.extra[k] not in notes:
+                    notes.append(r.extra[k])
+        per_light.append(_light_books(L, plan, results, time.perf_counter() - tl))
+    extra = {k: v for k, v in first.extra.items() if k in ("texel_area", "origin", "coverage", "note", "warning")}
     extra.update(
-        light_samples=plan.count,
-        light_samples_per_axis=plan.per_axis,
-        rays_per_sample=plan.rays,
-        light_blur_m=plan.blur,
-        texel_m=plan.texel,
+        light_samples=sum(p.count for p in plans),
+        lights=per_light,
+        rays_per_sample=max(p.rays for p in plans),
     )
     if rgb is not None:
         extra["flux_rgb"] = rgb
+    tot = {k: sum(b[k] for b in per_light) for k in ("emitted", "received", "dropped", "lost")}
     return BakeResult(
         image=image.astype(np.float32),
-        flux_emitted=books["emitted"],
-        flux_received=books["received"],
-        flux_dropped=books["dropped"],
-        flux_lost=books["lost"],
+        flux_emitted=tot["emitted"],
+        flux_received=tot["received"],
+        flux_dropped=tot["dropped"],
+        flux_lost=tot["lost"],
         seconds=time.perf_counter() - t0,
         rays=int(settings.rays),
         size=first.size,
         backend=first.backend,
         extra=extra,
     )
+
+
+def _light_books(light, plan, results, seconds) -> dict:
+    """One light's flux books (W, summed over its samples) and how it was sampled."""
+    return {
+        "name": light.name,
+        "kind": light.kind,
+        "samples": plan.count,
+        "samples_per_axis": plan.per_axis,
+        "rays_per_sample": plan.rays,
+        "blur_m": plan.blur,
+        "texel_m": plan.texel,
+        "emitted": float(sum(r.flux_emitted for r in results)),
+        "received": float(sum(r.flux_received for r in results)),
+        "dropped": float(sum(r.flux_dropped for r in results)),
+        "lost": float(sum(r.flux_lost for r in results)),
+        "seconds": float(seconds),
+    }

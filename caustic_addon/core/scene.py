@@ -259,10 +259,23 @@ class Receiver:
 
 @dataclass
 class CausticScene:
+    """Glass, light and receiver. ``lights``: every light of a bake with several (each baked and
+    summed); empty means just ``light``, and where it is given ``light`` is its first."""
+
     glasses: list[Glass]
     light: Light
     receiver: Receiver
     origin: np.ndarray = field(default_factory=lambda: np.zeros(3))  #: world position of local 0
+    lights: list[Light] = field(default_factory=list)
+
+    def __post_init__(self):
+        if self.lights and self.light is not self.lights[0]:
+            raise SceneError("CausticScene.light must be the first of CausticScene.lights.")
+
+    @property
+    def all_lights(self) -> list[Light]:
+        """Every light of the bake: ``lights``, or ``[light]``."""
+        return list(self.lights) if self.lights else [self.light]
 
     def localized(self) -> CausticScene:
         """The same scene about a local origin (the glass's bounding-box centre).
@@ -273,9 +286,11 @@ class CausticScene:
         allv = np.concatenate([g.vertices for g in self.glasses])
         o = 0.5 * (allv.min(axis=0) + allv.max(axis=0))
         glasses = [replace(g, vertices=g.vertices - o) for g in self.glasses]
-        light = replace(self.light, position=self.light.position - o)
+        lights = [replace(L, position=L.position - o) for L in self.all_lights]
         receiver = replace(self.receiver, vertices=self.receiver.vertices - o)
-        return CausticScene(glasses, light, receiver, origin=self.origin + o)
+        return CausticScene(
+            glasses, lights[0], receiver, origin=self.origin + o, lights=lights if self.lights else []
+        )
 
 
 @dataclass
