@@ -173,9 +173,13 @@ def _break(case, objs):
         bpy.context.scene.collection.objects.link(sun)
         _select(glass, light, sun, floor, active=floor)
         return "The selection has several lights (Light, Sun): pick one."
-    if case == "area light":
+    if case == "area light facing away":
         light.data.type = "AREA"
-        return "The light 'Light' is an area light; caustics need a point, spot or sun light."
+        light.rotation_euler = (np.pi, 0.0, 0.0)  # its arrow points up, away from the glass below
+        bpy.context.view_layer.update()
+        return (
+            "The area light 'Light' faces away from the glass; turn it so that its arrow points at the glass."
+        )
     if case == "no uv":
         floor.data.uv_layers.remove(floor.data.uv_layers[0])
         return "The receiver 'Floor' has no UV map: add one (UV > Unwrap) to bake into."
@@ -198,7 +202,7 @@ CASES = [
     "no receiver",
     "ambiguous receiver",
     "two lights",
-    "area light",
+    "area light facing away",
     "no uv",
     "empty glass",
     "nan",

@@ -208,11 +208,28 @@ def test_spot_cone_and_blend(empty):
     assert light.spot_factor(np.array([inside, outside])) == pytest.approx([1.0, 0.0])
 
 
-def test_area_light_and_non_light_are_refused(empty):
-    with pytest.raises(SceneError, match=r"is an area light; caustics need a point, spot or sun light\."):
-        extract.read_light(_light("AREA"))
+def test_area_light_with_its_size_and_spread_and_non_light_refused(empty):
+    obj = _light("AREA", 200.0)
+    obj.data.shape, obj.data.size, obj.data.size_y, obj.data.spread = "ELLIPSE", 0.5, 0.2, np.radians(60)
+    obj.scale = (2.0, 1.0, 1.0)
+    bpy.context.view_layer.update()
+    light = extract.read_light(obj)
+    assert light.kind == "AREA" and light.shape == "ELLIPSE" and light.power == pytest.approx(200.0)
+    assert (light.size, light.size_y) == pytest.approx((1.0, 0.2))  # the object's scale applied
+    assert light.spread == pytest.approx(np.radians(60))
+    assert light.area == pytest.approx(np.pi / 4 * 0.2)
     with pytest.raises(SceneError, match="is a mesh object, not a light"):
         extract.read_light(_plane())
+
+
+def test_point_radius_and_sun_angle_are_read(empty):
+    p = _light("POINT", 1000.0)
+    p.data.shadow_soft_size = 0.1
+    light = extract.read_light(p)
+    assert light.radius == pytest.approx(0.1) and light.soft_falloff == p.data.use_soft_falloff
+    s = _light("SUN", 3.0)
+    s.data.angle = np.radians(0.53)
+    assert extract.read_light(s).angle == pytest.approx(np.radians(0.53), rel=1e-6)
 
 
 # --- receiver ------------------------------------------------------------------------------------------
@@ -417,10 +434,17 @@ def test_operator_errors_leave_the_image_alone(empty, fake_bake):
             ({"ERROR"}, "The receiver 'Floor' has no UV map: add one (UV > Unwrap) to bake into.")
         ]
         np.testing.assert_array_equal(imageio.blender_image_pixels(bpy.data.images["Floor_caustics"]), before)
-        bpy.data.objects["Light"].data.type = "AREA"
+        floor.data.uv_layers.new(name="UVMap")
+        light = bpy.data.objects["Light"]
+        light.data.type = "AREA"
+        light.rotation_euler = (np.pi, 0.0, 0.0)  # facing up, away from the glass
+        bpy.context.view_layer.update()
         fake = _FakeOperator()
         assert Op.execute(fake, bpy.context) == {"CANCELLED"}
-        assert "area light" in fake.reports[0][1]
+        assert fake.reports[0][1] == (
+            "The area light 'Light' faces away from the glass; turn it so that its arrow points at the glass."
+        )
+        np.testing.assert_array_equal(imageio.blender_image_pixels(bpy.data.images["Floor_caustics"]), before)
     finally:
         caustic_addon.unregister()
 

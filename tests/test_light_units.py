@@ -58,3 +58,59 @@ def test_the_units_check_tells_the_models_apart():
     img = _render(disk, spp=256, seeds=1)
     wrong = lu.texel_irradiance(replace(disk, power=disk.power * np.pi / 4), 1.0, SIZE)
     assert abs(img.sum() / wrong.sum() - 1) > 0.2
+
+
+def _blender_light(kind, **props):
+    import bpy
+
+    data = bpy.data.lights.new(f"units_{kind}", kind)
+    for k, v in props.items():
+        if hasattr(data, k):
+            setattr(data, k, v)
+    return bpy.data.objects.new(f"units_{kind}", data)
+
+
+def test_blender_lights_read_as_cycles_renders_them():
+    """A Blender light object with what artists set (object scale on an area light, exposure,
+    Normalize off, a temperature colour, soft falloff) read by extract.read_light: its closed form
+    is what Cycles renders of the very same object."""
+    import bpy
+    from mathutils import Euler
+
+    from caustic_addon.blender import extract
+
+    objs = []
+    area = _blender_light("AREA", shape="RECTANGLE", size=0.4, size_y=0.2, energy=50.0, spread=np.radians(90))
+    area.location = (0.1, -0.1, 0.6)
+    area.rotation_euler = Euler((0.3, 0.0, 0.5))
+    area.scale = (1.5, 0.8, 1.0)
+    objs.append(area)
+    point = _blender_light("POINT", energy=80.0, shadow_soft_size=0.25, use_soft_falloff=True, exposure=0.5)
+    point.location = (0.2, 0.1, 0.9)
+    objs.append(point)
+    sun = _blender_light("SUN", energy=2.0, angle=np.radians(15), use_temperature=True, temperature=4000.0)
+    sun.rotation_euler = Euler((0.4, -0.2, 0.0))
+    objs.append(sun)
+    if bpy.app.version >= (4, 3, 0):
+        off = _blender_light(
+            "SPOT", energy=5.0, shadow_soft_size=0.1, normalize=False, spot_size=np.radians(70)
+        )
+        off.location = (0.0, 0.0, 1.0)
+        objs.append(off)
+    for obj in objs:
+        bpy.context.scene.collection.objects.link(obj)
+    bpy.context.view_layer.update()
+    for obj in objs:
+        light = extract.read_light(obj)
+        img = _render_object(light, obj)
+        truth = lu.texel_irradiance(light, 1.0, SIZE) * light.color[1]  # the render's green channel
+        ratio = img.sum() / truth.sum()
+        assert abs(ratio - 1) < 0.003, (obj.name, ratio)
+        bpy.data.objects.remove(obj)
+
+
+def _render_object(light, obj, spp=1024):
+    return np.mean(
+        [lu.render_floor(light, SIZE, spp, seed=s, blender_object=obj)[0][..., None] for s in range(2)],
+        axis=0,
+    )[..., 0]

@@ -179,7 +179,9 @@ def test_a_light_that_cannot_reach_the_glass_is_one_sentence():
 
 def test_several_lights_are_baked_and_summed_with_books_per_light():
     a = Light("POINT", position=(0.3, 0.0, 4.0), power=600.0, name="Key")
-    b = Light("AREA", position=(-0.5, 0.2, 3.5), direction=(0.1, 0.0, -1.0), power=300.0, size=0.2, name="Fill")
+    b = Light(
+        "AREA", position=(-0.5, 0.2, 3.5), direction=(0.1, 0.0, -1.0), power=300.0, size=0.2, name="Fill"
+    )
     st = BakeSettings(rays=48, size=32)
     one = [bake_caustics(_ball(L), st) for L in (a, b)]
     sc = _ball(a)
@@ -189,7 +191,9 @@ def test_several_lights_are_baked_and_summed_with_books_per_light():
     assert [x["name"] for x in books] == ["Key", "Fill"]
     assert books[0]["samples"] == 1 and books[1]["samples"] == one[1].extra["light_samples"] > 1
     for x, r in zip(books, one, strict=True):
-        assert x["emitted"] == pytest.approx(r.flux_emitted) and x["received"] == pytest.approx(r.flux_received)
+        assert x["emitted"] == pytest.approx(r.flux_emitted) and x["received"] == pytest.approx(
+            r.flux_received
+        )
     assert both.flux_received == pytest.approx(one[0].flux_received + one[1].flux_received)
     assert both.extra["light_samples"] == 1 + books[1]["samples"]
     with pytest.raises(SceneError, match="first of"):

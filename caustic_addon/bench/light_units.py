@@ -300,11 +300,13 @@ def blender_light(light, name="light"):
     return obj
 
 
-def render_floor(light, size=16, samples=64, half=1.0, seed=0, mis=False):
+def render_floor(light, size=16, samples=64, half=1.0, seed=0, mis=False, blender_object=None):
     """Cycles' pi L of a bare white floor [-half, half]^2 under ``light``: (size, size), row 0 = v 0.
 
-    ``mis``: Cycles' multiple importance sampling on the light (off by default: light sampling
-    alone is unbiased and quieter on a bare floor; the units do not depend on it).
+    ``blender_object``: render this Blender light object instead of one made from ``light`` (it is
+    linked into the render scene for the render only). ``mis``: Cycles' multiple importance
+    sampling on the light (off by default: light sampling alone is unbiased and quieter on a bare
+    floor; the units do not depend on it).
     """
     from ..core.caustic_scenes import plane_receiver
     from ..core.scene import CausticScene, Glass
@@ -314,10 +316,16 @@ def render_floor(light, size=16, samples=64, half=1.0, seed=0, mis=False):
     dummy = Glass(np.eye(3), np.array([[0, 1, 2]]))
     cyc = CyclesScene(CausticScene([dummy], light, rec), size, glass=False, name="caustic_units")
     try:
+        if blender_object is not None:
+            cyc.bscene.collection.objects.unlink(cyc.light)
+            cyc.bscene.collection.objects.link(blender_object)
+            cyc.light_data = blender_object.data
         if hasattr(cyc.light_data, "cycles"):
             cyc.light_data.cycles.use_multiple_importance_sampling = bool(mis)
         img, dt = cyc.render(samples, mode="pt", seed=seed)
     finally:
+        if blender_object is not None:
+            cyc.bscene.collection.objects.unlink(blender_object)
         cyc.close()
     return img, dt
 

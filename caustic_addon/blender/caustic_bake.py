@@ -120,7 +120,7 @@ def resolve_roles(context, settings) -> Roles:
         if receiver is None:
             raise SceneError("No receiver set: pick the mesh the caustic falls on (it needs a UV map).")
         if light is None:
-            raise SceneError("No light set: pick a point, spot or sun light.")
+            raise SceneError("No light set: pick a light.")
     roles = Roles(list(glass), light, receiver)
     check_roles(roles, context.scene)
     if settings.glass_collection is None and len(roles.glass) > 1:
@@ -152,7 +152,7 @@ def check_roles(roles: Roles, scene=None) -> None:
     if not roles.glass:
         raise SceneError("No glass set: pick a mesh with a glass, transmissive or mirror material.")
     if roles.light is None:
-        raise SceneError("No light set: pick a point, spot or sun light.")
+        raise SceneError("No light set: pick a light.")
     if roles.receiver is None:
         raise SceneError("No receiver set: pick the mesh the caustic falls on (it needs a UV map).")
     in_scene = set(scene.objects) if scene is not None else None
@@ -164,15 +164,9 @@ def check_roles(roles: Roles, scene=None) -> None:
             raise SceneError(f"The {what} '{obj.name}' is not in the scene '{scene.name}'.")
     if roles.receiver in roles.glass:
         raise SceneError(f"'{roles.receiver.name}' cannot be both the glass and the receiver.")
-    light = roles.light
-    if light.type != "LIGHT":
-        raise SceneError(f"The light '{light.name}' is a {light.type.lower()} object, not a light.")
-    if light.data.type not in extract.LIGHT_TYPES:
-        kind = light.data.type.lower()
-        article = "an" if kind[0] in "aeiou" else "a"
-        raise SceneError(
-            f"The light '{light.name}' is {article} {kind} light; caustics need a point, spot or sun light."
-        )
+    problem = extract.light_problem(roles.light, roles.glass)
+    if problem:
+        raise SceneError(problem)
     for g in roles.glass:
         problem = _mesh_problem(g, "glass")
         if problem:

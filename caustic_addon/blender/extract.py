@@ -47,7 +47,7 @@ __all__ = [
     "roles_from_names",
 ]
 
-LIGHT_TYPES = ("POINT", "SPOT", "SUN")
+LIGHT_TYPES = ("POINT", "SPOT", "SUN", "AREA")
 
 
 # --- materials ---------------------------------------------------------------------------------------
@@ -328,33 +328,135 @@ def read_receiver(obj, depsgraph=None) -> Receiver:
     return Receiver(vertices=t.vertices, faces=t.faces, uv=t.uv, name=obj.name)
 
 
-def read_light(obj, depsgraph=None) -> Light:
-    """A point, spot or sun light object as a :class:`Light`."""
-    if obj is None:
-        raise SceneError("No light given: select a point, spot or sun light.")
+def _light_area(data) -> float:
+    """Cycles' ``Light::area`` (scene/light.cpp): what an unnormalised light's power is times."""
+    if data.type in ("POINT", "SPOT"):
+        r = float(data.shadow_soft_size)
+        return 4.0 * np.pi * r * r if r > 0 else 4.0
+    if data.type == "SUN":
+        h = 0.5 * float(data.angle)
+        return np.pi * np.sin(h) ** 2 if h > 0 else 1.0
+    return 1.0  # area lights: their world area, applied by the caller
+
+
+def _is_portal(data) -> bool:
+    """Cycles' portal flag, read without creating the light's Cycles settings (reading
+    ``data.cycles`` the first time would add them to the file)."""
+    if hasattr(data, "bl_system_properties_get"):  # Blender 5.0: add-on settings are system properties
+        system = data.bl_system_properties_get()
+        stored = system.get("cycles") if system is not None else None
+    else:
+        stored = data.get("cycles")
+    return bool(stored.get("is_portal", False)) if stored is not None else False
+
+
+def light_problem(obj, glass_objects=()) -> str | None:
+    """The sentence that says why ``obj`` cannot light the glass, or None (cheap: the panel runs it).
+
+    Not a light; an area light that is a portal or has no size; an area or spot light whose
+    lit side or cone misses every glass object's bounding box.
+    """
     if obj.type != "LIGHT":
-        raise SceneError(f"The light '{obj.name}' is a {obj.type.lower()} object, not a light.")
+        return f"The light '{obj.name}' is a {obj.type.lower()} object, not a light."
     data = obj.data
     if data.type not in LIGHT_TYPES:
-        article = "an" if data.type == "AREA" else "a"
         kind = data.type.lower()
-        msg = f"The light '{obj.name}' is {article} {kind} light; caustics need a point, spot or sun light."
-        raise SceneError(msg)
+        return f"The light '{obj.name}' is a {kind} light; caustics need a point, spot, sun or area light."
+    if data.type == "AREA" and _is_portal(data):
+        return f"The area light '{obj.name}' is a portal, which emits nothing; pick a light."
+    if data.type == "AREA" and not (data.size > 0 and (data.shape in ("SQUARE", "DISK") or data.size_y > 0)):
+        return f"The area light '{obj.name}' has no size; give it a size above zero."
+    if data.type in ("AREA", "SPOT") and glass_objects:
+        M = np.array(obj.matrix_world, dtype=np.float64)
+        p = M[:3, 3]
+        d = M[:3, :3] @ np.array([0.0, 0.0, -1.0])
+        nd = np.linalg.norm(d)
+        if nd == 0:
+            return f"The light '{obj.name}' is scaled to zero, so it has no direction."
+        d /= nd
+        corners = []
+        for g in glass_objects:
+            if g.type == "MESH":
+                G = np.array(g.matrix_world, dtype=np.float64)
+                bb = np.array([list(c) for c in g.bound_box], dtype=np.float64)
+                corners.append(bb @ G[:3, :3].T + G[:3, 3])
+        if corners:
+            v = np.concatenate(corners) - p
+            if data.type == "AREA" and (v @ d <= 0).all():
+                return (
+                    f"The area light '{obj.name}' faces away from the glass; turn it so that its arrow "
+                    "points at the glass."
+                )
+            if data.type == "SPOT":
+                c = 0.5 * (v.min(axis=0) + v.max(axis=0))
+                r = float(np.linalg.norm(v - c, axis=1).max()) + float(data.shadow_soft_size)
+                dist = float(np.linalg.norm(c))
+                if dist > r:
+                    off = np.arccos(np.clip((c / dist) @ d, -1.0, 1.0))
+                    if off - np.arcsin(r / dist) > 0.5 * float(data.spot_size):
+                        return (
+                            f"The spot light '{obj.name}' points away from the glass (its cone misses it); "
+                            "aim it at the glass or widen its spot size."
+                        )
+    return None
+
+
+def read_light(obj, depsgraph=None) -> Light:
+    """A point, spot, sun or area light object as a :class:`Light`, with its size, as Cycles reads it.
+
+    Blender's ``energy`` times ``2 ** exposure`` (Blender 4.3+) is the power P (point, spot, area)
+    or the strength S (sun); the colour is ``color`` times the temperature colour where
+    ``use_temperature`` is on; a light with Normalize off (Blender 4.3+) is as bright as a
+    normalised one of P times Cycles' light area. Point and spot: ``shadow_soft_size`` is the
+    radius, ``use_soft_falloff`` the model (a disk facing the lit point, or a sphere). Sun:
+    ``angle``. Area: shape, ``size`` / ``size_y`` times the object's scale along its local X / Y,
+    ``spread``.
+    """
+    if obj is None:
+        raise SceneError("No light given: select a point, spot, sun or area light.")
+    problem = light_problem(obj)
+    if problem:
+        raise SceneError(problem)
+    data = obj.data
     M = _world_matrix(obj, _depsgraph(depsgraph))
     if not np.isfinite(M).all():
         raise SceneError(f"The light '{obj.name}' has a NaN or infinite transform.")
     direction = M[:3, :3] @ np.array([0.0, 0.0, -1.0])
     if np.linalg.norm(direction) == 0:
         raise SceneError(f"The light '{obj.name}' is scaled to zero, so it has no direction.")
-    energy = float(data.energy)
+    energy = float(data.energy) * 2.0 ** float(getattr(data, "exposure", 0.0))
     if not np.isfinite(energy) or energy < 0:
         raise SceneError(f"The light '{obj.name}' has a negative or invalid power.")
+    color = np.array(data.color, dtype=np.float64)
+    if getattr(data, "use_temperature", False):
+        color = color * np.array(data.temperature_color, dtype=np.float64)
+    normalize = bool(getattr(data, "normalize", True))
     kw = {}
-    if data.type == "SUN":
-        kw["strength"] = energy
-        kw["power"] = 0.0
+    if data.type == "AREA":
+        su = float(data.size) * float(np.linalg.norm(M[:3, 0]))
+        sv = float(data.size_y if data.shape in ("RECTANGLE", "ELLIPSE") else data.size)
+        sv *= float(np.linalg.norm(M[:3, 1]))
+        if not (su > 0 and sv > 0):
+            raise SceneError(f"The area light '{obj.name}' has no size; give it a size above zero.")
+        area = su * sv * (np.pi / 4 if data.shape in ("DISK", "ELLIPSE") else 1.0)
+        kw.update(
+            shape=data.shape,
+            size=su,
+            size_y=sv,
+            spread=float(data.spread),
+            axis_u=M[:3, 0].copy(),
+            power=energy * (1.0 if normalize else area),
+        )
+    elif data.type == "SUN":
+        kw.update(
+            strength=energy * (1.0 if normalize else _light_area(data)), power=0.0, angle=float(data.angle)
+        )
     else:
-        kw["power"] = energy
+        kw.update(
+            power=energy * (1.0 if normalize else _light_area(data)),
+            radius=float(data.shadow_soft_size),
+            soft_falloff=bool(getattr(data, "use_soft_falloff", True)),
+        )
     if data.type == "SPOT":
         kw["spot_size"] = float(data.spot_size)
         kw["spot_blend"] = float(data.spot_blend)
@@ -362,7 +464,7 @@ def read_light(obj, depsgraph=None) -> Light:
         kind=data.type,
         position=M[:3, 3].copy(),
         direction=direction,
-        color=np.array(data.color, dtype=np.float64),
+        color=color,
         name=obj.name,
         **kw,
     )
@@ -408,7 +510,7 @@ def _pick_light(lights, where):
     if not usable:
         if lights:
             return lights[0]  # read_light() says why it cannot be used
-        raise SceneError(f"{where} has no point, spot or sun light.")
+        raise SceneError(f"{where} has no light.")
     names = ", ".join(sorted(o.name for o in usable))
     raise SceneError(f"{where} has several lights ({names}): pick one.")
 

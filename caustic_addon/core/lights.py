@@ -284,7 +284,9 @@ def bake_lights(scene: CausticScene, settings, bake_one) -> BakeResult:
                 if r.extra.get(k) and r.extra[k] not in notes:
                     notes.append(r.extra[k])
         per_light.append(_light_books(L, plan, results, time.perf_counter() - tl))
-    extra = {k: v for k, v in first.extra.items() if k in ("texel_area", "origin", "coverage", "note", "warning")}
+    extra = {
+        k: v for k, v in first.extra.items() if k in ("texel_area", "origin", "coverage", "note", "warning")
+    }
     extra.update(
         light_samples=sum(p.count for p in plans),
         lights=per_light,
