@@ -34,6 +34,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..core import optics
 from ..core.scene import BakeSettings, SceneError
 from . import extract
 
@@ -44,7 +45,6 @@ __all__ = [
     "resolve_roles",
     "check_roles",
     "effective_settings",
-    "dispersive_ior",
     "output_path",
     "bake",
     "extend_material",
@@ -121,7 +121,7 @@ def resolve_roles(context, settings) -> Roles:
         if receiver is None:
             raise SceneError("No receiver set: pick the mesh the caustic falls on (it needs a UV map).")
         if light is None:
-            raise SceneError("No light set: pick a point, spot or sun light.")
+            raise SceneError("No light set: pick a light.")
     roles = Roles(list(glass), light, receiver)
     check_roles(roles, context.scene)
     if settings.glass_collection is None and len(roles.glass) > 1:
@@ -153,7 +153,7 @@ def check_roles(roles: Roles, scene=None) -> None:
     if not roles.glass:
         raise SceneError("No glass set: pick a mesh with a glass, transmissive or mirror material.")
     if roles.light is None:
-        raise SceneError("No light set: pick a point, spot or sun light.")
+        raise SceneError("No light set: pick a light.")
     if roles.receiver is None:
         raise SceneError("No receiver set: pick the mesh the caustic falls on (it needs a UV map).")
     in_scene = set(scene.objects) if scene is not None else None
@@ -165,15 +165,9 @@ def check_roles(roles: Roles, scene=None) -> None:
             raise SceneError(f"The {what} '{obj.name}' is not in the scene '{scene.name}'.")
     if roles.receiver in roles.glass:
         raise SceneError(f"'{roles.receiver.name}' cannot be both the glass and the receiver.")
-    light = roles.light
-    if light.type != "LIGHT":
-        raise SceneError(f"The light '{light.name}' is a {light.type.lower()} object, not a light.")
-    if light.data.type not in extract.LIGHT_TYPES:
-        kind = light.data.type.lower()
-        article = "an" if kind[0] in "aeiou" else "a"
-        raise SceneError(
-            f"The light '{light.name}' is {article} {kind} light; caustics need a point, spot or sun light."
-        )
+    problem = extract.light_problem(roles.light, roles.glass)
+    if problem:
+        raise SceneError(problem)
     for g in roles.glass:
         problem = _mesh_problem(g, "glass")
         if problem:
@@ -311,23 +305,6 @@ def effective_settings(settings, prefs=None) -> Effective:
     )
 
 
-#: Wavelengths [nm] of the R, G, B passes of a dispersive bake and of the Abbe number's lines.
-WAVELENGTHS = (610.0, 550.0, 465.0)
-_LINE_D, _LINE_F, _LINE_C = 587.6, 486.1, 656.3
-
-
-def dispersive_ior(n_d: float, abbe: float) -> tuple[float, float, float]:
-    """R, G, B indices from an IOR at the d line and an Abbe number (Cauchy's n = A + B / lambda^2).
-
-    V = (n_d - 1) / (n_F - n_C); crown glass is V ~ 60, flint ~ 30, water ~ 56.
-    """
-    if abbe <= 0:
-        raise SceneError("The Abbe number must be positive (crown glass ~ 60, flint ~ 30).")
-    b = (n_d - 1.0) / abbe / (1.0 / _LINE_F**2 - 1.0 / _LINE_C**2)
-    a = n_d - b / _LINE_D**2
-    return tuple(float(a + b / lam**2) for lam in WAVELENGTHS)
-
-
 def apply_overrides(cs, eff: Effective) -> None:
     """Scene-wide IOR, absorption and dispersion onto the extracted glass (in place)."""
     for g in cs.glasses:
@@ -340,7 +317,9 @@ def apply_overrides(cs, eff: Effective) -> None:
         if eff.absorption is not None:
             g.absorption = np.asarray(eff.absorption, dtype=np.float64)
         if eff.dispersion and not g.dispersive:
-            g.ior = np.asarray(dispersive_ior(float(g.ior[1]), eff.abbe))
+            if not eff.abbe > 0:
+                raise SceneError("The Abbe number must be positive (crown glass ~ 60, flint ~ 30).")
+            g.ior = optics.ior_from_abbe(float(g.ior[1]), eff.abbe)
 
 
 # --- outputs ---------------------------------------------------------------------------------------------
