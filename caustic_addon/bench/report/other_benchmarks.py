@@ -6,8 +6,11 @@ from .config import Config
 from .running import _capture
 
 #: arguments for the other benchmarks of ``bench`` per mode (None: not run in that mode)
+#: a benchmark not listed runs with no arguments, except in tiny mode (the smoke test), where it is
+#: not run: a benchmark's default is its full run (``bench soft``: 2 x 4096 Cycles samples per pixel)
 OTHER_ARGS = {
     "preview": {"full": (), "quick": ("--rays", "64,128", "--repeat", "5"), "tiny": None},
+    "soft": {"full": (), "quick": ("--quick",), "tiny": None},
 }
 
 
@@ -24,7 +27,7 @@ def run_other_benchmarks(cfg: Config, log):
     for name in BENCHMARKS:
         if name in OWN_SECTIONS:
             continue
-        args = OTHER_ARGS.get(name, {}).get(cfg.mode, ())
+        args = OTHER_ARGS.get(name, {}).get(cfg.mode, None if cfg.mode == "tiny" else ())
         if args is None:
             out.append({"name": name, "text": None, "note": f"not run in {cfg.mode} mode"})
             continue
