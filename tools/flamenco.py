@@ -7,8 +7,9 @@ The binaries are built with Go from Flamenco's source tarball (``$FLAMENCO_SRC``
 ``shared/flamenco/flamenco-src.tar.gz`` next to the repository or above it, as the project keeps
 it) and
 cached in ``build/flamenco/`` (ignored by git) together with the tarball's SHA-256, so a rebuild
-happens only when the source changes. Go fetches the modules from the Go module proxy (about two
-minutes the first time on two cores; Go's own caches make later builds take seconds).
+happens only when the source changes. Go fetches the modules from the Go module proxy the first
+time (about 4 minutes on the shared 2-core machine under load); with Go's caches warm a build
+takes about 15 s.
 
 :class:`LocalFarm` starts a Manager (SQLite, no web app, the ``caustic-bake`` job type from
 ``contrib/flamenco/`` in its ``scripts/`` folder, the variable ``caustic_python`` set to this
