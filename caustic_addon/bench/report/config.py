@@ -45,6 +45,7 @@ class Config:
     tt_size: int = 64
     tt_rays: int = 128
     tt_ref_m: int = 768
+    tt_max_spp: int = 4096  #: the turntable's Cycles samples per frame at most
     budget_s: float = float("inf")  #: optional growth points are skipped past this total
     growth_rays: tuple = ()
     growth_rays_size: int = 256
@@ -128,6 +129,7 @@ MODES = {
         tt_size=16,
         tt_rays=16,
         tt_ref_m=64,
+        tt_max_spp=16,
         growth_rays=(16, 32),
         growth_rays_size=32,
         growth_tris=(500, 1000),

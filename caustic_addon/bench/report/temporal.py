@@ -44,8 +44,14 @@ def run_temporal(cfg: Config, backends, log):
             cyc.render(1, "mnee")
             t1 = _med([cyc.render(1, "mnee")[1] for _ in range(2)])
             t4 = _med([cyc.render(4, "mnee")[1] for _ in range(2)])
-            per = max((t4 - t1) / 3.0, 1e-6)
-            out["spp"] = int(max(1, round(1 + (t_ours - t1) / per)))
+            # per-sample cost; on a tiny image t4 - t1 is timing noise (even <= 0), which used to
+            # give per = 1e-6 s and so ~10^5 spp per frame: bound it below by a sixteenth of t4
+            per = max((t4 - t1) / 3.0, t4 / 16.0, 1e-6)
+            spp = int(max(1, round(1 + (t_ours - t1) / per)))
+            if spp > cfg.tt_max_spp:
+                out["notes"].append(f"Cycles MNEE capped at {cfg.tt_max_spp} spp (equal time asked {spp})")
+                spp = cfg.tt_max_spp
+            out["spp"] = spp
         except Exception as exc:
             out["notes"].append(f"Cycles: {type(exc).__name__}: {exc}")
             cyc = None
