@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from gpu_hosts import HOST_NAMES, host_or_skip
-from test_caustics import books_balance, point_light_texel_average, rel_l1
+from test_caustics import point_light_texel_average, rel_l1
 
 from caustic_addon.bake import bake_caustics
 from caustic_addon.core import caustic_scenes as cs
@@ -16,7 +16,7 @@ from caustic_addon.core import caustics as cc
 from caustic_addon.core import optics
 from caustic_addon.core.scene import BakeSettings
 from caustic_addon.gpu.host import ShaderSpec
-from caustic_addon.gpu.passes.caustics import CausticPasses, bake_caustics_gpu
+from caustic_addon.gpu.passes.caustics import BOOKS, CausticPasses, bake_caustics_gpu
 
 
 @pytest.fixture(scope="module", params=HOST_NAMES)
@@ -30,6 +30,17 @@ def mgl():
 
 
 _NUMPY = {}
+
+#: |emitted - every other book| / emitted of the GPU bake, whose books count (none closes the
+#: others): measured 1.5e-3 at the default 4x4 coverage samples on the ball (the deposit's
+#: sampled coverage does not conserve a triangle's flux exactly: 2.7e-4 at 8x8), 8e-4 on the
+#: bumpy sphere's layers; 3x the worst. A Fresnel transmittance off by 0.7 shows as ~0.4.
+GPU_BALANCE = 5e-3
+
+
+def gpu_balance(r):
+    b = r.extra["books"]
+    return float(np.max(np.abs(b["emitted"] - sum(b[k] for k in BOOKS[1:])) / b["emitted"]))
 
 
 def numpy_bake(kind, rays, size):
@@ -98,10 +109,11 @@ def test_gpu_matches_numpy_on_the_sphere(host, kind, bound):
     assert r.backend == host.name
     err = rel_l1(r.image[..., 1], ref.image[..., 1])
     assert err < bound, err
-    # books: same emitted flux (silhouette triangles share-counted, not clipped), received within 0.5%
+    # books: same flux toward the glass (silhouette triangles share-counted, not clipped),
+    # received within 0.5%, and the GPU's own books balance
     assert abs(r.flux_emitted / ref.flux_emitted - 1) < 2e-3
     assert abs(r.flux_received / ref.flux_received - 1) < 5e-3
-    assert books_balance(r) < 1e-6
+    assert gpu_balance(r) < GPU_BALANCE
 
 
 def test_second_interface_search_is_exact_to_float32(mgl):
@@ -148,7 +160,7 @@ def test_ior_one_is_the_direct_irradiance(host):
     err = rel_l1(r.image[..., 1], truth)
     assert err < 0.01, err
     assert r.flux_lost < 1e-6 * r.flux_emitted
-    assert books_balance(r) < 1e-6
+    assert gpu_balance(r) < GPU_BALANCE
 
 
 def test_deterministic(mgl):
@@ -279,4 +291,64 @@ def test_concave_glass_on_an_explicit_gpu_backend_uses_the_layers(mgl):
     r = bake_caustics(sc, BakeSettings(rays=32, size=16), backend="moderngl")
     assert r.extra["layers"] == min(r.extra["depth_complexity"] + 2, 8)
     assert r.extra["search"] == "layers" and "warning" in r.extra
-    assert books_balance(r) < 1e-6
+    assert gpu_balance(r) < GPU_BALANCE
+
+
+# ---------------------------------------------------------------------------------------------
+# the books count: emitted from the light model, each loss where it happens
+
+
+def test_gpu_emitted_is_the_light_model_flux_into_the_frustum(mgl):
+    for kind in ("POINT", "SUN"):
+        r = bake_caustics_gpu(cs.sphere_scene(kind), BakeSettings(rays=64, size=32), mgl)
+        fr = r.extra["light_frame"]
+        if kind == "SUN":
+            want = 1.0 * (2 * fr.half) ** 2  # S x the window
+        else:  # I x the solid angle of the grid's square pyramid, by summing its two halves' triangles
+            c = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]], float) * fr.half
+            v = [np.array([x, y, 1.0]) for x, y in c]
+            om = 0.0
+            for a, b_, c_ in ((v[0], v[1], v[2]), (v[0], v[2], v[3])):
+                num = abs(a @ np.cross(b_, c_))
+                la, lb, lc = (np.linalg.norm(x) for x in (a, b_, c_))
+                om += 2 * np.arctan2(num, la * lb * lc + (a @ b_) * lc + (a @ c_) * lb + (b_ @ c_) * la)
+            want = 1000.0 / (4 * np.pi) * om
+        assert r.extra["books"]["emitted"][1] == pytest.approx(want, rel=1e-9)
+        assert gpu_balance(r) < GPU_BALANCE
+
+
+@pytest.fixture
+def broken_fresnel(monkeypatch):
+    """The shared GLSL library with a Fresnel transmittance 0.3 x what it should be (the
+    reflectance unchanged): energy is no longer conserved at an interface."""
+    from caustic_addon.gpu import host as host_module
+
+    real = host_module.glsl_library
+
+    def patched(name):
+        src = real(name)
+        if name == "optics":
+            assert "return vec2(r, 1.0 - r);" in src
+            src = src.replace("return vec2(r, 1.0 - r);", "return vec2(r, 0.3 * (1.0 - r));")
+        return src
+
+    monkeypatch.setattr(host_module, "glsl_library", patched)
+
+
+def test_gpu_books_catch_a_broken_fresnel_transmittance(mgl, broken_fresnel):
+    sc = cs.sphere_scene("POINT")
+    r = bake_caustics_gpu(sc, BakeSettings(rays=96, size=48), mgl)
+    ref = numpy_bake("POINT", 128, 64)
+    assert r.flux_received < 0.2 * ref.flux_received  # the patch took effect (0.3^2 = 0.09)
+    assert gpu_balance(r) > 100 * GPU_BALANCE, gpu_balance(r)
+
+
+def test_gpu_books_catch_a_missing_absorption(mgl, monkeypatch):
+    from caustic_addon.gpu import host as host_module
+
+    real = host_module.glsl_library
+    monkeypatch.setattr(
+        host_module, "glsl_library", lambda n: real(n).replace("return exp(-ka * dist);", "return vec3(1.0);")
+    )
+    r = bake_caustics_gpu(cs.sphere_scene("POINT", absorption=1.0), BakeSettings(rays=96, size=48), mgl)
+    assert gpu_balance(r) > 50 * GPU_BALANCE, gpu_balance(r)

@@ -36,7 +36,10 @@ exact hit among every layer's faces in the 3 x 3 texels around it (or walk the m
 bracket with no exit near it is passed over. ``backend='auto'`` still bakes such glass with numpy
 (``LAYERS_TRUSTED``; an explicit GPU backend warns in ``extra['warning']``).
 
-The flux books come from the small per-ray read-back (numpy), with the CPU bake's formulas.
+The flux books come from the small per-ray read-back (numpy) and count, none closing the others
+(TRANSPORT.md): emitted from the light model, missed glass and dropped triangles by their corners,
+Fresnel and absorption with the CPU's own optics along each kept ray's read-back path, received
+from the image (see :func:`_books`); their balance checks the passes' transport and deposit.
 Silhouette triangles are dropped (the CPU bake clips them by bisection; see ``extra``).
 Other receivers fall back to the numpy bake with a note in ``BakeResult.extra['note']``.
 
@@ -51,6 +54,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ...core import caustics as cc
+from ...core import optics
+from ...core.raster import splat_exact
 from ...core.scene import BakeResult, BakeSettings, CausticScene, SceneError
 from ...core.tracing import face_components, vertex_normals
 from ..host import Host, ShaderSpec
@@ -796,6 +801,7 @@ class _Geometry:
     scale_tex: np.ndarray = field(default=None)
     texel_area: np.ndarray = field(default=None)
     full_area: float = 1.0
+    patch_glass: np.ndarray = field(default=None)  #: glass index of each smoothing patch (books)
     radius: float = 1.0
 
 
@@ -877,6 +883,8 @@ def _geometry(sc: CausticScene, size: int) -> _Geometry:
         scale_tex=np.where(on, 1.0 / full, 0.0).astype(np.float32),
         texel_area=area,
         full_area=full,
+        patch_glass=np.bincount(patch, weights=gof, minlength=patch.max() + 1).astype(np.int64)
+        // np.maximum(np.bincount(patch, minlength=patch.max() + 1), 1),
         radius=r,
     )
 
@@ -1203,35 +1211,160 @@ class CausticPasses:
         }
 
 
-def _books(per_rays: list, emitted, light_color, masks):
-    """Flux books from the per-ray read-back, with the CPU bake's formulas (W, per channel)."""
+BOOKS = (
+    "emitted",
+    "received",
+    "off_image",
+    "missed_glass",
+    "missed_receiver",
+    "unresolved",
+    "grazing",
+    "fresnel",
+    "absorbed",
+)
+
+
+def _frustum_flux(frame: cc.LightFrame, light, em_mono) -> float:
+    """The light's flux into the ray grid's frustum (W, before colour), from the light model:
+    I x the solid angle of the grid's rectangle (4 atan(h^2 / sqrt(1 + 2 h^2)) at unit distance)
+    for a point light, S x the window's area for a sun; a spot's cone and blend are summed over
+    the grid triangles (their exact solid angles x the corners' mean spot factor)."""
+    h = frame.half
+    if frame.kind == "ORTHOGRAPHIC":
+        return float(light.strength) * (2.0 * h) ** 2
+    if light.kind == "SPOT":
+        return float(np.sum(em_mono))
+    return light.intensity * 4.0 * np.arctan(h * h / np.sqrt(1.0 + 2.0 * h * h))
+
+
+def _ray_weights(pr, o, d, sc: CausticScene, geom, channel: int):
+    """Per resolved ray (status OK), what reaches the receiver per unit flux and what Fresnel and
+    absorption took on the way, with the CPU's own optics on the path read back from the GPU:
+    the entry point is where the grid ray meets the sphere of radius ``path`` about the exit
+    point S (the nearer root), the inside direction runs from there to S, the normals follow
+    from Snell (n ~ n1 d - n2 t). Rays with no inside path to reconstruct are flagged."""
+    n = o.shape[0]
+    w = np.zeros((n, 3))
+    fres = np.zeros((n, 3))
+    absb = np.zeros((n, 3))
+    ok = pr["status"] == cc.OK
+    recon = np.zeros(n, bool)
+    gid = geom.patch_glass[np.clip(pr["patch_in"], 0, geom.patch_glass.size - 1)]
+    models = np.array([cc.MODEL_CODES[g.model] for g in sc.glasses])[gid]
+    ior = np.array([g.ior[channel] for g in sc.glasses])[gid]
+    ka = np.array([g.absorption for g in sc.glasses])[gid]
+    col = np.array([g.color for g in sc.glasses])[gid]
+    S = pr["S"].astype(np.float64)
+    D = pr["D"].astype(np.float64)
+    D /= np.maximum(np.linalg.norm(D, axis=1, keepdims=True), 1e-300)
+    L = pr["path"].astype(np.float64)
+    fr = lambda c, eta: optics.fresnel_cos(c, eta)[0]  # noqa: E731  reflectance R
+
+    def unit(v):
+        return v / np.maximum(np.linalg.norm(v, axis=1, keepdims=True), 1e-300)
+
+    mir = ok & (models == 2)
+    w[mir] = col[mir]
+    absb[mir] = 1 - col[mir]
+    recon |= mir
+    # SOLID: in, through, out
+    q = S - o
+    b = np.sum(q * d, axis=1)
+    disc = b * b - np.sum(q * q, axis=1) + L * L
+    sol = ok & (models == 0) & (L > 1e-7 * geom.radius) & (disc >= 0)
+    if sol.any():
+        t1 = b[sol] - np.sqrt(disc[sol])
+        tin = unit(S[sol] - (o[sol] + t1[:, None] * d[sol]))
+        nn = ior[sol]
+        c1 = np.abs(np.sum(d[sol] * unit(d[sol] - nn[:, None] * tin), axis=1))
+        c2 = np.abs(np.sum(tin * unit(nn[:, None] * tin - D[sol]), axis=1))
+        r1, r2 = fr(c1, 1.0 / nn)[:, None], fr(c2, nn)[:, None]
+        a = np.exp(-ka[sol] * L[sol, None])
+        inside = (1 - r1) * col[sol]
+        w[sol] = inside * a * (1 - r2)
+        fres[sol] = r1 + inside * a * r2
+        absb[sol] = (1 - r1) * (1 - col[sol]) + inside * (1 - a)
+        recon[sol] = True
+    # SHEET: one surface; entered from the side its faces' normals face (a water surface seen
+    # from above), then absorbing down to the receiver
+    sh = ok & (models == 1)
+    if sh.any():
+        mean_n = {}
+        for k in np.unique(gid[sh]):
+            p = sc.glasses[k].vertices[sc.glasses[k].faces]
+            mean_n[k] = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]).sum(axis=0)
+        enter = np.array([d[i] @ mean_n[gid[i]] < 0 for i in np.nonzero(sh)[0]])
+        na = np.where(enter, 1.0, ior[sh])
+        nb = np.where(enter, ior[sh], 1.0)
+        c1 = np.abs(np.sum(d[sh] * unit(na[:, None] * d[sh] - nb[:, None] * D[sh]), axis=1))
+        r1 = fr(c1, na / nb)[:, None]
+        p0, nr = geom.rec_p0[:3], geom.rec_n[:3]
+        tr = ((p0 - S[sh]) @ nr) / (D[sh] @ nr)
+        a = np.where(enter[:, None], np.exp(-ka[sh] * tr[:, None]), 1.0)
+        c = np.where(enter[:, None], col[sh], 1.0)
+        w[sh] = (1 - r1) * c * a
+        fres[sh] = np.broadcast_to(r1, w[sh].shape)
+        absb[sh] = (1 - r1) * (1 - c) + (1 - r1) * c * (1 - a)
+        recon[sh] = True
+    return w, fres, absb, ok & ~recon
+
+
+def _books(per_rays: list, emitted, sc: CausticScene, geom, plan, image):
+    """Flux books (W, per channel), each counted where it happens, none derived from the others
+    (TRANSPORT.md): ``emitted`` from the light model (:func:`_frustum_flux`); ``missed_glass``
+    the grid triangles' parts whose corners miss the glass; ``missed_receiver`` and
+    ``unresolved`` the triangles on the glass the passes drop (corners that miss the receiver;
+    corners on different paths, TIR, lost inside); ``fresnel`` and ``absorbed`` what the CPU's
+    own optics take along the kept triangles' read-back paths (:func:`_ray_weights`); ``grazing``
+    the losses of kept triangles with a corner whose path cannot be reconstructed (taken from the
+    GPU's carried flux); ``off_image`` the kept flux outside the unit UV square (exact clipping);
+    ``received`` from the image (texel irradiance x texel area). emitted - the rest is then a
+    check of the GPU's transport and deposit, not an identity."""
     n = int(round(np.sqrt(per_rays[0]["status"].size)))
     tris = cc._grid_triangles(n)
+    s, t = cc._grid(geom.frame, n)
+    o, d = geom.frame.rays(s, t)
     em_mono = np.concatenate([emitted[0].reshape(-1), emitted[1].reshape(-1)])
-    em_tot = np.zeros(3)
-    lost = np.zeros(3)
-    dropped = np.zeros(3)
+    lc = np.asarray(sc.light.color, float)
+    books = {k: np.zeros(3) for k in BOOKS}
+    books["emitted"] = _frustum_flux(geom.frame, sc.light, em_mono) * lc
+    books["received"] = (image.astype(np.float64) * geom.texel_area[..., None]).sum(axis=(0, 1))
     n_dropped = 0
-    for pr, mask in zip(per_rays, masks, strict=True):
+    for pr, (ch, mask) in zip(per_rays, plan, strict=True):
         st = pr["status"][tris]
         on = st != cc.MISS_GLASS
+        share = on.sum(axis=1) / 3.0
+        em = em_mono[:, None] * (lc * np.asarray(mask))[None]
+        books["missed_glass"] += (em * (1 - share)[:, None]).sum(axis=0)
+        eg = em * share[:, None]
         on_glass = on.any(axis=1)
         valid = (st == cc.OK).all(axis=1)
         for key in ("patch_in", "patch_out"):
             v = pr[key][tris]
             valid &= (v[:, 0] == v[:, 1]) & (v[:, 1] == v[:, 2])
-        share = on.sum(axis=1) / 3.0
-        em = (em_mono * share)[:, None] * (np.asarray(light_color) * np.asarray(mask))[None]
-        car = pr["carried"].astype(np.float64)[tris]
-        tr = car.mean(axis=1)
-        ca = (car * on[..., None]).sum(axis=1) / np.maximum(on.sum(axis=1), 1)[:, None]
-        em, tr, ca, valid = em[on_glass], tr[on_glass], ca[on_glass], valid[on_glass]
-        # what a kept triangle carries is already trans (Fresnel x absorption): lost = em (1 - tr)
-        em_tot += em.sum(axis=0)
-        lost += (em[valid] * (1 - tr[valid])).sum(axis=0) + (em[~valid] * (1 - ca[~valid])).sum(axis=0)
-        dropped += (em[~valid] * ca[~valid]).sum(axis=0)
-        n_dropped = max(n_dropped, int((~valid & (ca.sum(axis=1) > 0)).sum()))
-    return em_tot, lost, dropped, n_dropped
+        dropped = on_glass & ~valid
+        miss_r = dropped & ((st == cc.MISS_RECEIVER) | ~on).all(axis=1)
+        books["missed_receiver"] += eg[miss_r].sum(axis=0)
+        books["unresolved"] += eg[dropped & ~miss_r].sum(axis=0)
+        n_dropped = max(n_dropped, int((dropped & (pr["carried"][tris].sum(axis=(1, 2)) > 0)).sum()))
+        w, fres, absb, graze = _ray_weights(pr, o, d, sc, geom, ch)
+        kept = valid
+        g = kept & graze[tris].any(axis=1)
+        k = kept & ~g
+        books["fresnel"] += (eg[k] * fres[tris[k]].mean(axis=1)).sum(axis=0)
+        books["absorbed"] += (eg[k] * absb[tris[k]].mean(axis=1)).sum(axis=0)
+        carried = pr["carried"].astype(np.float64)
+        landed = np.zeros_like(eg)
+        landed[k] = eg[k] * w[tris[k]].mean(axis=1)
+        landed[g] = eg[g] * carried[tris[g]].mean(axis=1)
+        books["grazing"] += (eg[g] * (1 - carried[tris[g]].mean(axis=1))).sum(axis=0)
+        # what of the kept flux falls outside the texture (UV outside the unit square)
+        uv = pr["uv"].astype(np.float64)[tris]
+        out = kept & ((uv < 0) | (uv > 1)).any(axis=(1, 2))
+        if out.any():
+            inside = splat_exact(uv[out], landed[out], 1, 1).reshape(-1, 3).sum(axis=0)
+            books["off_image"] += landed[out].sum(axis=0) - inside
+    return books, n_dropped
 
 
 def multi_crossing_note(depth: int, search: str = "march") -> str:
@@ -1322,13 +1455,19 @@ def bake_caustics_gpu(
         emitted = passes.emitted
     finally:
         passes.release()
-    em_tot, lost, dropped, n_dropped = _books(per_rays, emitted, sc.light.color, [m for _, m in plan])
-    got = (image.astype(np.float64) * g.texel_area[..., None]).sum(axis=(0, 1))
-    dropped = dropped + (em_tot - lost - dropped - got)  # landed off the texture
+    books, n_dropped = _books(per_rays, emitted, sc, g, plan, image)
+    got = books["received"]
+    dropped = books["missed_receiver"] + books["unresolved"] + books["off_image"]
+    lost = books["fresnel"] + books["absorbed"] + books["grazing"]
+    # flux_emitted is the flux toward the glass, as the numpy bake reports it today: the light
+    # model's flux into the frustum less what missed the glass (both counted); the frustum's own
+    # is books["emitted"]. received + dropped + lost = flux_emitted then holds only as far as
+    # the passes conserve flux (measured: to 0.15% at the default 4x4 coverage samples).
+    toward = books["emitted"] - books["missed_glass"]
     last = per_rays[-1]
     return BakeResult(
         image=np.ascontiguousarray(image, dtype=np.float32),
-        flux_emitted=float(em_tot.mean()),
+        flux_emitted=float(toward.mean()),
         flux_received=float(got.mean()),
         flux_dropped=float(dropped.mean()),
         seconds=time.perf_counter() - t0,
@@ -1337,7 +1476,8 @@ def bake_caustics_gpu(
         backend=host.name,
         flux_lost=float(lost.mean()),
         extra={
-            "flux_rgb": {"emitted": em_tot, "received": got, "dropped": dropped, "lost": lost},
+            "flux_rgb": {"emitted": toward, "received": got, "dropped": dropped, "lost": lost},
+            "books": books,
             "triangles": 2 * (passes.n - 1) ** 2,
             "dropped_triangles": n_dropped,
             "texel_area": g.texel_area,
