@@ -30,6 +30,9 @@ def point_light_texel_average(intensity, height, half, size, light_xy=(0.0, 0.0)
     return intensity * cell / area
 
 
+# books: paths11 makes these count. Today core/caustics.py closes its books (dropped += what the
+# others leave), so books_balance is 0 whatever the bake does and the tests asserting it test
+# nothing (issue 10); the image x texel area = flux_received check below is that same sum.
 def books_balance(r):
     return abs(r.flux_received + r.flux_dropped + r.flux_lost - r.flux_emitted) / r.flux_emitted
 
@@ -116,7 +119,7 @@ def test_ior_one_point_light_is_the_direct_irradiance():
     assert err < 1e-3  # measured 1.6e-4 at 128^2 rays: a looser bound would hide a regression
     assert np.array_equal(r.image[..., 0], r.image[..., 2])
     assert r.flux_lost < 1e-9 * r.flux_emitted  # no Fresnel loss at IOR 1
-    assert books_balance(r) < 1e-9
+    assert books_balance(r) < 1e-9  # books: paths11 makes these count
     # emitted toward the glass = I x the solid angle of the ball's cone, up to tessellation
     omega = 2 * np.pi * (1 - np.sqrt(1 - (0.5 / 1.0) ** 2))
     assert abs(r.flux_emitted / (sc.light.intensity * omega) - 1) < 0.01
@@ -130,7 +133,7 @@ def test_ior_one_tilted_sun_is_s_cos_theta():
     r = bake_caustics(sc, BakeSettings(rays=96, size=32))
     truth = 3.0 * np.cos(tilt)
     assert np.abs(r.image[..., 1] / truth - 1).max() < 1e-6
-    assert books_balance(r) < 1e-9
+    assert books_balance(r) < 1e-9  # books: paths11 makes these count
 
 
 def test_eq8_per_ray_irradiance_matches_the_direct_light_at_ior_one():
@@ -178,7 +181,7 @@ def test_flat_slab_transmits_uniformly_with_fresnel_and_absorption():
     assert np.abs(img[inner] / truth - 1).max() < 1e-9
     # outside the slab's footprint no glass light lands
     assert img[(np.abs(X) > 0.62) | (np.abs(Y) > 0.62)].max() < 1e-12 * truth  # rounding only
-    assert books_balance(r) < 1e-9
+    assert books_balance(r) < 1e-9  # books: paths11 makes these count
 
 
 def test_tilted_slab_shifts_the_light_by_the_analytic_offset():
@@ -309,9 +312,10 @@ def test_far_from_origin_and_scaled_scenes_give_the_same_image(kind):
 def test_flux_books_balance_at_every_resolution(rays):
     sc = cs.sphere_scene("POINT", segments=48, rings=24)
     r = bake_caustics(sc, BakeSettings(rays=rays, size=32))
-    assert books_balance(r) < 1e-9
+    assert books_balance(r) < 1e-9  # books: paths11 makes these count
     assert r.flux_received > 0.75 * r.flux_emitted
     # the image holds exactly the received flux: irradiance x texel world area
+    # books: paths11 makes these count (flux_received is summed from the image today)
     got = (r.image[..., 1].astype(float) * r.extra["texel_area"]).sum()
     assert abs(got / r.flux_received - 1) < 1e-6
     omega = 2 * np.pi * (1 - np.sqrt(1 - (0.5 / 3.0) ** 2))
