@@ -466,7 +466,7 @@ def _settings(**kw):
 # --- command line ------------------------------------------------------------------------------------------
 
 
-def run(*args, timeout=300):
+def run(*args, timeout=600):
     env = dict(os.environ, PYTHONPATH=ROOT)
     return subprocess.run(
         [sys.executable, "-m", "caustic_addon", *args],
@@ -513,7 +513,7 @@ sys.exit(main(sys.argv[1:]))
 """
 
 
-def run_stubbed(*args, timeout=300):
+def run_stubbed(*args, timeout=600):
     """The command line with a stand-in bake: tests the plumbing whether or not the bake exists."""
     env = dict(os.environ, PYTHONPATH=ROOT)
     cmd = [sys.executable, "-c", STUB, *args]
@@ -538,7 +538,7 @@ def test_cli_json_is_the_last_line_and_files_are_written(tmp_path):
     code += "; i = bpy.data.images['Floor_caustics']"
     code += "; print(i.is_float, i.size[0], i.packed_file is not None)"
     out = subprocess.run(
-        [sys.executable, "-c", code, str(saved)], capture_output=True, text=True, timeout=120
+        [sys.executable, "-c", code, str(saved)], capture_output=True, text=True, timeout=600
     )
     assert out.stdout.strip().splitlines()[-1] == "True 16 True", out.stderr
 

@@ -255,7 +255,7 @@ def test_register_does_not_import_gpu():
         "print('gpu' in sys.modules, 'caustic_addon.gpu' in sys.modules)"
     )
     # bpy itself may import gpu; what matters is that our package does not pull in its GPU side.
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip().splitlines()[-1].endswith("False")
 

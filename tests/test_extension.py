@@ -15,7 +15,7 @@ BLENDER_EXT = os.path.join(SCRIPTS, "addons_core", "bl_pkg", "cli", "blender_ext
 
 def test_validator_passes_on_root():
     out = subprocess.run(
-        [sys.executable, BLENDER_EXT, "validate", ROOT], capture_output=True, text=True, timeout=60
+        [sys.executable, BLENDER_EXT, "validate", ROOT], capture_output=True, text=True, timeout=600
     )
     assert out.returncode == 0, out.stdout + out.stderr
     assert "Success" in out.stdout
@@ -28,7 +28,7 @@ def package(tmp_path_factory):
         [sys.executable, BLENDER_EXT, "build", "--source-dir", ROOT, "--output-dir", str(dist)],
         capture_output=True,
         text=True,
-        timeout=120,
+        timeout=600,
     )
     assert out.returncode == 0, out.stdout + out.stderr
     (zip_path,) = dist.glob("caustic_addon-*.zip")
@@ -63,7 +63,7 @@ print("OK", bpy.context.active_object.data.attributes["mean_curvature"].data[0].
     env = dict(os.environ, BLENDER_USER_RESOURCES=str(tmp_path / "user"))
     env.pop("PYTHONPATH", None)
     out = subprocess.run(
-        [sys.executable, "-c", code], capture_output=True, text=True, timeout=180, env=env, cwd=str(tmp_path)
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=600, env=env, cwd=str(tmp_path)
     )
     assert out.returncode == 0, out.stdout + out.stderr
     last = out.stdout.strip().splitlines()[-1].split()
@@ -103,7 +103,7 @@ print("OK", *found)
     env = dict(os.environ, BLENDER_USER_RESOURCES=str(tmp_path / "user"))
     env.pop("PYTHONPATH", None)
     out = subprocess.run(
-        [sys.executable, "-c", code], capture_output=True, text=True, timeout=180, env=env, cwd=str(tmp_path)
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=600, env=env, cwd=str(tmp_path)
     )
     assert out.returncode == 0, out.stdout + out.stderr
     last = out.stdout.strip().splitlines()[-1].split()

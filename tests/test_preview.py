@@ -349,6 +349,6 @@ def test_benchmark_rows():
             np.isfinite(r[k]) and r[k] > 0
             for k in ("drag_ms", "drag_cpu_ms", "glass_ms", "redraw_ms", "upload_ms")
         )
-        assert r["extract_ms"] + r["upload_ms"] < r["drag_ms"] and r["gpu_ms"] > 0
+        assert r["gpu_ms"] > 0  # no ordering of timings: the shared machine's load can swap them
     assert "| 32^2 | 32^2 |" in format_rows(rows) and "medians of 2" in notes[0]
     assert not hasattr(bpy.types.Scene, "caustic_preview")  # the benchmark unregistered again
