@@ -34,6 +34,20 @@ def _bake():
     return bpy.ops.caustic.bake_curvature_attributes()
 
 
+# Bounds for the 24 x 12 UV sphere (measured with the core estimator on Blender's mesh): Max's
+# normal weights (the default) are off by at most 1.6e-4 in H and 3.2e-4 in K (relative, every
+# vertex); angle weights reach 3.9e-2 / 8.0e-2 at the poles and area weights 0.16 / 0.35 (medians
+# 7.6e-5 and 5.9e-3 in H). 3x the default's worst error: 5e-4 in H, 1e-3 in K, so a regression
+# to either other weighting fails.
+H_TOL, K_TOL = 5e-4, 1e-3
+
+
+def assert_sphere(H, K, radius):
+    assert np.abs(H * radius - 1).max() < H_TOL, np.abs(H * radius - 1).max()
+    if K is not None:
+        assert np.abs(K * radius**2 - 1).max() < K_TOL, np.abs(K * radius**2 - 1).max()
+
+
 def _attrs(obj):
     me = obj.data
     return (
@@ -66,8 +80,7 @@ def test_sphere_mean_curvature_is_one_over_radius(addon):
     H, K = _attrs(obj)
     assert H.shape == (len(obj.data.vertices),)
     assert np.all(np.isfinite(H)) and np.all(np.isfinite(K))
-    assert np.median(H) == pytest.approx(1.0 / R, rel=0.02)
-    assert np.median(K) == pytest.approx(1.0 / R**2, rel=0.04)
+    assert_sphere(H, K, R)
     assert "Sphere" in addon.caustic.last_result
 
 
@@ -91,8 +104,8 @@ def test_mirrored_object_keeps_outward_normals(addon):
     obj.scale = (-1.0, 1.0, 1.0)
     bpy.context.view_layer.update()
     assert _bake() == {"FINISHED"}
-    H, _ = _attrs(obj)
-    assert np.median(H) == pytest.approx(1.0 / R, rel=0.02)
+    H, K = _attrs(obj)
+    assert_sphere(H, K, R)
 
 
 def test_rerun_replaces_attributes(addon):
@@ -105,8 +118,8 @@ def test_rerun_replaces_attributes(addon):
     assert _bake() == {"FINISHED"}
     assert len(obj.data.attributes) == count
     assert sorted(a.name for a in obj.data.attributes) == names
-    H, _ = _attrs(obj)
-    assert np.median(H) == pytest.approx(1.0 / (2.0 * R), rel=0.02)
+    H, K = _attrs(obj)
+    assert_sphere(H, K, 2.0 * R)
 
 
 def test_attribute_of_another_type_is_replaced(addon):
@@ -123,12 +136,12 @@ def test_modifiers_are_applied_when_they_keep_the_vertex_count(addon):
     mod = obj.modifiers.new("Grow", "DISPLACE")
     mod.strength = 2.0  # no texture: every vertex moves (1 - mid_level) * strength = 1 along its normal
     assert _bake() == {"FINISHED"}
-    H, _ = _attrs(obj)
-    assert np.median(H) == pytest.approx(1.0 / (R + 1.0), rel=0.02)
+    H, K = _attrs(obj)
+    assert_sphere(H, K, R + 1.0)
     addon.caustic.use_modifiers = False
     assert _bake() == {"FINISHED"}
-    H, _ = _attrs(obj)
-    assert np.median(H) == pytest.approx(1.0 / R, rel=0.02)
+    H, K = _attrs(obj)
+    assert_sphere(H, K, R)
 
 
 def test_topology_changing_modifier_is_reported(addon):
@@ -150,8 +163,9 @@ def test_edit_mode_bake_survives_leaving_edit_mode(addon):
     assert _bake() == {"FINISHED"}
     assert obj.mode == "EDIT"
     bpy.ops.object.mode_set(mode="OBJECT")
-    H, _ = _attrs(obj)
-    assert H is not None and np.median(H) == pytest.approx(1.0 / R, rel=0.02)
+    H, K = _attrs(obj)
+    assert H is not None
+    assert_sphere(H, K, R)
 
 
 def test_no_active_object(addon):
@@ -281,9 +295,13 @@ def test_in_memory_sample_bakes_close_to_truth(addon):
         pm = samples.truth_for(name)
         H, K = _attrs(obj)
         assert res.vertices == len(pm.vertices)
-        # Loose: the sample meshes are coarse and Dini's rim is hard; the core's accuracy is tested elsewhere.
-        assert np.median(np.abs(H - pm.H)) < 0.02
-        assert np.median(np.abs(K - pm.K)) < 0.05
+        # The estimator is deterministic, so the bound is the measured median error x 1.25 (room
+        # for float32 attributes, not noise). Measured (default / area / angle weights): Torus H
+        # 4.4e-3 / 7.9e-3 / 9.9e-3, K 1.26e-2 / 1.61e-2 / 1.94e-2; Dini H 2.6e-3 / 3.9e-3 / 1.5e-3,
+        # K 1.36e-3 / 2.2e-3 / 1.6e-3: area weights fail both, angle weights the torus.
+        h_tol, k_tol = {"Torus": (4.4e-3, 1.26e-2), "Dini": (2.6e-3, 1.36e-3)}[name]
+        assert np.median(np.abs(H - pm.H)) < 1.25 * h_tol
+        assert np.median(np.abs(K - pm.K)) < 1.25 * k_tol
 
 
 def test_loose_vertex_gets_a_warning_not_nan(addon):
@@ -296,7 +314,7 @@ def test_loose_vertex_gets_a_warning_not_nan(addon):
     assert reports[0][0] == {"WARNING"} and "1 vertices had no usable faces" in reports[0][1]
     H, K = _attrs(obj)
     assert np.all(np.isfinite(H)) and np.all(np.isfinite(K))
-    assert np.median(H) == pytest.approx(1.0 / R, rel=0.02)
+    assert_sphere(H[:-1], K[:-1], R)  # the sphere's own vertices are untouched by the loose one
 
 
 def test_cli_builds_the_sample_in_memory_without_the_repo_file(addon, monkeypatch):

@@ -56,16 +56,22 @@ def test_frame_free_coefficients_equal_the_explicit_2pp_frame():
     assert np.abs(c - C).max() <= 1e-12 * scale
 
 
+# 95th-percentile bounds at 64: about 3x the measured error of the default (Max's) weights
+# (measured default / area / angle, H then K): sphere 1.95e-7 3.9e-7 / 2.5e-3 7.8e-3 / 1.9e-3
+# 3.8e-3; icosphere 6.0e-7 1.2e-6 / 2.9e-2 5.7e-2 / 1.3e-2 2.6e-2; torus 1.14e-3 1.39e-3 (all
+# weightings alike); ellipsoid 2.9e-3 3.1e-3; cylinder H 9.0e-8; catenoid K 5.9e-4; saddle
+# 1.6e-3 1.4e-3 (area weights are better on a regular grid). Where 3x was looser than the bound
+# already here, the old bound stays.
 @pytest.mark.parametrize(
     "make, tol_h, tol_k",
     [
-        (lambda n: sf.sphere(2 * n, n, R=1.3), 1e-4, 1e-4),
-        (lambda n: sf.icosphere(4, R=0.7), 1e-3, 2e-3),
+        (lambda n: sf.sphere(2 * n, n, R=1.3), 6e-7, 1.2e-6),
+        (lambda n: sf.icosphere(4, R=0.7), 2e-6, 4e-6),
         (lambda n: sf.torus(2 * n, n), 2e-3, 2e-3),
         (lambda n: sf.ellipsoid(2 * n, n), 5e-3, 5e-3),
-        (lambda n: sf.cylinder(2 * n, n), 1e-3, None),
-        (lambda n: sf.catenoid(2 * n, n), None, 5e-3),
-        (lambda n: sf.saddle(n, n), 5e-3, 5e-3),
+        (lambda n: sf.cylinder(2 * n, n), 3e-7, None),
+        (lambda n: sf.catenoid(2 * n, n), None, 1.8e-3),
+        (lambda n: sf.saddle(n, n), 5e-3, 4e-3),
     ],
     ids=["sphere", "icosphere", "torus", "ellipsoid", "cylinder", "catenoid", "saddle"],
 )
@@ -115,16 +121,31 @@ def test_plane_is_exactly_zero():
 
 
 @pytest.mark.parametrize(
-    "make", [lambda n: sf.sphere(2 * n, n), lambda n: sf.torus(2 * n, n), lambda n: sf.dini(n, n)]
+    "make", [lambda n: sf.torus(2 * n, n), lambda n: sf.dini(n, n)], ids=["torus", "dini"]
 )
 def test_error_shrinks_with_refinement(make):
+    # second order on general surfaces: measured 1.97, 2.04 (torus) and 1.83, 1.98 (Dini)
     errs = []
     for n in (16, 32, 64):
         mesh = make(n)
         res = vertex_curvature(mesh.vertices, mesh.faces)
         errs.append(errors(mesh, res)[0])  # median H error
     order = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
-    assert (order > 1.5).all(), (errs, order)
+    assert (order > 1.7).all(), (errs, order)
+
+
+def test_sphere_error_falls_at_fourth_order():
+    # README: "the error falls at 4th order (16x8: 5e-4 ... 256x128: 8e-9)"; measured median H
+    # errors 5.26e-4, 3.14e-5, 1.94e-6, 1.21e-7, 7.56e-9 (orders 4.06, 4.02, 4.00, 4.00); area and
+    # angle weights fall at 2nd order (1.8 .. 2.0)
+    errs = []
+    for n in (8, 16, 32, 64, 128):
+        mesh = sf.sphere(2 * n, n)
+        res = vertex_curvature(mesh.vertices, mesh.faces)
+        errs.append(errors(mesh, res)[0])
+    order = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
+    assert (order > 3.8).all(), (errs, order)
+    assert 4e-4 < errs[0] < 6e-4 and 6e-9 < errs[-1] < 1e-8  # the README's two figures
 
 
 def test_needle_fans_at_uv_sphere_poles():
