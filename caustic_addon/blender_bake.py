@@ -445,6 +445,9 @@ def extend_material(mat, image, uv_map: str, strength: float, frames: tuple[int,
         tex = tree.nodes.new("ShaderNodeTexImage")
         tex.name = NODE_IMAGE
         tex.interpolation = "Linear"
+        # clamp at the UV square's border: REPEAT (the default) blends the opposite edge's light in
+        # (measured 2.5% on a corner texel under a point light; tests/test_cycles_emission.py)
+        tex.extension = "EXTEND"
         emit = tree.nodes.new("ShaderNodeEmission")
         emit.name = NODE_EMISSION
         add = tree.nodes.new("ShaderNodeAddShader")

@@ -61,10 +61,13 @@ def test_cycles_units_match_by_the_physics():
     pytest.importorskip("bpy")
     from caustic_addon.bench import cycles_ref
 
-    for name in ("sphere-point", "sphere-sun30"):
-        ratio, l1, _ = cycles_ref.unit_check(scenes.make_scene(name), size=16, samples=2)
-        assert abs(ratio - 1) < 0.01, (name, ratio)
-        assert l1 < 0.02, (name, l1)
+    # README: "units matched by E = pi L, checked on the bare floor to 0.01%". Measured at 64
+    # samples, 16^2 texels: ratio - 1 = -8.4e-6 (point, radius 0.02 m) and -1.2e-7 (sun), texel
+    # L1 9.9e-5 and 4.7e-6 (Cycles' sampling of the pixel and the light; its seed is fixed)
+    for name, l1_tol in (("sphere-point", 3e-4), ("sphere-sun30", 2e-5)):
+        ratio, l1, _ = cycles_ref.unit_check(scenes.make_scene(name), size=16, samples=64)
+        assert abs(ratio - 1) < 1e-4, (name, ratio)
+        assert l1 < l1_tol, (name, l1)
 
 
 def test_report_generator_tiny(tmp_path):
