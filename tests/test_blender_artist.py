@@ -223,13 +223,26 @@ def test_each_error_is_one_sentence_in_report_and_panel_and_the_file_is_unchange
     assert op.reports == [({"ERROR"}, expected)]
     assert blender_bake.status(bpy.context.scene) == ("ERROR", expected)
     assert not fake_bake.calls and "Floor_caustics" not in bpy.data.images
-    if filecmp.cmp(copies[0], copies[1], shallow=False):
-        # Blender writes deterministically (5.0): the file after the failed bake is byte-identical.
+    assert _summary() == summary, "a failing bake changed the .blend"
+    before, again, after = (np.fromfile(c, np.uint8) for c in copies[:3])
+    if bpy.app.version >= (5, 0, 0):
+        # Blender 5.0 writes the same bytes for the same data: byte-identical, or the test fails
+        assert np.array_equal(before, again), "two saves of the same data differ on Blender 5.0"
         assert filecmp.cmp(copies[0], copies[2], shallow=False), "a failing bake changed the .blend"
     else:
-        # Blender 4.2 writes memory addresses into the file, so two saves of the same data differ:
-        # compare what the file holds that a bake could change (IDs, node trees, settings, ...).
-        assert _summary() == summary, "a failing bake changed the .blend"
+        # Blender 4.2 writes memory addresses into the file: two saves of the same data differ in
+        # pointer values only (measured: the window manager's notifier queue and timers, the
+        # camera's ID-properties pointer, the custom properties' IDProperty blocks' addresses and
+        # next / prev / group pointers). The failed bake's file has the same length and differs
+        # from the first save in pointer fields only, and only in fields that two saves of
+        # unchanged data differ in too.
+        from blend_diff import differing_fields
+
+        assert before.size == after.size, "a failing bake changed the .blend's length"
+        jitter = {k[:3] for k in differing_fields(copies[0], copies[1])}
+        changed = differing_fields(copies[0], copies[2])
+        assert all(k[3] for k in changed), f"a failing bake changed non-pointer fields: {changed}"
+        assert {k[:3] for k in changed} <= jitter, changed
     if case not in ("nan",):  # the panel's cheap checks see all but NaN (found when the mesh is read)
         from caustic_addon.ui.caustic_panels import _roles_problem
 
