@@ -8,8 +8,8 @@ Files saved by Blender 5.0 cannot be opened by 4.2 ("not a blend file"), while 4
 every later version, so the committed samples are written by bpy 4.2 (the script refuses newer
 bpy unless --any-version is given). The add-on is registered while building, so the scenes carry
 their roles and settings in ``scene.caustic``. The same scene-building code lives in
-caustic_addon/samples.py and caustic_addon/sample_scenes.py, so the command line can build the
-scenes in memory when these files are not shipped (an installed extension).
+caustic_addon/blender/samples.py and caustic_addon/blender/sample_scenes.py, so the command line
+can build the scenes in memory when these files are not shipped (an installed extension).
 """
 
 import os
@@ -21,7 +21,7 @@ sys.path.insert(0, os.path.dirname(HERE))
 import bpy  # noqa: E402
 
 import caustic_addon  # noqa: E402
-from caustic_addon import sample_scenes, samples  # noqa: E402
+from caustic_addon.blender import sample_scenes, samples  # noqa: E402
 
 
 def _save(build, filename):
@@ -34,24 +34,34 @@ def _save(build, filename):
 
 
 def main():
+    """``make_samples.py [FILE.blend ...] [--any-version]``: every sample, or the ones named."""
     if bpy.app.version[:2] != (4, 2) and "--any-version" not in sys.argv:
         raise SystemExit(
             f"make_samples: bpy {bpy.app.version_string} would write files Blender 4.2 cannot open; "
             "run it with .venv42/bin/python (make samples) or pass --any-version"
         )
+    builds = {
+        samples.SAMPLE_FILE: samples.build_curvature_scene,
+        samples.CAUSTICS_FILE: samples.build_caustics_scene,
+        sample_scenes.WATER_FILE: sample_scenes.build_water_scene,
+        sample_scenes.RING_FILE: sample_scenes.build_ring_scene,
+        sample_scenes.DISPERSION_FILE: sample_scenes.build_dispersion_scene,
+        sample_scenes.DRAGON_FILE: sample_scenes.build_dragon_scene,
+    }
+    wanted = [a for a in sys.argv[1:] if not a.startswith("--")] or list(builds)
+    unknown = [w for w in wanted if w not in builds]
+    if unknown:
+        raise SystemExit(f"make_samples: no sample named {', '.join(unknown)} (samples: {', '.join(builds)})")
     caustic_addon.register()
     try:
-        _save(samples.build_curvature_scene, samples.SAMPLE_FILE)
-        _save(samples.build_caustics_scene, samples.CAUSTICS_FILE)
-        _save(sample_scenes.build_water_scene, sample_scenes.WATER_FILE)
-        _save(sample_scenes.build_ring_scene, sample_scenes.RING_FILE)
-        _save(sample_scenes.build_dispersion_scene, sample_scenes.DISPERSION_FILE)
-        if sample_scenes.find_dragon() is not None:
-            _save(sample_scenes.build_dragon_scene, sample_scenes.DRAGON_FILE)
-        else:
-            print(
-                "make_samples: no dragon model found (../shared/models); curvature_dragon.blend not rebuilt"
-            )
+        for filename in wanted:
+            if filename == sample_scenes.DRAGON_FILE and sample_scenes.find_dragon() is None:
+                print(
+                    "make_samples: no dragon model found (../shared/models); "
+                    "curvature_dragon.blend not rebuilt"
+                )
+                continue
+            _save(builds[filename], filename)
     finally:
         caustic_addon.unregister()
 

@@ -18,7 +18,7 @@ import pytest
 bpy = pytest.importorskip("bpy")
 
 import caustic_addon  # noqa: E402
-from caustic_addon import imageio, samples  # noqa: E402
+from caustic_addon.blender import imageio, samples  # noqa: E402
 from caustic_addon.core.scene import BakeResult  # noqa: E402
 from caustic_addon.ui import caustic_operators  # noqa: E402
 
