@@ -12,8 +12,21 @@ Light model (Cycles' definitions, read from Blender's source, ``intern/cycles``)
 * spot: times ``smoothstep((cos t - cos(size / 2)) / ((1 - cos(size / 2)) blend))``, t the angle
   to the spot's axis (``kernel/light/spot.h`` ``spot_light_attenuation`` with ``spot_smooth`` set
   in ``scene/light.cpp``), and 0 outside the cone; blend 0 is a hard edge;
-* sun of strength S [W/m^2]: irradiance S on a surface facing it;
-* every light times its colour, per channel.
+* sun of strength S [W/m^2]: irradiance S on a surface facing it; with an angle a, a cone of
+  half angle a/2 of uniform radiance S / (pi sin^2(a/2)) (``distant.h``: directions uniform in
+  the cone; ``light.cpp``: eval_fac = 1 / (pi sin^2(a/2)));
+* point or spot light of radius r: Soft Falloff off, a sphere of uniform radiance P / (4 pi^2 r^2)
+  (``point.h``/``spot.h`` ``is_sphere``), so across every ray direction a disk of radius r emits
+  uniformly; Soft Falloff on (Blender's default), a disk of that radiance facing each lit point
+  (``disk_light_sample(lightN)``), i.e. across the ray a disk of radius rho with
+  rho^2 (1 + rho^2 / d^2) = r^2 for a lit point at distance d (the glass's centre); a spot's
+  attenuation applies to each ray's own direction;
+* area light (square, rectangle, disk, ellipse; size along ``axis_u`` and ``axis_v``): a one-sided
+  Lambertian emitter of radiance P / (pi A) (``area.h``: eval_fac = invarea / pi) times the spread's
+  soft-box factor max(0, (tan h - tan t) / (tan h - h)), h = spread / 2 (``area.h``
+  ``area_light_spread_attenuation``, ``light.cpp`` ``normalize_spread``), which keeps its flux P;
+* every light times its colour, per channel; ``CausticScene.lights`` all traced, images summed,
+  books per light in ``extra['books_per_light']``.
 
 Transport (TRANSPORT.md, every rule): a photon leaves the light, is intersected with every glass
 object and every receiver at once, and the nearest hit wins. A receiver hit after at least one
@@ -94,6 +107,19 @@ def cycles_spot_attenuation(cos_t, spot_size, spot_blend):
     if spot_blend <= 0:
         return np.where(cos_t > cos_half, 1.0, 0.0)
     return _smoothstep((cos_t - cos_half) / ((1.0 - cos_half) * spot_blend))
+
+
+def _spread(cos_t, spread):
+    """Cycles' area-light spread factor at angle t from the normal (area.h's soft-box grid):
+    max(0, (tan h - tan t) / (tan h - h)) with h = spread / 2 (3 / h^3 for the normaliser when
+    h <= 0.05), 1 for a spread of pi; it keeps the emitted flux of every spread."""
+    c = np.clip(np.asarray(cos_t, np.float64), 1e-300, 1.0)
+    h = 0.5 * spread
+    if h >= 0.5 * np.pi - 1e-12:
+        return np.ones_like(c)
+    tan_t = np.sqrt(np.clip(1 - c * c, 0, None)) / c
+    norm = 1.0 / (np.tan(h) - h) if h > 0.05 else 3.0 / h**3
+    return np.maximum((np.tan(h) - tan_t) * norm, 0.0)
 
 
 def _basis(w):
@@ -361,19 +387,54 @@ class Reference:
         )
 
     # light ------------------------------------------------------------------------------------
-    def light_domain(self):
-        """How photons leave the light: a dict with kind 'cone' (apex, axis, cos_max, solid angle)
-        or 'window' (centre, direction, radius, area)."""
-        L = self.sc.light
+    @property
+    def lights(self):
+        """Every light of the scene (``CausticScene.lights``, else ``light``)."""
+        ls = list(getattr(self.sc, "lights", None) or [])
+        return ls if ls else [self.sc.light]
+
+    def light_domain(self, light=None):
+        """How photons leave ``light`` (default: the first): a dict with kind 'cone' (apex, axis,
+        cos_max, solid angle omega; radius of the disk each ray leaves from) or 'window' (the
+        sun's disk: dir, radius, area, and the cone of directions), or 'area'."""
+        L = light if light is not None else self.lights[0]
+        if getattr(L, "area_patch", False):
+            raise ValueError("the reference models whole lights, not the bake's area-light samples")
         if L.kind == "SUN":
             w = np.asarray(L.direction, float)
             w = w / np.linalg.norm(w)
-            return {"kind": "window", "dir": w, "radius": self.r, "area": np.pi * self.r**2}
+            h = 0.5 * float(getattr(L, "angle", 0.0))
+            rad = self.r + (self.far * np.tan(h) if h > 0 else 0.0)
+            return {"kind": "window", "dir": w, "radius": rad, "area": np.pi * rad**2, "half_angle": h}
         lp = np.asarray(L.position, float) - self.origin
+        if L.kind == "AREA":
+            n = np.asarray(L.direction, float) / np.linalg.norm(L.direction)
+            u = np.asarray(L.axis_u, float)
+            v = np.cross(-n, u)
+            reach = 0.5 * np.hypot(L.size, L.size_y)
+            dist = np.linalg.norm(self.c - lp)
+            cands = [(n, 0.0)]  # the front hemisphere
+            if dist > self.r + reach:
+                cands.append(((self.c - lp) / dist, np.sqrt(1 - ((self.r + reach) / dist) ** 2)))
+            h = 0.5 * float(L.spread)
+            if h < 0.5 * np.pi:
+                cands.append((n, np.cos(h)))
+            axis, cmax = max(cands, key=lambda t: t[1])  # the narrowest cone that holds the light
+            return {
+                "kind": "area",
+                "apex": lp,
+                "axis": axis,
+                "cos_max": cmax,
+                "omega": 2 * np.pi * (1 - cmax),
+                "n": n,
+                "u": u,
+                "v": v,
+            }
+        r = float(getattr(L, "radius", 0.0))
         dist = np.linalg.norm(self.c - lp)
-        if dist > self.r:
+        if dist > self.r + r:
             axis = (self.c - lp) / dist
-            cmax = np.sqrt(1 - (self.r / dist) ** 2)
+            cmax = np.sqrt(1 - ((self.r + r) / dist) ** 2)
         else:  # the light among the glass: every direction
             axis, cmax = np.array([0.0, 0, -1]), -1.0
         if L.kind == "SPOT":
@@ -381,37 +442,92 @@ class Reference:
             if 1 - ch < 1 - cmax:
                 axis = np.asarray(L.direction, float) / np.linalg.norm(L.direction)
                 cmax = ch
-        return {"kind": "cone", "apex": lp, "axis": axis, "cos_max": cmax, "omega": 2 * np.pi * (1 - cmax)}
+        # Blender's Soft Falloff (the default) makes the light a disk of radius r facing each lit
+        # point; the rays toward a point at distance d leave through that disk seen obliquely,
+        # which for the lit point d along the ray is a disk of radius rho across the ray with
+        # rho^2 (1 + rho^2 / d^2) = r^2 (d: the distance to the glass centre). Off, the light is
+        # a sphere of radius r: across every ray direction the full disk of radius r.
+        rho = r
+        if r > 0 and getattr(L, "soft_falloff", True):
+            rho = np.sqrt(0.5 * (-(dist**2) + np.sqrt(dist**4 + 4 * dist**2 * r * r)))
+        return {
+            "kind": "cone",
+            "apex": lp,
+            "axis": axis,
+            "cos_max": cmax,
+            "omega": 2 * np.pi * (1 - cmax),
+            "radius": r,
+            "rho": rho,
+        }
 
-    def _light_photons(self, a, b, channels):
-        """Origins, directions and initial weights (n, k) [W] of photons from unit-square samples."""
-        L = self.sc.light
-        dom = self.light_domain()
+    @staticmethod
+    def _cone(a, b, axis, cmax):
+        """Directions in the cone about ``axis`` (cos >= cmax), equal solid angle per (a, b) cell."""
+        e1, e2 = _basis(axis)
+        ct = 1 - a * (1 - cmax)
+        st = np.sqrt(np.clip(1 - ct * ct, 0, 1))
+        ph = 2 * np.pi * b
+        return ct[:, None] * axis + (st * np.cos(ph))[:, None] * e1 + (st * np.sin(ph))[:, None] * e2
+
+    def _light_photons(self, a, b, channels, light=None, a2=None, b2=None):
+        """Origins, directions and initial weights (n, k) [W] of photons from unit-square samples:
+        (a, b) pick the direction, (a2, b2) the point on a light with extent (independent)."""
+        L = light if light is not None else self.lights[0]
+        dom = self.light_domain(L)
         col = np.asarray(L.color, float)[list(channels)]
+        n = a.size
+        if a2 is None:
+            a2, b2 = a, b
         # equal-area polar map of the unit square to the unit disk (a: radius^2, b: angle); on
         # the tests' round glass it stratifies better than the concentric map (0.63% against
         # 0.89% noise on the ball lens, equal on a bumpy sphere lit off axis)
         x, y = np.sqrt(a) * np.cos(2 * np.pi * b), np.sqrt(a) * np.sin(2 * np.pi * b)
-        n = a.size
+        x2, y2 = np.sqrt(a2) * np.cos(2 * np.pi * b2), np.sqrt(a2) * np.sin(2 * np.pi * b2)
         if dom["kind"] == "window":
             w = dom["dir"]
             e1, e2 = _basis(w)
-            o = self.c - self.far * w + self.r * (x[:, None] * e1 + y[:, None] * e2)
-            d = np.broadcast_to(w, o.shape).copy()
-            flux = np.full(n, float(L.strength) * dom["area"])
+            h = dom["half_angle"]
+            if h > 0:
+                # a sun of angle 2h: radiance S / (pi sin^2 h) over the cone of half angle h
+                # (Cycles: eval_fac = 1 / (pi sin^2 h), directions uniform in the cone), from a
+                # window across the mean direction wide enough for every ray toward the glass
+                d = self._cone(a, b, w, np.cos(h))
+                o = self.c - self.far * w + dom["radius"] * (x2[:, None] * e1 + y2[:, None] * e2)
+                L_sun = float(L.strength) / (np.pi * np.sin(h) ** 2)
+                flux = L_sun * (d @ w) * dom["area"] * 2 * np.pi * (1 - np.cos(h))
+            else:
+                o = self.c - self.far * w + dom["radius"] * (x[:, None] * e1 + y[:, None] * e2)
+                d = np.broadcast_to(w, o.shape).copy()
+                flux = np.full(n, float(L.strength) * dom["area"])
+        elif dom["kind"] == "area":
+            # one-sided Lambertian emitter of radiance P / (pi A) (Cycles: eval_fac = invarea / pi),
+            # times the spread's soft-box factor, which keeps the flux at P
+            d = self._cone(a, b, dom["axis"], dom["cos_max"])
+            hu, hv = 0.5 * float(L.size), 0.5 * float(L.size_y)
+            if L.shape in ("DISK", "ELLIPSE"):
+                pu, pv = hu * x2, hv * y2
+                area = np.pi * hu * hv
+            else:
+                pu, pv = hu * (2 * a2 - 1), hv * (2 * b2 - 1)
+                area = 4 * hu * hv
+            nrm = dom["n"]
+            o = dom["apex"] + pu[:, None] * dom["u"] + pv[:, None] * dom["v"] + 1e-9 * self.r * nrm
+            ct = d @ nrm
+            radiance = float(L.power) / (np.pi * area)
+            flux = radiance * np.clip(ct, 0, None) * _spread(ct, float(L.spread)) * area * dom["omega"]
         else:
-            axis = dom["axis"]
-            e1, e2 = _basis(axis)
-            rho2 = x * x + y * y
-            ct = 1 - rho2 * (1 - dom["cos_max"])
-            st = np.sqrt(np.clip(1 - ct * ct, 0, 1))
-            rho = np.sqrt(rho2)
-            with np.errstate(divide="ignore", invalid="ignore"):
-                cx = np.where(rho > 0, x / rho, 1.0)
-                cy = np.where(rho > 0, y / rho, 0.0)
-            d = ct[:, None] * axis + (st * cx)[:, None] * e1 + (st * cy)[:, None] * e2
+            d = self._cone(a, b, dom["axis"], dom["cos_max"])
             o = np.broadcast_to(dom["apex"], d.shape).copy()
-            intensity = float(L.power) / (4 * np.pi)  # Cycles: eval_fac = 1 / (4 pi)
+            intensity = float(L.power) / (4 * np.pi)  # Cycles: eval_fac = 1 / (4 pi) per unit disk
+            if dom["radius"] > 0:
+                # the ray leaves from a point of the disk across it (uniform: uniform radiance);
+                # a sphere light emits it from the sphere's front, on the same line
+                e1 = np.cross(d, np.where(np.abs(d[:, :1]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]]))
+                e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
+                e2 = np.cross(d, e1)
+                p = dom["rho"] * (x2[:, None] * e1 + y2[:, None] * e2)
+                o = o + p
+                intensity *= (dom["rho"] / dom["radius"]) ** 2
             flux = np.full(n, intensity * dom["omega"])
             if L.kind == "SPOT":
                 sd = np.asarray(L.direction, float) / np.linalg.norm(L.direction)
@@ -619,37 +735,48 @@ class Reference:
         groups = self._groups(channels)
         N = m * m
         jj, ii = np.divmod(np.arange(N), m)
-        for st in range(0, N, chunk):
-            i = ii[st : st + chunk]
-            j = jj[st : st + chunk]
-            if stratified:
-                a = (i + rng.random(i.size)) / m
-                b = (j + rng.random(j.size)) / m
-            else:
-                a = rng.random(i.size)
-                b = rng.random(j.size)
-            o, d, w = self._light_photons(a, b, (0, 1, 2))
-            w = w / N
-            live = w.max(axis=1) > 0
-            for grp in groups:
-                bk, rec = self._walk(
-                    o[live],
-                    d[live],
-                    w[live][:, grp],
-                    self.ior[:, grp[0]],
-                    self.ka[:, grp],
-                    self.color[:, grp],
-                )
-                books[:, grp] += bk
-                # photons that start with zero weight (outside a spot's cone) emit nothing
-                col = np.floor(rec["uv"][:, 0] * s).astype(np.int64)
-                row = np.floor(rec["uv"][:, 1] * s).astype(np.int64)
-                inb = (col >= 0) & (col < s) & (row >= 0) & (row < s)
-                cell = rec["receiver"] * (s * s) + row * s + col
-                for q, c in enumerate(grp):
-                    acc[c] += np.bincount(cell[inb], weights=rec["w"][inb, q], minlength=nrec * s * s)
-                    books[_B["received"], c] += rec["w"][inb, q].sum()
-                    books[_B["off_image"], c] += rec["w"][~inb, q].sum()
+        per_light = []
+        for light in self.lights:
+            # a second stratified set for where on a light with extent a photon leaves, paired
+            # with the directions by a random permutation (padded 2D + 2D stratification)
+            perm = rng.permutation(N)
+            before = books.copy()
+            for st in range(0, N, chunk):
+                i = ii[st : st + chunk]
+                j = jj[st : st + chunk]
+                i2, j2 = ii[perm[st : st + chunk]], jj[perm[st : st + chunk]]
+                if stratified:
+                    a = (i + rng.random(i.size)) / m
+                    b = (j + rng.random(j.size)) / m
+                    a2 = (i2 + rng.random(i.size)) / m
+                    b2 = (j2 + rng.random(j.size)) / m
+                else:
+                    a, b, a2, b2 = (rng.random(i.size) for _ in range(4))
+                o, d, w = self._light_photons(a, b, (0, 1, 2), light, a2, b2)
+                w = w / N
+                live = w.max(axis=1) > 0
+                for grp in groups:
+                    bk, rec = self._walk(
+                        o[live],
+                        d[live],
+                        w[live][:, grp],
+                        self.ior[:, grp[0]],
+                        self.ka[:, grp],
+                        self.color[:, grp],
+                    )
+                    books[:, grp] += bk
+                    # photons that start with zero weight (outside a spot's cone) emit nothing
+                    col = np.floor(rec["uv"][:, 0] * s).astype(np.int64)
+                    row = np.floor(rec["uv"][:, 1] * s).astype(np.int64)
+                    inb = (col >= 0) & (col < s) & (row >= 0) & (row < s)
+                    cell = rec["receiver"] * (s * s) + row * s + col
+                    for q, c in enumerate(grp):
+                        acc[c] += np.bincount(cell[inb], weights=rec["w"][inb, q], minlength=nrec * s * s)
+                        books[_B["received"], c] += rec["w"][inb, q].sum()
+                        books[_B["off_image"], c] += rec["w"][~inb, q].sum()
+            per_light.append(
+                {c: dict(zip(BOOKS, (books - before)[:, c].tolist(), strict=True)) for c in channels}
+            )
         acc = acc.T.reshape(nrec, s * s, 3)
         area = self.texel_area.reshape(nrec, s * s, 1)
         img = np.where(area > 0, acc / np.where(area > 0, area, 1), 0.0)
@@ -657,7 +784,11 @@ class Reference:
             images=img.reshape(nrec, s, s, 3),
             books={c: dict(zip(BOOKS, books[:, c].tolist(), strict=True)) for c in channels},
             photons=N,
-            extra={"domain": self.light_domain(), "off_texels_flux": float((acc * (area == 0)).sum())},
+            extra={
+                "domain": self.light_domain(),
+                "off_texels_flux": float((acc * (area == 0)).sum()),
+                "books_per_light": per_light,
+            },
         )
 
     def image(self, photons_per_axis, seed=0, chunk=1 << 19, channels=(1,), stratified=True):

@@ -90,20 +90,20 @@ def region_mean_and_noise(ref, m, mask, ch=1, seed=1):
     return mean, region_noise, pair
 
 
-def check_uniform(pair, mask, want, ch, what):
+def check_uniform(pair, mask, want, ch, what, max_sigma=0.02):
     """The image of ``pair`` (two halves) equals ``want`` on ``mask`` at its own noise.
 
     sigma = |a - b| / 2 estimates each texel's error of the mean; its RMS over the mask is the
     per-texel noise. Every texel must be within 5 sigma (for 10^3 Gaussian texels the largest is
     ~3.3 sigma; 5 sigma fails with probability < 1e-3 per test), the region's mean within
-    5 sigma / sqrt(texels), and the noise itself under 2% so the check has teeth.
+    5 sigma / sqrt(texels), and the noise itself under ``max_sigma`` (2%) so the check has teeth.
     """
     a, b = (h[0, ..., ch][mask] for h in pair.extra["halves"])
     mean = 0.5 * (a + b)
     sigma = np.sqrt(np.mean(((a - b) / 2) ** 2)) / want
     err = np.abs(mean / want - 1)
     print(f"{what}: max texel error {err.max():.2e}, mean {mean.mean() / want - 1:+.2e}, noise {sigma:.2e}")
-    assert sigma < 0.02
+    assert sigma < max_sigma
     assert err.max() < 5 * sigma
     assert abs(mean.mean() / want - 1) < 5 * sigma / np.sqrt(mask.sum())
 
