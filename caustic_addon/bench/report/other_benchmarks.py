@@ -8,6 +8,8 @@ from .running import _capture
 #: arguments for the other benchmarks of ``bench`` per mode (None: not run in that mode)
 OTHER_ARGS = {
     "preview": {"full": (), "quick": ("--rays", "64,128", "--repeat", "5"), "tiny": None},
+    # Cycles at 4096 spp by default: far too long for the tiny smoke test (it hung make test)
+    "soft": {"full": (), "quick": ("--quick",), "tiny": None},
 }
 
 
