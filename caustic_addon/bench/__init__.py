@@ -12,6 +12,7 @@ __all__ = ["main", "BENCHMARKS"]
 
 BENCHMARKS = {
     "curvature": "mesh-space curvature (normal rays) vs cotangent Laplacian and angle defect",
+    "scale": "curvature at a radius: a noisy rounded box (truth) and the scanned dragon and Buddha",
     "caustics": "caustic bake (flux per ray triangle) vs photon histograms, against an exact trace",
     "preview": "live viewport preview: ms per update (passes + draw) against the ray grid (needs bpy)",
     "all": "every benchmark, written to docs/benchmarks.md with PNG plots (bench/report.py)",
@@ -32,6 +33,10 @@ def main(argv=None) -> int:
         from . import curvature
 
         return int(curvature.main(rest) or 0)
+    if name == "scale":
+        from . import curvature_scale
+
+        return int(curvature_scale.main(rest) or 0)
     if name == "caustics":
         from . import caustics
 
