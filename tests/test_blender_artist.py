@@ -173,9 +173,13 @@ def _break(case, objs):
         bpy.context.scene.collection.objects.link(sun)
         _select(glass, light, sun, floor, active=floor)
         return "The selection has several lights (Light, Sun): pick one."
-    if case == "area light":
+    if case == "area light facing away":
         light.data.type = "AREA"
-        return "The light 'Light' is an area light; caustics need a point, spot or sun light."
+        light.rotation_euler = (np.pi, 0.0, 0.0)  # its arrow points up, away from the glass below
+        bpy.context.view_layer.update()
+        return (
+            "The area light 'Light' faces away from the glass; turn it so that its arrow points at the glass."
+        )
     if case == "no uv":
         floor.data.uv_layers.remove(floor.data.uv_layers[0])
         return "The receiver 'Floor' has no UV map: add one (UV > Unwrap) to bake into."
@@ -198,7 +202,7 @@ CASES = [
     "no receiver",
     "ambiguous receiver",
     "two lights",
-    "area light",
+    "area light facing away",
     "no uv",
     "empty glass",
     "nan",
@@ -286,13 +290,19 @@ def test_energy_scale_multiplies_and_margin_dilates(scene, fake_bake):
     np.testing.assert_array_equal(px[:, 0, 0], 2.0 * np.arange(4))
 
 
-def test_dispersive_ior_follows_the_abbe_number():
-    r, g, b = caustic_bake.dispersive_ior(1.5168, 64.17)  # N-BK7
-    assert r < g < b and (g - 1.5168) < 2e-3
-    lo = caustic_bake.dispersive_ior(1.5, 20.0)
-    assert lo[2] - lo[0] > b - r  # a lower Abbe number spreads more
+def test_dispersion_override_takes_the_one_abbe_to_ior():
+    from caustic_addon.core import caustic_scenes as cs
+    from caustic_addon.core import optics
+
+    sc = cs.sphere_scene("POINT", segments=8, rings=4, ior=1.5168)
+    caustic_bake.apply_overrides(sc, caustic_bake.Effective(dispersion=True, abbe=64.17))  # N-BK7
+    np.testing.assert_array_equal(sc.glasses[0].ior, optics.ior_from_abbe(1.5168, 64.17))
+    r, g, b = sc.glasses[0].ior
+    assert r < g < b
     with pytest.raises(SceneError, match="Abbe"):
-        caustic_bake.dispersive_ior(1.5, 0.0)
+        caustic_bake.apply_overrides(
+            cs.sphere_scene("POINT", segments=8, rings=4), caustic_bake.Effective(dispersion=True, abbe=0.0)
+        )
 
 
 def test_preferences_id_is_the_package_root_and_supplies_the_backend(scene, fake_bake):
