@@ -4,7 +4,10 @@
     python -m caustic_addon curvature [SCENE.blend] --object NAME --space mesh [--save OUT.blend] [--json]
     python -m caustic_addon curvature [SCENE.blend] --object NAME --space uv --size N --out FILE.exr
                             [--margin N] [--backend auto|blender|moderngl] [--generate-uv]
-                            [--save OUT.blend] [--json]
+                            [--radius R] [--outputs H,K,k1,k2,d1,d2]
+                            [--source NAME [--extrusion X] [--max-ray-distance X] [--cage NAME]]
+                            [--png-radius R | --png-range C] [--png-bits 8|16]
+                            [--png-maps curvature,convexity,concavity] [--save OUT.blend] [--json]
     python -m caustic_addon caustics [SCENE.blend] [--glass NAME[,NAME...]] [--light NAME] [--receiver NAME]
                             [--rays N] [--size N] [--backend auto|blender|moderngl|numpy] [--ior N]
                             [--absorption KA[,KA,KA]] [--dispersion|--no-dispersion] [--abbe V]
@@ -54,6 +57,12 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("--no-modifiers", action="store_true", help="measure the base mesh, not the evaluated one")
     c.add_argument("--save", metavar="OUT.blend", help="save the scene with the attributes to this file")
     c.add_argument("--json", action="store_true", help="print one JSON object as the last line of stdout")
+    c.add_argument(
+        "--radius",
+        type=_non_negative_float,
+        help="curvature at this scale (scene units): normals averaged over about this radius first, "
+        "so scan noise narrower than it goes (default 0: the mesh as it is)",
+    )
     uv = c.add_argument_group("--space uv", "bake H, K and coverage into the active UV map on the GPU")
     uv.add_argument("--size", type=_positive_int, help="texture is N x N texels (default 1024)")
     uv.add_argument("--margin", type=_non_negative_int, help="bake margin in pixels (default 16)")
@@ -62,6 +71,22 @@ def _parser() -> argparse.ArgumentParser:
     uv.add_argument(
         "--generate-uv", action="store_true", help="a mesh without a UV map gets one (Smart UV Project)"
     )
+    uv.add_argument("--outputs", type=_outputs, help="EXR channels besides H, K, A: any of k1,k2,d1,d2")
+    uv.add_argument(
+        "--source", metavar="NAME", help="selected to active: bake this (high-poly) mesh's curvature"
+    )
+    uv.add_argument("--extrusion", type=_non_negative_float, help="rays start this far out along the normal")
+    uv.add_argument("--max-ray-distance", type=_non_negative_float, help="longest ray (0: no limit)")
+    uv.add_argument("--cage", metavar="NAME", help="rays start on this copy of the object instead")
+    maps = uv.add_mutually_exclusive_group()
+    maps.add_argument(
+        "--png-radius",
+        type=_positive_float,
+        help="also write 0-1 PNG maps next to --out (0.5 flat), 1 at the H of a sphere of this radius",
+    )
+    maps.add_argument("--png-range", type=_positive_float, help="the same, the range as a curvature H [1/m]")
+    uv.add_argument("--png-bits", type=int, choices=(8, 16), help="PNG maps' depth (default 16)")
+    uv.add_argument("--png-maps", type=_png_maps, help="which maps: curvature,convexity,concavity")
     k = sub.add_parser("caustics", help="bake the caustic a light casts through glass onto a receiver's UVs")
     k.add_argument("scene", nargs="?", help=".blend file (default: the bundled glass-sphere sample)")
     roles = k.add_argument_group("roles", "default: the scene's Caustics panel fields, else the selection")
@@ -143,6 +168,24 @@ def _absorption(text: str) -> tuple:
     return tuple(values)
 
 
+def _outputs(text: str) -> tuple:
+    names = tuple(x.strip() for x in text.split(",") if x.strip())
+    known = ("H", "K", "k1", "k2", "d1", "d2")
+    bad = [x for x in names if x not in known]
+    if bad:
+        raise argparse.ArgumentTypeError(f"'{bad[0]}' is not one of {','.join(known)}")
+    return names
+
+
+def _png_maps(text: str) -> tuple:
+    names = tuple(x.strip() for x in text.split(",") if x.strip())
+    known = ("curvature", "convexity", "concavity")
+    bad = [x for x in names if x not in known]
+    if bad or not names:
+        raise argparse.ArgumentTypeError(f"'{text}' is not a list of {','.join(known)}")
+    return names
+
+
 def _non_negative_int(text: str) -> int:
     try:
         value = int(text)
@@ -171,18 +214,35 @@ def _find_mesh_object(name: str | None, where: str):
     return obj
 
 
-def _bake(obj, use_modifiers: bool):
+def _bake(obj, use_modifiers: bool, radius: float = 0.0):
     import bpy
 
     from .blender import mesh_curvature
 
     try:
-        return mesh_curvature.bake_curvature(obj, bpy.context.evaluated_depsgraph_get(), use_modifiers)
+        return mesh_curvature.bake_curvature(
+            obj, bpy.context.evaluated_depsgraph_get(), use_modifiers, radius
+        )
     except mesh_curvature.BakeError as exc:
         raise CliError(str(exc)) from exc
 
 
-UV_ONLY = ("size", "margin", "out", "backend", "generate_uv")
+UV_ONLY = (
+    "size",
+    "margin",
+    "out",
+    "backend",
+    "generate_uv",
+    "outputs",
+    "source",
+    "extrusion",
+    "max_ray_distance",
+    "cage",
+    "png_radius",
+    "png_range",
+    "png_bits",
+    "png_maps",
+)
 
 
 def _check_uv_args(args) -> None:
@@ -194,12 +254,23 @@ def _check_uv_args(args) -> None:
         folder = os.path.dirname(os.path.abspath(args.out))
         if os.path.isdir(args.out) or (os.path.isdir(folder) and not os.access(folder, os.W_OK)):
             raise CliError(f"Cannot write '{args.out}': it is a folder or its folder is not writable.")
+    if (args.png_radius or args.png_range) and not args.out:
+        raise CliError("--png-radius/--png-range write the maps next to --out FILE.exr: give --out.", 2)
+    if (args.png_bits or args.png_maps) and not (args.png_radius or args.png_range):
+        raise CliError("--png-bits/--png-maps need --png-radius or --png-range.", 2)
+    for flag in ("extrusion", "max_ray_distance", "cage"):
+        if getattr(args, flag) is not None and not args.source:
+            raise CliError(f"--{flag.replace('_', '-')} applies to --source (selected to active) only.", 2)
 
 
 def cmd_curvature_uv(args, where: str) -> int:
     from .blender import mesh_curvature, uv_curvature
 
-    obj = _find_mesh_object(args.object_name, where if args.scene is None else f"'{args.scene}'")
+    place = where if args.scene is None else f"'{args.scene}'"
+    obj = _find_mesh_object(args.object_name, place)
+    source = _find_mesh_object(args.source, place) if args.source else None
+    cage = _find_mesh_object(args.cage, place) if args.cage else None
+    png_range = args.png_range or (1.0 / args.png_radius if args.png_radius else None)
     try:
         info, _result = uv_curvature.bake_uv_curvature(
             obj,
@@ -209,6 +280,15 @@ def cmd_curvature_uv(args, where: str) -> int:
             use_modifiers=not args.no_modifiers,
             generate_uv=args.generate_uv,
             exr_path=args.out,
+            radius=args.radius or 0.0,
+            outputs=args.outputs or ("H", "K"),
+            source=source,
+            cage=cage,
+            extrusion=args.extrusion or 0.0,
+            max_ray_distance=args.max_ray_distance or 0.0,
+            png_range=png_range,
+            png_maps=args.png_maps or ("curvature",),
+            png_bits=args.png_bits or 16,
         )
     except mesh_curvature.BakeError as exc:
         raise CliError(str(exc)) from exc
@@ -241,7 +321,7 @@ def cmd_curvature(args) -> int:
         return cmd_curvature_uv(args, where)
     where = open_scene(args.scene)
     obj = _find_mesh_object(args.object_name, where if args.scene is None else f"'{args.scene}'")
-    result = _bake(obj, not args.no_modifiers)
+    result = _bake(obj, not args.no_modifiers, args.radius or 0.0)
     if args.save:
         save(args.save)
     if args.json:

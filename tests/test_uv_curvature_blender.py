@@ -315,3 +315,135 @@ def test_cli_generate_uv(tmp_path):
     data = json.loads(proc.stdout.strip().splitlines()[-1])
     assert data["generated_uv"] is True and data["uv_map"] == "CausticUV" and data["coverage"] > 0.1
     assert out.is_file()
+
+
+# --- selected to active, radius, principal curvatures and the 0-1 maps (issue 16) --------------
+
+
+def _s2a_scene():
+    """A 16x8 and a 96x48 UV sphere squashed into the same ellipsoid by their transforms (world
+    space is what counts), and a cage around them."""
+    bpy.ops.mesh.primitive_uv_sphere_add(segments=16, ring_count=8, radius=1.0)
+    low = bpy.context.active_object
+    low.name = "Low"
+    bpy.ops.mesh.primitive_uv_sphere_add(segments=96, ring_count=48, radius=1.0, location=(5, 0, 0))
+    high = bpy.context.active_object
+    high.name = "High"
+    high.location = (0, 0, 0)
+    # a cage is a copy of the target with its vertices moved (a new UV sphere of another radius
+    # would not do: Blender numbers its vertices differently for some radii)
+    cage = bpy.data.objects.new("Cage", low.data.copy())
+    bpy.context.collection.objects.link(cage)
+    cage.data.transform(np.diag([1.4, 1.4, 1.4, 1.0]))
+    for ob in (low, high, cage):
+        ob.scale = (1.0, 1.0, 0.6)
+    bpy.context.view_layer.objects.active = low
+    return low, high, cage
+
+
+def test_operator_selected_to_active_with_extrusion_and_cage(addon, tmp_path):
+    low, high, cage = _s2a_scene()
+    c = addon.caustic
+    c.curvature_size = 64
+    c.curvature_margin = 0
+    bpy.context.view_layer.objects.active = high
+    assert bpy.ops.caustic.bake_curvature() == {"FINISHED"}
+    ref = _pixels(_images(high)[0])[..., 0]  # the high-poly's own bake: what S2A should give
+    bpy.context.view_layer.objects.active = low
+    assert bpy.ops.caustic.bake_curvature() == {"FINISHED"}
+    own = _pixels(_images(low)[0])[..., 0]
+    c.curvature_source = high
+    c.curvature_extrusion = 0.1
+    assert bpy.ops.caustic.bake_curvature() == {"FINISHED"}
+    img = _pixels(_images(low)[0])
+    cov = (img[..., 3] > 0) & ((np.arange(64) > 8) & (np.arange(64) < 55))[:, None]  # off the poles
+    e_s2a = np.median(np.abs(img[..., 0] - ref)[cov])
+    e_own = np.median(np.abs(own - ref)[cov])
+    assert e_s2a < 0.2 * e_own, (e_s2a, e_own)
+    assert "from 'High'" in c.last_result
+    # no extrusion and a ray shorter than the gap between the low-poly's faces and the high-poly
+    c.curvature_extrusion = 0.0
+    c.curvature_max_ray_distance = 1e-5
+    with pytest.raises(RuntimeError, match="No ray from 'Low' hit 'High'"):
+        bpy.ops.caustic.bake_curvature()
+    # a cage around both replaces the extrusion
+    c.curvature_cage = cage
+    c.curvature_max_ray_distance = 0.6
+    assert bpy.ops.caustic.bake_curvature() == {"FINISHED"}
+    caged = _pixels(_images(low)[0])[..., 0]
+    assert np.median(np.abs(caged - ref)[cov]) < 0.2 * e_own
+
+
+def test_operator_writes_principal_channels_and_ranged_maps(addon, tmp_path):
+    from caustic_addon.core.curvature_maps import read_png, read_png_text
+
+    _sphere(radius=2.0)
+    c = addon.caustic
+    c.curvature_exr_path = str(tmp_path / "sphere.exr")
+    c.curvature_principal = True
+    c.curvature_png = True
+    c.curvature_png_radius = 1.0  # saturates at H = 1 /m; the sphere's H is 0.5
+    c.curvature_png_bits = "8"
+    assert bpy.ops.caustic.bake_curvature() == {"FINISHED"}
+    with OpenEXR.File(str(tmp_path / "sphere.exr"), separate_channels=True) as exr:
+        assert sorted(exr.channels()) == [
+            "A",
+            "H",
+            "K",
+            "d1.x",
+            "d1.y",
+            "d1.z",
+            "d2.x",
+            "d2.y",
+            "d2.z",
+            "k1",
+            "k2",
+        ]
+        assert exr.header()["caustic_png_range"] == pytest.approx(1.0)
+    for name in ("curvature", "convexity", "concavity"):
+        path = tmp_path / f"sphere_{name}.png"
+        meta = read_png_text(path)
+        assert meta["caustic:mapping"] == name and float(meta["caustic:range"]) == pytest.approx(1.0)
+        img = read_png(path)
+        assert img.shape == (128, 128)
+        inside = img[16:-16]  # away from the poles' gaps (the margin fills them anyway)
+        want = {"curvature": 0.75, "convexity": 0.5, "concavity": 0.0}[name]
+        assert np.abs(inside - want).max() <= 1 / 255 + 1e-3
+    assert "H = -/+1 /m" in c.last_result
+
+
+def test_cli_source_radius_and_maps(tmp_path):
+    import json
+
+    blend = tmp_path / "s2a.blend"
+    script = (
+        "import bpy\n"
+        "bpy.ops.wm.read_factory_settings(use_empty=True)\n"
+        "bpy.ops.mesh.primitive_uv_sphere_add(segments=16, ring_count=8, radius=1.0)\n"
+        "bpy.context.active_object.name = 'Low'\n"
+        "bpy.ops.mesh.primitive_uv_sphere_add(segments=96, ring_count=48, radius=1.0)\n"
+        "bpy.context.active_object.name = 'High'\n"
+        f"bpy.ops.wm.save_as_mainfile(filepath={str(blend)!r})\n"
+    )
+    subprocess.run([sys.executable, "-c", script], check=True, capture_output=True)
+    out = tmp_path / "low.exr"
+    args = ("curvature", str(blend), "--object", "Low", "--space", "uv", "--size", "64", "--out", str(out))
+    proc = run(
+        *args, "--source", "High", "--extrusion", "0.1", "--radius", "0.05", "--outputs", "k1,d1",
+        "--png-radius", "0.5", "--png-maps", "curvature,convexity", "--backend", "moderngl", "--json",
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    data = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert data["source"] == "High" and data["hit_fraction"] > 0.999 and data["radius"] == 0.05
+    assert abs(data["H_min"] - 1) < 5e-3 and abs(data["H_max"] - 1) < 5e-3
+    assert sorted(data["pngs"]) == ["convexity", "curvature"] and data["png_range"] == pytest.approx(2.0)
+    with OpenEXR.File(str(out), separate_channels=True) as exr:
+        assert sorted(exr.channels()) == ["A", "H", "K", "d1.x", "d1.y", "d1.z", "k1"]
+    # usage errors: one line, exit 2
+    for extra, msg in (
+        (("--extrusion", "0.1"), "--source"),
+        (("--source", "High", "--png-bits", "8"), "--png-radius"),
+        (("--source", "Nope"), "No object named 'Nope'"),
+    ):
+        proc = run(*args, *extra)
+        assert proc.returncode in (1, 2) and msg in proc.stderr and len(proc.stderr.strip().splitlines()) == 1

@@ -146,13 +146,14 @@ def write_point_attribute(mesh, name: str, values: np.ndarray) -> None:
     mesh.update()
 
 
-def bake_curvature(obj, depsgraph=None, use_modifiers: bool = True) -> CurvatureBake:
+def bake_curvature(obj, depsgraph=None, use_modifiers: bool = True, radius: float = 0.0) -> CurvatureBake:
     """Compute per-vertex H and K of ``obj`` and store them as point attributes on its mesh data.
 
     With ``use_modifiers`` the evaluated mesh is measured; its vertex count must match the original
-    mesh, because point attributes live on the original data. Raises BakeError with one sentence.
+    mesh, because point attributes live on the original data. ``radius`` (scene units, world
+    space): the curvature at that scale (0: the mesh as it is). Raises BakeError with one sentence.
     """
-    from ..core.curvature import MeshError, vertex_curvature
+    from ..core.curvature import vertex_curvature
 
     check_mesh_object(obj)
     t0 = time.perf_counter()
@@ -166,8 +167,8 @@ def bake_curvature(obj, depsgraph=None, use_modifiers: bool = True) -> Curvature
     if n == 0 or arrays.faces.shape[0] == 0:
         raise BakeError(f"'{obj.name}' has no faces, so it has no curvature to bake.")
     try:
-        res = vertex_curvature(arrays.vertices, arrays.faces)
-    except MeshError as exc:
+        res = vertex_curvature(arrays.vertices, arrays.faces, radius=radius)
+    except ValueError as exc:  # MeshError, or a bad radius
         raise BakeError(f"'{obj.name}': {exc}") from exc
     H = np.asarray(res.H, dtype=np.float64)
     K = np.asarray(res.K, dtype=np.float64)

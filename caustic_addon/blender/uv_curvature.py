@@ -89,6 +89,12 @@ class UVCurvatureBake:
     images: list = field(default_factory=list)
     exr: str | None = None
     outside: float = 0.0
+    radius: float = 0.0
+    source: str | None = None  # selected to active: the high-poly object
+    hit_fraction: float | None = None  # of the target's texels, those whose ray hit the source
+    outputs: tuple = ("H", "K")
+    pngs: dict = field(default_factory=dict)  # mapping -> path
+    png_range: float | None = None  # 1/m: H at which the 0-1 maps saturate
 
     def as_dict(self) -> dict:
         return {
@@ -107,6 +113,12 @@ class UVCurvatureBake:
             "K_max": self.K_max,
             "images": list(self.images),
             "exr": self.exr,
+            "radius": self.radius,
+            "source": self.source,
+            "hit_fraction": self.hit_fraction,
+            "outputs": list(self.outputs),
+            "pngs": dict(self.pngs),
+            "png_range": self.png_range,
         }
 
     def summary_lines(self) -> list[str]:
@@ -118,8 +130,17 @@ class UVCurvatureBake:
             f"K: {self.K_min:.4g} to {self.K_max:.4g}",
             f"{self.seconds * 1000:.0f} ms ({self.backend})",
         ]
+        if self.source:
+            lines.insert(
+                1, f"from '{self.source}': {100 * (self.hit_fraction or 0):.1f}% of the texels hit it"
+            )
+        if self.radius:
+            lines.append(f"at a radius of {self.radius:.4g}")
+        if self.png_range:
+            lines.append(range_text(self.png_range))
         if self.exr:
             lines.append(os.path.basename(self.exr))
+        lines += [os.path.basename(p) for p in self.pngs.values()]
         return lines
 
     def summary(self) -> str:
@@ -128,12 +149,24 @@ class UVCurvatureBake:
             f"coverage {100 * self.coverage:.1f}%, H in [{self.H_min:.4g}, {self.H_max:.4g}], "
             f"K in [{self.K_min:.4g}, {self.K_max:.4g}] in {self.seconds * 1000:.0f} ms"
         )
+        if self.source:
+            text += (
+                f", cast from '{self.source}' ({100 * (self.hit_fraction or 0):.1f}% of the texels hit it)"
+            )
         if self.exr:
             text += f", written to {self.exr}"
+        if self.pngs:
+            files = ", ".join(os.path.basename(p) for p in self.pngs.values())
+            text += f", {files} ({range_text(self.png_range)})"
         return text
 
     def warnings(self) -> list[str]:
         out = []
+        if self.source and (self.hit_fraction or 0) < 0.99:
+            out.append(
+                f"{100 * (1 - (self.hit_fraction or 0)):.1f}% of the texels' rays missed '{self.source}': "
+                "raise the extrusion or the max ray distance, or use a cage"
+            )
         if self.outside > 0:
             out.append(
                 f"{100 * self.outside:.1f}% of the UV corners of '{self.uv_map}' lie outside the 0-1 square "
@@ -341,20 +374,65 @@ def store_images(object_name: str, result) -> list[str]:
     return out
 
 
-def write_curvature_exr(path: str, result) -> str:
-    """EXR with channels H, K, A (coverage); the file's first scanline is v = 1 (write_exr flips)."""
+def range_text(c: float | None) -> str:
+    """The 0-1 maps' range as the panel and the report state it."""
+    if not c:
+        return ""
+    return f"maps: 0.5 flat, 0/1 at H = -/+{c:.4g} /m (a sphere of radius {1.0 / c:.4g})"
+
+
+def write_curvature_exr(
+    path: str, result, radius: float = 0.0, png_range: float | None = None, outputs=("H", "K")
+) -> str:
+    """EXR with the channels asked (H, K and any of k1, k2, d1.xyz, d2.xyz) and A (coverage), the
+    units and signs in its header; the file's first scanline is v = 1 (write_exr flips)."""
+    from ..core.curvature_maps import EXR_NOTE, exr_channels
     from .imageio import ImageIOError, write_exr
 
-    H = np.where(result.filled, result.H, 0.0)
-    K = np.where(result.filled, result.K, 0.0)
+    attrs = {"caustic_content": EXR_NOTE, "caustic_radius": float(radius)}
+    if png_range:
+        attrs["caustic_png_range"] = float(png_range)
     try:
-        return write_exr(
-            path,
-            {"H": H, "K": K, "A": result.coverage},
-            attributes={"caustic_content": "curvature H [1/m], K [1/m^2], A coverage"},
-        )
+        return write_exr(path, exr_channels(result, outputs), attributes=attrs)
     except ImageIOError as exc:
         raise BakeError(str(exc)) from exc
+
+
+def write_png_maps(base: str, result, c: float, mappings=("curvature",), bits: int = 16, radius: float = 0.0):
+    """The 0-1 maps of H at range ``c`` (1/m): ``<base>_<mapping>.png`` for each mapping, 8 or 16
+    bit, the range and mapping in their text chunks. Returns ``{mapping: path}``."""
+    from ..core.curvature_maps import describe, normalise, write_png
+
+    out = {}
+    for mapping in mappings:
+        text = {
+            "caustic:quantity": "H",
+            "caustic:units": "1/m",
+            "caustic:mapping": mapping,
+            "caustic:range": f"{c:.6g}",
+            "caustic:radius": f"{radius:.6g}",
+            "Description": describe(mapping, "H", c),
+        }
+        path = f"{base}_{mapping}.png"
+        try:
+            out[mapping] = write_png(path, normalise(result.H, c, mapping, result.filled), bits, text)
+        except OSError as exc:
+            raise BakeError(str(exc)) from exc
+    return out
+
+
+def read_source_mesh(obj, depsgraph=None) -> tuple[np.ndarray, np.ndarray]:
+    """World positions (translation included) and triangles of a selected-to-active source or a
+    cage (modifiers applied when ``depsgraph`` is given)."""
+    from .mesh_curvature import read_mesh
+
+    arrays = read_mesh(obj, depsgraph)
+    M = np.array(obj.matrix_world, dtype=np.float64)
+    if len(arrays.faces) == 0:
+        raise BakeError(f"'{obj.name}' has no faces to bake from.")
+    if not np.isfinite(arrays.vertices).all():
+        raise BakeError(f"'{obj.name}' has NaN or infinite vertex coordinates.")
+    return arrays.vertices + M[:3, 3], arrays.faces
 
 
 # --- the bake --------------------------------------------------------------------------------------------
@@ -379,21 +457,59 @@ def bake_uv_curvature(
     generate_uv: bool = False,
     exr_path: str | None = None,
     images: bool = True,
+    radius: float = 0.0,
+    outputs=("H", "K"),
+    source=None,
+    cage=None,
+    extrusion: float = 0.0,
+    max_ray_distance: float = 0.0,
+    png_range: float | None = None,
+    png_maps=("curvature",),
+    png_bits: int = 16,
 ):
-    """Bake H, K and coverage of ``obj`` into its active UV map; returns (UVCurvatureBake, UVCurvature).
+    """Bake the curvature of ``obj`` (or of ``source`` onto ``obj``) into ``obj``'s active UV map;
+    returns (UVCurvatureBake, UVCurvature).
 
-    ``exr_path`` is a file-system path (resolve Blender paths with :func:`resolve_output_path`
-    first). Nothing is written (no image, no file, no UV map) when the inputs are bad; the images
-    are written only after the GPU pass succeeded, so a failed bake leaves the previous ones.
-    Raises BakeError with one sentence.
+    ``radius`` (scene units): the curvature's scale. ``outputs``: H, K and any of k1, k2, d1, d2
+    (all go into the EXR). ``source`` (a mesh object): Selected to Active: rays from ``obj``'s
+    texels, pushed out by ``extrusion`` and at most ``max_ray_distance`` long (0: no limit), or
+    from the matching points of ``cage`` (a mesh with ``obj``'s vertex count), take the source's
+    curvature where they hit it. ``exr_path`` is a file-system path (resolve Blender paths with
+    :func:`resolve_output_path` first); with ``png_range`` (1/m) the 0-1 maps ``png_maps`` are
+    written next to it (``<exr>_<map>.png``, ``png_bits`` 8 or 16). Nothing is written (no image,
+    no file, no UV map) when the inputs are bad; the images are written only after the GPU pass
+    succeeded, so a failed bake leaves the previous ones. Raises BakeError with one sentence.
     """
     import bpy
 
     from ..gpu.host import GPUUnavailable, get_host
+    from ..gpu.passes.uv_curvature import OUTPUTS
+    from ..gpu.passes.uv_curvature import bake_selected_to_active as gpu_s2a
     from ..gpu.passes.uv_curvature import bake_uv_curvature as gpu_bake
 
     check_mesh_object(obj)
     check_settings(size, margin, backend)
+    outputs = tuple(dict.fromkeys(("H", "K") + tuple(outputs)))
+    bad = [o for o in outputs if o not in OUTPUTS]
+    if bad:
+        raise BakeError(f"Unknown curvature output '{bad[0]}': choose from {', '.join(OUTPUTS)}.")
+    for name, value in (("radius", radius), ("extrusion", extrusion), ("max ray distance", max_ray_distance)):
+        if not np.isfinite(value) or value < 0:
+            raise BakeError(f"The {name} must be 0 or positive, got {value}.")
+    if png_range is not None and (not np.isfinite(png_range) or png_range <= 0):
+        raise BakeError(f"The maps' range must be a positive curvature, got {png_range}.")
+    if png_range is not None and not exr_path:
+        raise BakeError("The 0-1 maps are written next to the EXR: give an EXR path too.")
+    if png_bits not in (8, 16):
+        raise BakeError(f"PNG maps are 8 or 16 bit, not {png_bits}.")
+    if source is not None:
+        check_mesh_object(source)
+        if source == obj:
+            raise BakeError(f"'{obj.name}' cannot be its own source: select the high-poly mesh too.")
+    if cage is not None:
+        if source is None:
+            raise BakeError("A cage is for Selected to Active only: give a source too.")
+        check_mesh_object(cage)
     t0 = time.perf_counter()
     generated = False
     if generate_uv and obj.data.uv_layers.active is None:
@@ -403,25 +519,74 @@ def bake_uv_curvature(
     depsgraph = bpy.context.evaluated_depsgraph_get()
     depsgraph = depsgraph if use_modifiers else None
     arrays = read_uv_mesh(obj, depsgraph)
+    src = cage_v = None
+    if source is not None:
+        src = read_source_mesh(source, depsgraph)
+    if cage is not None:
+        cage_v, _cage_f = read_source_mesh(cage, depsgraph)
+        if len(cage_v) != len(arrays.vertices):
+            raise BakeError(
+                f"The cage '{cage.name}' has {len(cage_v)} vertices, '{obj.name}' {len(arrays.vertices)}: "
+                "a cage is a copy of the target with its vertices moved."
+            )
     try:
         host = get_host(backend)
     except GPUUnavailable as exc:
         raise BakeError(str(exc)) from exc
     try:
         host_name = host.name
-        result = gpu_bake(host, arrays.vertices, arrays.normals, arrays.uv, arrays.faces, size, margin)
+        if src is None:
+            result = gpu_bake(
+                host,
+                arrays.vertices,
+                arrays.normals,
+                arrays.uv,
+                arrays.faces,
+                size,
+                margin,
+                outputs=outputs,
+                radius=radius,
+            )
+        else:
+            result = gpu_s2a(
+                host,
+                arrays.vertices,
+                arrays.normals,
+                arrays.uv,
+                arrays.faces,
+                src[0],
+                src[1],
+                size,
+                margin,
+                extrusion=extrusion,
+                max_ray_distance=max_ray_distance,
+                cage_vertices=cage_v,
+                outputs=outputs,
+                radius=radius,
+            )
     except (RuntimeError, ValueError) as exc:
         raise BakeError(f"The UV bake of '{obj.name}' failed on the {backend} GPU backend: {exc}") from exc
     finally:
         host.close()
     covered = result.coverage > 0
-    if not covered.any():
+    inside = result.covered if result.covered is not None else covered
+    if not inside.any():
         raise BakeError(
             f"The UV map '{arrays.uv_map}' of '{obj.name}' covers no texel of the 0-1 square "
             "(UVs outside it, e.g. UDIM tiles, are not baked)."
         )
+    if not covered.any():
+        raise BakeError(
+            f"No ray from '{obj.name}' hit '{source.name}': raise the extrusion or the max ray "
+            "distance (0: no limit), or use a cage around both."
+        )
+    pngs = {}
     if exr_path:
-        exr_path = write_curvature_exr(os.path.abspath(exr_path), result)
+        exr_path = write_curvature_exr(os.path.abspath(exr_path), result, radius, png_range, outputs)
+        if png_range is not None:
+            pngs = write_png_maps(
+                os.path.splitext(exr_path)[0], result, png_range, png_maps, png_bits, radius
+            )
     names = store_images(obj.name, result) if images else []
     seconds = time.perf_counter() - t0
 
@@ -447,5 +612,11 @@ def bake_uv_curvature(
         images=names,
         exr=exr_path or None,
         outside=arrays.outside,
+        radius=float(radius),
+        source=source.name if source is not None else None,
+        hit_fraction=result.stats.get("hit_fraction"),
+        outputs=outputs,
+        pngs=pngs,
+        png_range=png_range,
     )
     return info, result

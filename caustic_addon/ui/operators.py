@@ -28,6 +28,7 @@ class CAUSTIC_OT_bake_curvature_attributes(bpy.types.Operator):
         obj = context.active_object
         settings = getattr(context.scene, "caustic", None)
         use_modifiers = settings.use_modifiers if settings is not None else True
+        radius = settings.curvature_radius if settings is not None else 0.0
         try:
             mesh_curvature.check_mesh_object(obj)
         except mesh_curvature.BakeError as exc:
@@ -38,7 +39,9 @@ class CAUSTIC_OT_bake_curvature_attributes(bpy.types.Operator):
             # Attributes written while in Edit Mode would be overwritten when leaving it.
             bpy.ops.object.mode_set(mode="OBJECT")
         try:
-            result = mesh_curvature.bake_curvature(obj, context.evaluated_depsgraph_get(), use_modifiers)
+            result = mesh_curvature.bake_curvature(
+                obj, context.evaluated_depsgraph_get(), use_modifiers, radius
+            )
         except mesh_curvature.BakeError as exc:
             self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}
@@ -58,9 +61,10 @@ class CAUSTIC_OT_bake_curvature_attributes(bpy.types.Operator):
 
 
 class CAUSTIC_OT_bake_curvature(bpy.types.Operator):
-    """Bake mean and Gaussian curvature of the active mesh into its active UV map on the GPU, as float
-    images '<object>_mean_curvature' and '<object>_gaussian_curvature' (coverage in alpha), and
-    optionally an EXR file with channels H, K and A"""
+    """Bake mean and Gaussian curvature of the active mesh (or of the Source mesh, Selected to Active)
+    into its active UV map on the GPU, as float images '<object>_mean_curvature' and
+    '<object>_gaussian_curvature' (coverage in alpha), and optionally an EXR file (H, K, A; k1, k2,
+    d1, d2) and 0-1 PNG maps at a stated range"""
 
     bl_idname = "caustic.bake_curvature"
     bl_label = "Bake Curvature Images"
@@ -98,6 +102,26 @@ class CAUSTIC_OT_bake_curvature(bpy.types.Operator):
             exr = None
             if props is not None and props.curvature_exr_path:
                 exr = uv_curvature.resolve_output_path(props.curvature_exr_path, obj.name)
+            extra = {}
+            if props is not None:
+                extra = dict(
+                    radius=props.curvature_radius,
+                    source=props.curvature_source,
+                    cage=props.curvature_cage if props.curvature_source is not None else None,
+                    extrusion=props.curvature_extrusion,
+                    max_ray_distance=props.curvature_max_ray_distance,
+                    outputs=("H", "K", "k1", "k2", "d1", "d2") if props.curvature_principal else ("H", "K"),
+                )
+                if props.curvature_png:
+                    if exr is None:
+                        raise mesh_curvature.BakeError(
+                            "The 0-1 maps are written next to the EXR: set an EXR path first."
+                        )
+                    extra.update(
+                        png_range=1.0 / props.curvature_png_radius,
+                        png_maps=("curvature", "convexity", "concavity"),
+                        png_bits=int(props.curvature_png_bits),
+                    )
             info, _result = uv_curvature.bake_uv_curvature(
                 obj,
                 size=size,
@@ -106,6 +130,7 @@ class CAUSTIC_OT_bake_curvature(bpy.types.Operator):
                 use_modifiers=props.use_modifiers if props else True,
                 generate_uv=props.curvature_generate_uv if props else False,
                 exr_path=exr,
+                **extra,
             )
         except mesh_curvature.BakeError as exc:
             self.report({"ERROR"}, str(exc))

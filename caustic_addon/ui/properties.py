@@ -102,6 +102,86 @@ class CausticSettings(bpy.types.PropertyGroup):
         options=PATH_OPTIONS,
     )
 
+    curvature_radius: bpy.props.FloatProperty(
+        name="Radius",
+        description=(
+            "Curvature at this scale: normals are averaged over about this radius along the surface "
+            "first, so scan noise and bumps narrower than it go while wider shapes and edges stay "
+            "(0: the mesh as it is)"
+        ),
+        default=0.0,
+        min=0.0,
+        soft_max=0.1,
+        subtype="DISTANCE",
+        unit="LENGTH",
+    )
+    curvature_source: bpy.props.PointerProperty(
+        name="Source",
+        type=bpy.types.Object,
+        poll=ui_callback(_poll_mesh),
+        description=(
+            "Selected to Active: bake this (high-poly) mesh's curvature into the active object's UV "
+            "map, by rays from the active object's surface (empty: the active object's own)"
+        ),
+    )
+    curvature_cage: bpy.props.PointerProperty(
+        name="Cage",
+        type=bpy.types.Object,
+        poll=ui_callback(_poll_mesh),
+        description=(
+            "Rays start on this copy of the active object (same vertices, moved) instead of at the extrusion"
+        ),
+    )
+    curvature_extrusion: bpy.props.FloatProperty(
+        name="Extrusion",
+        description="Rays start this far out along the active object's normals and run inward",
+        default=0.0,
+        min=0.0,
+        soft_max=1.0,
+        subtype="DISTANCE",
+        unit="LENGTH",
+    )
+    curvature_max_ray_distance: bpy.props.FloatProperty(
+        name="Max Ray Distance",
+        description="The longest ray from the start point to the source (0: no limit)",
+        default=0.0,
+        min=0.0,
+        soft_max=1.0,
+        subtype="DISTANCE",
+        unit="LENGTH",
+    )
+    curvature_principal: bpy.props.BoolProperty(
+        name="Principal Curvatures",
+        description="Also write k1, k2 (k1 >= k2) and their world-space directions d1, d2 into the EXR",
+        default=False,
+    )
+    curvature_png: bpy.props.BoolProperty(
+        name="0-1 Maps",
+        description=(
+            "Also write 16-bit PNG maps next to the EXR: <name>_curvature.png (0.5 flat, 1 convex, "
+            "0 concave), <name>_convexity.png and <name>_concavity.png, the range in their metadata"
+        ),
+        default=False,
+    )
+    curvature_png_radius: bpy.props.FloatProperty(
+        name="Map Range",
+        description=(
+            "The maps saturate at the mean curvature of a sphere of this radius (H = 1/radius): an "
+            "edge rounded this tightly is white in the convexity map"
+        ),
+        default=0.01,
+        min=1e-6,
+        soft_max=1.0,
+        subtype="DISTANCE",
+        unit="LENGTH",
+    )
+    curvature_png_bits: bpy.props.EnumProperty(
+        name="Depth",
+        description="Bits per pixel of the PNG maps",
+        items=(("16", "16 bit", "65536 levels"), ("8", "8 bit", "256 levels")),
+        default="16",
+    )
+
     # --- caustics: roles (object fields filled from the selection, editable by hand) ---
     glass: bpy.props.PointerProperty(
         name="Glass",
