@@ -215,12 +215,14 @@ def _pointiness_row(case: Case, repeat: int, notes: list):
         return None
     row = Row(case.label, len(case.faces), POINTINESS, 1e3 * float(np.median(times)))
     t = case.truth
-    if t is not None and np.std(t.H[~case.boundary]) > 1e-6 * (np.abs(t.H).max() + 1e-300):
-        inner = ~case.boundary
+    inner = None if t is None else ~case.boundary
+    k_max = None
+    if t is not None:
+        k_max = _scale(np.abs(t.H[inner]) + np.sqrt(np.maximum(t.H[inner] ** 2 - t.K[inner], 0)), 1.0)
+    if t is not None and np.std(t.H[inner]) > 1e-6 * k_max:  # a fit to a constant H measures nothing
         A = np.stack([np.ones(inner.sum()), p[inner]], axis=1)
         coef, *_ = np.linalg.lstsq(A, t.H[inner], rcond=None)
         fit = coef[0] + coef[1] * p
-        k_max = _scale(np.abs(t.H[inner]) + np.sqrt(np.maximum(t.H[inner] ** 2 - t.K[inner], 0)), 1.0)
         row.H = _stats(fit, t.H, inner, _scale(t.H[inner], k_max))
         row.note = f"affine fit H = {coef[0]:.3g} + {coef[1]:.3g} p"
     elif t is not None:
