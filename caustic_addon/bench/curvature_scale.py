@@ -252,7 +252,7 @@ def scans(quick: bool, models: Path, png: str | None) -> str:
 
     wanted = [("dragon", "dragon_vrip_res2.ply.gz", (0.0, -1.0, 0.0), (0.0, 0.001, 0.002))]
     if not quick:
-        wanted.append(("buddha", "buddha.obj", (0.0, -1.0, 0.0), (0.0, 0.005, 0.01)))
+        wanted.append(("buddha", "buddha.obj", (0.0, -1.0, 0.0), (0.0, 0.01, 0.02)))
     lines = [
         f"{'mesh':8s} {'faces':>7s} {'radius':>9s} {'ms':>8s} {'rough':>7s} {'|H| p50':>9s} {'|H| p99':>9s}"
     ]
