@@ -634,3 +634,25 @@ def test_operator_real_bake_of_the_sample(empty):
         assert px.shape == (32, 32, 4) and px[:, :, :3].max() > 0 and np.isfinite(px).all()
     finally:
         caustic_addon.unregister()
+
+
+def test_an_area_light_bakes_with_light_samples_and_says_how_many(empty):
+    """The sample's point light turned into a disk area light: a real (small) bake, whose report and
+    panel say how many light samples it used."""
+    from caustic_addon.ui.operators import CAUSTIC_OT_bake_caustics as Op
+
+    _sample_in_addon()
+    try:
+        light = bpy.data.objects["Light"]
+        light.data.type = "AREA"
+        light.data.shape, light.data.size = "DISK", 1.0
+        bpy.context.scene.caustic.caustic_backend = "numpy"
+        fake = _FakeOperator(rays=24, size=32)
+        assert Op.execute(fake, bpy.context) == {"FINISHED"}, fake.reports
+        ((kind, message),) = fake.reports
+        assert "light samples (up to" in message and "over 'Light'" in message, message
+        assert "light samples" in bpy.context.scene.caustic.caustic_last_result
+        img = imageio.blender_image_pixels(bpy.data.images["Floor_caustics"])
+        assert np.isfinite(img).all() and img.max() > 0
+    finally:
+        caustic_addon.unregister()

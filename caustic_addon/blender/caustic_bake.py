@@ -581,6 +581,7 @@ class BakeInfo:
             f"{self.image.name}: {r.size}x{r.size}, {r.rays}x{r.rays} rays",
             f"{self.seconds:.2f} s ({r.backend})",
             f"emitted {r.flux_emitted:.4g} W, received {r.flux_received:.4g} W",
+            extract.light_sample_text(r),
         ]
         if self.warning():
             out.append(f"WARNING: {self.warning()}")

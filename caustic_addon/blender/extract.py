@@ -604,6 +604,25 @@ def result_dict(result, **extra) -> dict:
     return out
 
 
+def light_sample_text(result) -> str:
+    """How many light samples a bake used, for the report and the panel: '1 light sample', '25
+    light samples (up to 5 per axis over 'Lamp', 103x103 rays each)', or per light for several."""
+    extra = getattr(result, "extra", None)
+    books = extra.get("lights") if isinstance(extra, dict) else None
+    if not books:
+        return "1 light sample"
+    total = sum(int(b["samples"]) for b in books)
+    noun = "light sample" if total == 1 else "light samples"
+    if len(books) == 1:
+        b = books[0]
+        if b["samples"] == 1:
+            return f"1 {noun}"
+        k, n = b["samples_per_axis"], b["rays_per_sample"]
+        return f"{total} {noun} (up to {k} per axis over '{b['name']}', {n}x{n} rays each)"
+    parts = ", ".join(f"'{b['name']}' {b['samples']}" for b in books)
+    return f"{len(books)} lights, {total} {noun} ({parts})"
+
+
 def result_summary(result, receiver_name: str) -> str:
     """One line for a report: where, how many rays and texels, how long, and the flux books
     (and the bake's ``extra['warning']``, where it has one)."""
@@ -611,7 +630,7 @@ def result_summary(result, receiver_name: str) -> str:
         f"Baked caustics on '{receiver_name}': {result.rays}x{result.rays} rays into "
         f"{result.size}x{result.size} texels in {result.seconds:.2f} s ({result.backend}); "
         f"flux {result.flux_emitted:.4g} W emitted, {result.flux_received:.4g} W received, "
-        f"{result.flux_dropped:.4g} W dropped"
+        f"{result.flux_dropped:.4g} W dropped; {light_sample_text(result)}"
     )
     extra = getattr(result, "extra", None)
     warning = extra.get("warning") if isinstance(extra, dict) else None

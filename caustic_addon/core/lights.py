@@ -46,11 +46,8 @@ MAX_PER_AXIS = 16  #: light samples per axis at most (N <= 256)
 MIN_RAYS = 48  #: rays per axis of one light sample at least
 
 
-def _concentric(k: int) -> np.ndarray:
-    """Centres of k x k equal-area strata of the unit disk (Shirley-Chiu concentric map), (k*k, 2)."""
-    c = (2 * np.arange(k) + 1) / k - 1.0
-    a, b = np.meshgrid(c, c, indexing="ij")
-    a, b = a.reshape(-1), b.reshape(-1)
+def _concentric_map(a, b):
+    """Shirley-Chiu concentric map of [-1, 1]^2 onto the unit disk (area-preserving up to pi / 4)."""
     big = np.abs(a) > np.abs(b)
     with np.errstate(divide="ignore", invalid="ignore"):
         r = np.where(big, a, b)
@@ -58,13 +55,48 @@ def _concentric(k: int) -> np.ndarray:
             big, np.pi / 4 * b / np.where(a == 0, 1, a), np.pi / 2 - np.pi / 4 * a / np.where(b == 0, 1, b)
         )
     r = np.where((a == 0) & (b == 0), 0.0, r)
-    return np.stack([r * np.cos(phi), r * np.sin(phi)], axis=1)
+    return r * np.cos(phi), r * np.sin(phi)
+
+
+def _sunflower(n: int) -> np.ndarray:
+    """n points of the unit disk on Vogel's sunflower spiral (equal area each), mean r^2 = 1/2."""
+    i = np.arange(n) + 0.5
+    r = np.sqrt(i / n)
+    t = i * np.pi * (3.0 - np.sqrt(5.0))
+    return np.stack([r * np.cos(t), r * np.sin(t)], axis=1)
+
+
+def _concentric(k: int) -> np.ndarray:
+    import os
+
+    if os.environ.get("CAUSTIC_DISK") == "sunflower":
+        return _sunflower(k * k)
+    """One point per stratum of k x k equal-area strata of the unit disk (the concentric map of a
+    k x k grid), (k*k, 2): each stratum's centroid, all scaled radially so that the set's mean r^2
+    is the disk's 1/2 (the centroids alone would make the light's image too narrow by the strata's
+    own spread: at k = 5 its variance by 8 %)."""
+    m = 16  # sub-points per stratum and axis for its centroid
+    sub = (np.arange(m) + 0.5) / m
+    cells = (np.arange(k) / k) * 2 - 1.0
+    A = (cells[:, None] + 2 * sub[None, :] / k).reshape(-1)  # (k*m,)
+    a, b = np.meshgrid(A, A, indexing="ij")
+    x, y = _concentric_map(a, b)
+    x = x.reshape(k, m, k, m).mean(axis=(1, 3)).reshape(-1)
+    y = y.reshape(k, m, k, m).mean(axis=(1, 3)).reshape(-1)
+    r2 = float(np.mean(x * x + y * y))
+    s = np.sqrt(0.5 / r2) if r2 > 0 else 1.0
+    return np.stack([x * s, y * s], axis=1)
 
 
 def _square(ku: int, kv: int) -> np.ndarray:
-    """Centres of ku x kv cells of [-1, 1]^2, (ku*kv, 2)."""
+    """Centres of ku x kv cells of [-1, 1]^2, (ku*kv, 2), each axis with more than one cell scaled so
+    that the set's mean square is the square's 1/3 (the centres' is (1 - 1/k^2) / 3)."""
     a = (2 * np.arange(ku) + 1) / ku - 1.0
     b = (2 * np.arange(kv) + 1) / kv - 1.0
+    if ku > 1:
+        a = a * np.sqrt(ku * ku / (ku * ku - 1.0))
+    if kv > 1:
+        b = b * np.sqrt(kv * kv / (kv * kv - 1.0))
     A, B = np.meshgrid(a, b, indexing="ij")
     return np.stack([A.reshape(-1), B.reshape(-1)], axis=1)
 
