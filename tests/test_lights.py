@@ -144,12 +144,16 @@ def test_radius_zero_light_is_todays_bake_bitwise():
 def test_samples_from_the_blur_at_the_texel_size():
     sc = _ball(Light("POINT", position=(0.0, 0.0, 4.0), power=1000.0, radius=0.1))
     # blur ~ 0.2 m / 3 m x 1 m = 0.067 m; texel 2 m / size
-    for size, k in ((16, 1), (64, 3), (128, 5), (256, 9)):
+    for size, k in ((16, 1), (64, 4), (128, 6), (256, 10)):
         p = plan_light(sc.light, sc.glasses, sc.receiver, BakeSettings(rays=512, size=size))
         assert p.per_axis == k, (size, p.per_axis, p.blur, p.texel)
         assert p.count == (1 if k == 1 else k * k)
+    p = plan_light(sc.light, sc.glasses, sc.receiver, BakeSettings(rays=2048, size=256))
+    assert p.rays == int(np.ceil(2048 / 10))  # the ray budget is shared: rays / k per axis ...
     p = plan_light(sc.light, sc.glasses, sc.receiver, BakeSettings(rays=512, size=256))
-    assert p.rays == int(np.ceil(512 / 9))  # the ray budget is shared: rays / k per axis
+    assert p.rays == 128  # ... but each sample keeps 128^2 rays at least
+    p = plan_light(sc.light, sc.glasses, sc.receiver, BakeSettings(rays=64, size=256))
+    assert p.rays == 64  # (or the whole budget, where that is less)
     p = plan_light(sc.light, sc.glasses, sc.receiver, BakeSettings(rays=512, size=256, light_samples=2))
     assert p.count == 4
 

@@ -237,6 +237,7 @@ def _plan(eff, glasses):
 
 def _extract(roles, eff, depsgraph):
     """The CausticScene of ``roles``, re-reading only the dirty roles from Blender."""
+    from ..core.lights import ideal_light
     from ..core.scene import CausticScene
     from . import caustic_bake, extract
 
@@ -246,7 +247,8 @@ def _extract(roles, eff, depsgraph):
         caustic_bake.apply_overrides(CausticScene(glasses=glasses, light=None, receiver=None), eff)
         c["glass"] = glasses
     if "light" in dirty or "light" not in c:
-        c["light"] = extract.read_light(roles.light, depsgraph)
+        # the preview shows the light as an ideal one (its extent is the bake's: light samples)
+        c["light"] = ideal_light(extract.read_light(roles.light, depsgraph))
     if "receiver" in dirty or "receiver" not in c:
         c["receiver"] = extract.read_receiver(roles.receiver, depsgraph)
         c.pop("receiver_draw", None)

@@ -25,10 +25,13 @@ The samples follow Cycles' emission models (measured in tests/test_light_units.p
 
 How many: as many as the blur needs at the texel size. The blur on the receiver is estimated as
 the light's angular extent seen from the glass times the glass-to-receiver distance (the image of
-the light through the glass's centre); samples per axis ``k = ceil(blur / texel)``, at most
-``MAX_PER_AXIS``. The ray budget stays a budget: each sample gets ``rays / k`` rays per axis (at
-least ``MIN_RAYS``), so N samples cost about what one bake at the full budget costs, plus the
-per-bake overhead.
+the light through the glass's centre); samples per axis ``k`` = blur / texel rounded up to an even
+number (1 below a texel), at most ``MAX_PER_AXIS``. Each sample gets ``rays / k`` rays per axis,
+but at least ``MIN_RAYS`` (or the whole budget where that is smaller): coarser grids lose flux at
+the glass's silhouette (the core bake at 64^2 rays through the ball receives 0.9 % less than at
+512^2), a bias every sample would share. Measured on the bench's ball at 128^2 texels (docs in
+the report): a 0.1 m point light, 6 x 6 samples of 128^2 rays, 0.9 % L1 against 16 x 16 samples
+of 128^2, at 3.3x the CPU time of the ideal light's 512^2 bake.
 """
 
 from __future__ import annotations
@@ -40,10 +43,18 @@ import numpy as np
 
 from .scene import BakeResult, CausticScene, Light, SceneError
 
-__all__ = ["LightPlan", "plan_light", "light_samples", "bake_lights", "MAX_PER_AXIS", "MIN_RAYS"]
+__all__ = [
+    "LightPlan",
+    "ideal_light",
+    "plan_light",
+    "light_samples",
+    "bake_lights",
+    "MAX_PER_AXIS",
+    "MIN_RAYS",
+]
 
 MAX_PER_AXIS = 16  #: light samples per axis at most (N <= 256)
-MIN_RAYS = 48  #: rays per axis of one light sample at least
+MIN_RAYS = 128  #: rays per axis of one light sample at least (or the whole budget, if smaller)
 
 
 def _concentric_map(a, b):
@@ -58,19 +69,7 @@ def _concentric_map(a, b):
     return r * np.cos(phi), r * np.sin(phi)
 
 
-def _sunflower(n: int) -> np.ndarray:
-    """n points of the unit disk on Vogel's sunflower spiral (equal area each), mean r^2 = 1/2."""
-    i = np.arange(n) + 0.5
-    r = np.sqrt(i / n)
-    t = i * np.pi * (3.0 - np.sqrt(5.0))
-    return np.stack([r * np.cos(t), r * np.sin(t)], axis=1)
-
-
 def _concentric(k: int) -> np.ndarray:
-    import os
-
-    if os.environ.get("CAUSTIC_DISK") == "sunflower":
-        return _sunflower(k * k)
     """One point per stratum of k x k equal-area strata of the unit disk (the concentric map of a
     k x k grid), (k*k, 2): each stratum's centroid, all scaled radially so that the set's mean r^2
     is the disk's 1/2 (the centroids alone would make the light's image too narrow by the strata's
@@ -247,6 +246,26 @@ def light_samples(light: Light, k: int, glasses) -> list:
     ]
 
 
+def ideal_light(light: Light) -> Light:
+    """The light as one ideal light with the same emission along its axis: a radius, a sun's angle
+    dropped; an area light as one patch of its whole power at its centre (the live preview's
+    light: sharp, in the right units)."""
+    if light.kind == "AREA":
+        return Light(
+            "POINT",
+            position=light.position,
+            direction=light.direction,
+            power=light.power,
+            color=light.color,
+            spread=light.spread,
+            area_patch=True,
+            name=light.name,
+        )
+    if light.kind == "SUN":
+        return replace(light, angle=0.0)
+    return replace(light, radius=0.0)
+
+
 def plan_light(light: Light, glasses, receiver, settings) -> LightPlan:
     """Samples per axis from the blur at the texel size (or ``settings.light_samples``), rays each."""
     _check_reaches(light, glasses)
@@ -267,12 +286,15 @@ def plan_light(light: Light, glasses, receiver, settings) -> LightPlan:
     blur = ang * _receiver_distance(c, w, receiver)
     k = int(getattr(settings, "light_samples", 0) or 0)
     if k <= 0:
-        k = int(np.clip(np.ceil(blur / texel), 1, MAX_PER_AXIS)) if np.isfinite(texel) else 1
+        # one sample per texel of blur, rounded up to an even count (no sample at the centre: an
+        # odd grid's middle stratum sits on the axis and measured worse, k = 5 and 7 against 6)
+        x = blur / texel if np.isfinite(texel) else 0.0
+        k = 1 if x <= 1 else int(min(MAX_PER_AXIS, 2 * np.ceil(x / 2)))
     samples = light_samples(light, k, glasses)
     if len(samples) == 1:
         return LightPlan(samples, 1, rays, blur, texel)
-    per = max(MIN_RAYS, int(np.ceil(rays / np.sqrt(len(samples)))))
-    return LightPlan(samples, k, min(per, rays), blur, texel)
+    per = max(int(np.ceil(rays / np.sqrt(len(samples)))), min(rays, MIN_RAYS))
+    return LightPlan(samples, k, per, blur, texel)
 
 
 def _sum_rgb(acc, fr):
