@@ -15,7 +15,7 @@ BENCHMARKS = {
     "caustics": "caustic bake (flux per ray triangle) vs photon histograms, against an exact trace",
     "soft": "lights with extent over the ball: the bake's light samples vs Cycles path tracing (needs bpy)",
     "preview": "live viewport preview: ms per update (passes + draw) against the ray grid (needs bpy)",
-    "all": "every benchmark, written to docs/benchmarks.md with PNG plots (bench/report.py)",
+    "all": "every benchmark, written to docs/benchmarks.md with PNG plots (bench/report/)",
 }
 
 
