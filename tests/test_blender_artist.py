@@ -172,7 +172,7 @@ def _break(case, objs):
         sun = bpy.data.objects.new("Sun", bpy.data.lights.new("Sun", "SUN"))
         bpy.context.scene.collection.objects.link(sun)
         _select(glass, light, sun, floor, active=floor)
-        return "The selection has several lights (Light, Sun): pick one."
+        return "The selection has several lights (Light, Sun): pick one, or put them in a Light Collection."
     if case == "area light facing away":
         light.data.type = "AREA"
         light.rotation_euler = (np.pi, 0.0, 0.0)  # its arrow points up, away from the glass below
@@ -238,6 +238,36 @@ def test_each_error_is_one_sentence_in_report_and_panel_and_the_file_is_unchange
         from caustic_addon.ui.caustic_panels import _roles_problem
 
         assert _roles_problem(bpy.context, bpy.context.scene.caustic) == expected
+
+
+def test_several_lights_through_a_collection(scene, fake_bake):
+    light = scene["light"]
+    sun = bpy.data.objects.new("Sun", bpy.data.lights.new("Sun", "SUN"))
+    coll = bpy.data.collections.new("Lamps")
+    bpy.context.scene.collection.children.link(coll)
+    coll.objects.link(light)
+    coll.objects.link(sun)
+    s = bpy.context.scene.caustic
+    s.light_collection = coll
+    assert caustic_operators.CAUSTIC_OT_bake_caustics.execute(_bake_op(), bpy.context) == {"FINISHED"}
+    cs = fake_bake.calls[-1][0]
+    assert sorted(L.name for L in cs.all_lights) == ["Light", "Sun"]
+    assert cs.light is cs.all_lights[0]
+    # a light in the collection that cannot light the glass is one sentence, naming it
+    spot = bpy.data.objects.new("Spot", bpy.data.lights.new("Spot", "SPOT"))
+    spot.location = (0.0, 0.0, 4.0)
+    spot.rotation_euler = (np.pi, 0.0, 0.0)  # pointing up
+    coll.objects.link(spot)
+    bpy.context.view_layer.update()
+    op = _bake_op()
+    assert caustic_operators.CAUSTIC_OT_bake_caustics.execute(op, bpy.context) == {"CANCELLED"}
+    assert op.reports[0][1].startswith("The spot light 'Spot' points away from the glass")
+    coll.objects.unlink(spot)
+    coll.objects.unlink(light)
+    coll.objects.unlink(sun)
+    op = _bake_op()
+    assert caustic_operators.CAUSTIC_OT_bake_caustics.execute(op, bpy.context) == {"CANCELLED"}
+    assert op.reports == [({"ERROR"}, "The light collection 'Lamps' has no lights.")]
 
 
 def test_several_glass_through_a_collection(scene, fake_bake):

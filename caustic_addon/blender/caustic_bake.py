@@ -4,9 +4,10 @@
 is what the panel and its operators do around that:
 
 - **Roles** live on ``scene.caustic`` as object fields (``glass`` or ``glass_collection``,
-  ``light``, ``receiver``). :func:`resolve_roles` takes them from there, or from the selection
-  when a field is empty, and :func:`check_roles` says in one sentence what is wrong. Nothing is
-  written to the file until a bake has succeeded: a failing bake leaves the .blend as it was.
+  ``light`` or ``light_collection``, ``receiver``). :func:`resolve_roles` takes them from there,
+  or from the selection when a field is empty, and :func:`check_roles` says in one sentence what
+  is wrong. Nothing is written to the file until a bake has succeeded: a failing bake leaves the
+  .blend as it was.
 - **Settings** (:func:`effective_settings`): the paper's knobs (ray grid, texture size, IOR, Ka,
   dispersion, eq. 10's epsilon, energy scale, margin) from the scene, the backend from the add-on
   preferences unless the scene names one.
@@ -93,6 +94,14 @@ def glass_objects(settings) -> list:
     return [settings.glass] if settings.glass is not None else []
 
 
+def light_objects(settings) -> list:
+    """The lights of ``light_collection`` (every light object in it), or [] when none is set."""
+    coll = getattr(settings, "light_collection", None)
+    if coll is None:
+        return []
+    return [o for o in coll.all_objects if o.type == "LIGHT"]
+
+
 def resolve_roles(context, settings) -> Roles:
     """Roles from the settings' fields; empty fields are filled from the selection (not written).
 
@@ -101,7 +110,10 @@ def resolve_roles(context, settings) -> Roles:
     :class:`SceneError` with one sentence.
     """
     glass = glass_objects(settings)
-    light = settings.light
+    lights = light_objects(settings)
+    if getattr(settings, "light_collection", None) is not None and not lights:
+        raise SceneError(f"The light collection '{settings.light_collection.name}' has no lights.")
+    light = lights[0] if lights else settings.light
     receiver = settings.receiver
     if not glass or light is None or receiver is None:
         try:
@@ -122,7 +134,7 @@ def resolve_roles(context, settings) -> Roles:
             raise SceneError("No receiver set: pick the mesh the caustic falls on (it needs a UV map).")
         if light is None:
             raise SceneError("No light set: pick a light.")
-    roles = Roles(list(glass), light, receiver)
+    roles = Roles(list(glass), light, receiver, lights if len(lights) > 1 else [])
     check_roles(roles, context.scene)
     if settings.glass_collection is None and len(roles.glass) > 1:
         raise SceneError(
@@ -157,17 +169,21 @@ def check_roles(roles: Roles, scene=None) -> None:
     if roles.receiver is None:
         raise SceneError("No receiver set: pick the mesh the caustic falls on (it needs a UV map).")
     in_scene = set(scene.objects) if scene is not None else None
-    for obj, what in [(g, "glass") for g in roles.glass] + [
-        (roles.light, "light"),
-        (roles.receiver, "receiver"),
-    ]:
+    for obj, what in (
+        [(g, "glass") for g in roles.glass]
+        + [(L, "light") for L in roles.all_lights]
+        + [
+            (roles.receiver, "receiver"),
+        ]
+    ):
         if in_scene is not None and obj not in in_scene:
             raise SceneError(f"The {what} '{obj.name}' is not in the scene '{scene.name}'.")
     if roles.receiver in roles.glass:
         raise SceneError(f"'{roles.receiver.name}' cannot be both the glass and the receiver.")
-    problem = extract.light_problem(roles.light, roles.glass)
-    if problem:
-        raise SceneError(problem)
+    for L in roles.all_lights:
+        problem = extract.light_problem(L, roles.glass)
+        if problem:
+            raise SceneError(problem)
     for g in roles.glass:
         problem = _mesh_problem(g, "glass")
         if problem:
@@ -214,7 +230,7 @@ def store_roles(settings, roles: Roles) -> None:
             )
         if settings.glass != roles.glass[0]:
             settings.glass = roles.glass[0]
-    if settings.light != roles.light:
+    if getattr(settings, "light_collection", None) is None and settings.light != roles.light:
         settings.light = roles.light
     if settings.receiver != roles.receiver:
         settings.receiver = roles.receiver
@@ -695,7 +711,7 @@ class BakeInfo:
 def compute(context, roles: Roles, eff: Effective):
     """Extract, override, bake; returns (result, image array (size, size, 3), covered mask)."""
     cs = extract.scene_from_objects(
-        roles.glass, roles.light, roles.receiver, context.evaluated_depsgraph_get()
+        roles.glass, roles.lights or roles.light, roles.receiver, context.evaluated_depsgraph_get()
     )
     apply_overrides(cs, eff)
     result = extract.run_bake(cs, eff.bake_settings(), eff.backend)

@@ -471,7 +471,9 @@ def read_light(obj, depsgraph=None) -> Light:
 
 
 def scene_from_objects(glass_objects, light_object, receiver_object, depsgraph=None) -> CausticScene:
-    """Read the three roles into a :class:`CausticScene`; raises :class:`SceneError` (one sentence)."""
+    """Read the three roles into a :class:`CausticScene`; raises :class:`SceneError` (one sentence).
+
+    ``light_object`` is one light object or a list of them (each baked, the images summed)."""
     glass_objects = list(glass_objects or [])
     if not glass_objects:
         raise SceneError(
@@ -480,10 +482,15 @@ def scene_from_objects(glass_objects, light_object, receiver_object, depsgraph=N
     if receiver_object is not None and any(g == receiver_object for g in glass_objects):
         raise SceneError(f"'{receiver_object.name}' cannot be both the glass and the receiver.")
     depsgraph = _depsgraph(depsgraph)
-    light = read_light(light_object, depsgraph)
+    several = isinstance(light_object, (list, tuple))
+    if several and not light_object:
+        raise SceneError("No light given: the light collection has no lights.")
+    lights = [read_light(o, depsgraph) for o in (light_object if several else [light_object])]
     glasses = [read_glass(g, depsgraph) for g in glass_objects]
     receiver = read_receiver(receiver_object, depsgraph)
-    return CausticScene(glasses=glasses, light=light, receiver=receiver)
+    return CausticScene(
+        glasses=glasses, light=lights[0], receiver=receiver, lights=lights if len(lights) > 1 else []
+    )
 
 
 # --- roles ---------------------------------------------------------------------------------------------
@@ -494,13 +501,22 @@ class Roles:
     glass: list
     light: object
     receiver: object
+    #: every light of a bake with several (a Light Collection); empty: just ``light``, its first
+    lights: list = field(default_factory=list)
+
+    @property
+    def all_lights(self) -> list:
+        return list(self.lights) if self.lights else ([self.light] if self.light is not None else [])
 
     def names(self) -> dict:
-        return {
+        out = {
             "glass": [g.name for g in self.glass],
             "light": self.light.name if self.light else None,
             "receiver": self.receiver.name if self.receiver else None,
         }
+        if self.lights:
+            out["lights"] = [o.name for o in self.lights]
+        return out
 
 
 def _pick_light(lights, where):
@@ -512,7 +528,7 @@ def _pick_light(lights, where):
             return lights[0]  # read_light() says why it cannot be used
         raise SceneError(f"{where} has no light.")
     names = ", ".join(sorted(o.name for o in usable))
-    raise SceneError(f"{where} has several lights ({names}): pick one.")
+    raise SceneError(f"{where} has several lights ({names}): pick one, or put them in a Light Collection.")
 
 
 def roles_from_selection(context) -> Roles:

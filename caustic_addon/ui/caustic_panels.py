@@ -46,7 +46,9 @@ class CAUSTIC_PT_caustics(bpy.types.Panel):
         if settings.glass_collection is None:
             col.prop(settings, "glass")
         col.prop(settings, "glass_collection")
-        col.prop(settings, "light")
+        if settings.light_collection is None:
+            col.prop(settings, "light")
+        col.prop(settings, "light_collection")
         col.prop(settings, "receiver")
         problem = _roles_problem(context, settings)
         if problem:

@@ -118,7 +118,12 @@ class CausticSettings(bpy.types.PropertyGroup):
         name="Light",
         type=bpy.types.Object,
         poll=ui_callback(_poll_light),
-        description="The point, spot or sun light whose rays the glass bends",
+        description="The light whose rays the glass bends (point, spot, sun or area, with its size)",
+    )
+    light_collection: bpy.props.PointerProperty(
+        name="Light Collection",
+        type=bpy.types.Collection,
+        description="Several lights: every light in this collection, baked and summed (instead of Light)",
     )
     receiver: bpy.props.PointerProperty(
         name="Receiver",
