@@ -1,18 +1,23 @@
 """Soft lights over the glass ball: the bake with light samples against Cycles path tracing.
 
-``python -m caustic_addon bench soft [--size 128] [--samples 4096] [--quick] [--cache DIR]``
+``python -m caustic_addon bench soft [--size 128] [--rays 512] [--samples SPP] [--quick] [--cache DIR]``
 
 The bench's ball (radius 0.5 m, 1 m over a 2 m floor, IOR 1.5) under a 1000 W light 4 m above
 the floor with extent: a point light of radius 0.1 m (a sphere, Soft Falloff off, and Blender's
-default Soft Falloff) and a 0.3 m disk area light facing down. For each: the ideal-light bake at
-512^2 rays (the cost baseline, measured in the same run), the bake with light samples at 512^2
-rays (the number of samples from the blur at the texel size) and Cycles path tracing of the same
-scene (CPU, at ``--samples`` per pixel; the caustic alone is the render minus the same render with
-the light's MIS off, which leaves only the direct light, shadowed by the glass: see
-:func:`cycles_caustic`). Cycles' own noise is measured from two halves (two seeds) and printed.
+default Soft Falloff) and a 0.3 m disk area light facing down. For each: the ideal light's bake
+at ``--rays`` (the cost baseline, measured in the same run, CPU seconds of this process: the
+machine is shared), the bake with light samples at ``--rays`` (samples from the blur at the
+texel size), and its L1 against a dense reference: the same bake with ``--dense``^2 light samples
+of ``--dense-rays``^2 rays each (cached). With ``--samples``, also Cycles path tracing of the
+same scene (CPU; the caustic alone is the render minus the same render with the light's MIS off,
+which leaves only the direct light, shadowed by the glass: :func:`cycles_caustic`); its own noise
+from two halves (two seeds) is printed next to it.
 
-Soft caustics are where path tracing converges: the floor sees the light through the ball as an
-image of finite size, so a diffuse bounce finds it with a probability that does not go to zero.
+Measured here (2 shared cores): Cycles does not converge on this scene in reach of this machine
+(2 x 2048 spp at 128^2 px: halves 47 % L1 apart, so its mean is 23 % off the truth by its own
+noise), so the independent checks of the light models are the bare-floor units (every light type
+against Cycles, tests/test_light_units.py) and the photon reference when it has lights with
+extent; this bench measures the sampling's own convergence and cost.
 """
 
 from __future__ import annotations
@@ -67,7 +72,7 @@ def cycles_caustic(scene: CausticScene, size: int, samples: int, seed: int = 0):
     return full - direct, t1 + t2
 
 
-def _cache_key(scene, size, samples, seed):
+def _cache_key(scene, size, samples, seed):  # (samples, seed): what the cached image depends on
     h = hashlib.sha1()
     for g in scene.glasses:
         h.update(np.ascontiguousarray(g.vertices).tobytes())
@@ -97,45 +102,75 @@ def rel_l1(a, b):
     return float(np.abs(a - b).sum() / np.abs(b).sum())
 
 
+def _cpu_bake(scene, st):
+    from ..bake import bake_caustics
+
+    c0, w0 = time.process_time(), time.perf_counter()
+    r = bake_caustics(scene, st)
+    return r, time.process_time() - c0, time.perf_counter() - w0
+
+
+def _dense_reference(name, scene, size, per_axis, rays, cache: Path | None, log):
+    """The same bake with ``per_axis``^2 light samples of ``rays``^2 rays each (cached)."""
+    key = _cache_key(scene, size, per_axis, rays)
+    f = cache / f"dense_soft_{key}.npy" if cache is not None else None
+    if f is not None and f.exists():
+        return np.load(f)
+    r, c, _ = _cpu_bake(scene, BakeSettings(rays=rays * per_axis, size=size, light_samples=per_axis))
+    img = r.image[..., 1].astype(np.float64)
+    log(
+        f"    dense reference {name}: {r.extra['light_samples']} samples of "
+        f"{r.extra['rays_per_sample']}^2 rays, {c:.0f} s CPU"
+    )
+    if f is not None:
+        cache.mkdir(parents=True, exist_ok=True)
+        np.save(f, img)
+    return img
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(
         prog="python -m caustic_addon bench soft", description=__doc__.split("\n")[0]
     )
     ap.add_argument("--size", type=int, default=128)
     ap.add_argument("--rays", type=int, default=512)
-    ap.add_argument("--samples", type=int, default=4096, help="Cycles samples per pixel (each of two halves)")
-    ap.add_argument("--quick", action="store_true", help="64^2 texels, 128^2 rays, 256 Cycles samples")
-    ap.add_argument("--cache", default=None, help="folder to keep Cycles renders in")
+    ap.add_argument("--dense", type=int, default=16, help="light samples per axis of the dense reference")
+    ap.add_argument("--dense-rays", type=int, default=128, help="rays per axis of each dense sample")
+    ap.add_argument("--samples", type=int, default=0, help="Cycles samples per pixel per half (0: no Cycles)")
+    ap.add_argument("--quick", action="store_true", help="64^2 texels, 256^2 rays, a 6 x 6 dense reference")
+    ap.add_argument("--cache", default=None, help="folder to keep the references in")
     args = ap.parse_args(argv)
     if args.quick:
-        args.size, args.rays, args.samples = 64, 128, 256
-    from ..bake import bake_caustics
-
+        args.size, args.rays, args.dense = 64, 256, 6
     cache = Path(args.cache) if args.cache else None
     print(
-        f"soft lights over the ball: {args.size}^2 texels, {args.rays}^2 rays, Cycles {args.samples} spp x 2"
+        f"soft lights over the ball: {args.size}^2 texels, {args.rays}^2 rays; the reference: the bake with "
+        f"{args.dense}^2 light samples of {args.dense_rays}^2 rays"
+        + (f"; Cycles path tracing {args.samples} spp x 2" if args.samples else "")
     )
-    ideal = bench_scenes.make_scene("sphere-point")
     st = BakeSettings(rays=args.rays, size=args.size)
-    t0 = time.perf_counter()
-    bake_caustics(ideal, st)
-    t_ideal = time.perf_counter() - t0
-    print(f"ideal point light (baseline): {t_ideal:.2f} s")
-    print("| light | samples | rays/sample | bake s | x ideal | L1 vs Cycles | Cycles noise | Cycles s |")
-    print("|---|---|---|---|---|---|---|---|")
+    _, c_ideal, w_ideal = _cpu_bake(bench_scenes.make_scene("sphere-point"), st)
+    print(f"ideal point light (the cost baseline): {c_ideal:.2f} s CPU, {w_ideal:.2f} s wall")
+    head = "| light | samples | rays/sample | CPU s | x ideal | L1 vs dense |"
+    rule = "|---|---|---|---|---|---|"
+    if args.samples:
+        head += " L1 vs Cycles | Cycles noise | Cycles s |"
+        rule += "---|---|---|"
+    print(head)
+    print(rule)
     for name, sc in soft_scenes().items():
-        a, ta = _cycles_cached(sc, args.size, args.samples, 0, cache, print)
-        b, tb = _cycles_cached(sc, args.size, args.samples, 1, cache, print)
-        cyc = 0.5 * (a + b)
-        noise = 0.5 * rel_l1(a, b)  # L1 of the mean against the truth ~ half the halves' difference
-        t0 = time.perf_counter()
-        r = bake_caustics(sc, st)
-        dt = time.perf_counter() - t0
+        dense = _dense_reference(name, sc, args.size, args.dense, args.dense_rays, cache, print)
+        r, c, _ = _cpu_bake(sc, st)
         img = r.image[..., 1].astype(np.float64)
-        print(
+        row = (
             f"| {name} | {r.extra.get('light_samples')} | {r.extra.get('rays_per_sample', args.rays)} | "
-            f"{dt:.2f} | {dt / t_ideal:.1f} | {100 * rel_l1(img, cyc):.2f}% | {100 * noise:.2f}% | "
-            f"{ta + tb:.0f} |",
-            flush=True,
+            f"{c:.2f} | {c / c_ideal:.1f} | {100 * rel_l1(img, dense):.2f}% |"
         )
+        if args.samples:
+            a, ta = _cycles_cached(sc, args.size, args.samples, 0, cache, print)
+            b, tb = _cycles_cached(sc, args.size, args.samples, 1, cache, print)
+            cyc = 0.5 * (a + b)
+            noise = 0.5 * rel_l1(a, b)  # the mean's L1 to the truth ~ half the halves' difference
+            row += f" {100 * rel_l1(img, cyc):.2f}% | {100 * noise:.2f}% | {ta + tb:.0f} |"
+        print(row, flush=True)
     return 0
