@@ -66,7 +66,7 @@ def _parser() -> argparse.ArgumentParser:
     k.add_argument("scene", nargs="?", help=".blend file (default: the bundled glass-sphere sample)")
     roles = k.add_argument_group("roles", "default: the scene's Caustics panel fields, else the selection")
     roles.add_argument("--glass", help="glass mesh object name(s), comma-separated")
-    roles.add_argument("--light", help="point, spot or sun light object")
+    roles.add_argument("--light", help="light object (point, spot, sun or area)")
     roles.add_argument("--receiver", help="mesh with a UV map to bake into")
     s = k.add_argument_group("settings", "default: the scene's caustic settings (the Caustics panel)")
     s.add_argument("--rays", type=_positive_int, help="ray grid is N x N")
@@ -79,6 +79,11 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--epsilon", type=_non_negative_float, help="eq. 10's regulariser")
     s.add_argument("--energy-scale", type=_non_negative_float, help="multiplies the baked irradiance")
     s.add_argument("--margin", type=_non_negative_int, help="bake margin in texels")
+    s.add_argument(
+        "--light-samples",
+        type=_non_negative_int,
+        help="samples per axis over a light with size (0: as the blur needs)",
+    )
     o = k.add_argument_group("outputs")
     o.add_argument(
         "--out",
@@ -268,7 +273,11 @@ def _names(text: str | None) -> list[str] | None:
 
 def _overrides(args) -> dict:
     names = ("rays", "size", "backend", "ior", "absorption", "dispersion", "abbe", "epsilon", "energy_scale")
-    return {**{n: getattr(args, n) for n in names}, "margin": args.margin}
+    return {
+        **{n: getattr(args, n) for n in names},
+        "margin": args.margin,
+        "light_samples": args.light_samples,
+    }
 
 
 def cmd_caustics(args) -> int:

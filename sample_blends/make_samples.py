@@ -46,6 +46,7 @@ def main():
         sample_scenes.WATER_FILE: sample_scenes.build_water_scene,
         sample_scenes.RING_FILE: sample_scenes.build_ring_scene,
         sample_scenes.DISPERSION_FILE: sample_scenes.build_dispersion_scene,
+        sample_scenes.STUDIO_FILE: sample_scenes.build_studio_scene,
         sample_scenes.DRAGON_FILE: sample_scenes.build_dragon_scene,
     }
     wanted = [a for a in sys.argv[1:] if not a.startswith("--")] or list(builds)

@@ -148,12 +148,16 @@ def test_samples_from_the_blur_at_the_texel_size():
         p = plan_light(sc.light, sc.glasses, sc.receiver, BakeSettings(rays=512, size=size))
         assert p.per_axis == k, (size, p.per_axis, p.blur, p.texel)
         assert p.count == (1 if k == 1 else k * k)
+    from caustic_addon.core.lights import MIN_RAYS, RAY_FACTOR
+
     p = plan_light(sc.light, sc.glasses, sc.receiver, BakeSettings(rays=2048, size=256))
-    assert p.rays == int(np.ceil(2048 / 10))  # the ray budget is shared: rays / k per axis ...
-    p = plan_light(sc.light, sc.glasses, sc.receiver, BakeSettings(rays=512, size=256))
-    assert p.rays == 128  # ... but each sample keeps 128^2 rays at least
-    p = plan_light(sc.light, sc.glasses, sc.receiver, BakeSettings(rays=64, size=256))
-    assert p.rays == 64  # (or the whole budget, where that is less)
+    # the samples together trace RAY_FACTOR times the ideal light's budget ...
+    assert p.rays == int(np.ceil(2048 * np.sqrt(RAY_FACTOR / 100)))
+    assert p.count * p.rays**2 == pytest.approx(RAY_FACTOR * 2048**2, rel=0.02)
+    p = plan_light(sc.light, sc.glasses, sc.receiver, BakeSettings(rays=256, size=256))
+    assert p.rays == MIN_RAYS  # ... each keeping MIN_RAYS^2 rays at least ...
+    p = plan_light(sc.light, sc.glasses, sc.receiver, BakeSettings(rays=48, size=256))
+    assert p.rays == 48  # ... or the whole budget, where that is less
     p = plan_light(sc.light, sc.glasses, sc.receiver, BakeSettings(rays=512, size=256, light_samples=2))
     assert p.count == 4
 

@@ -253,6 +253,7 @@ class Effective:
     epsilon: float = 1e-6
     energy_scale: float = 1.0
     margin: int = 2
+    light_samples: int = 0  #: per axis over a light with size; 0: from the blur
     output: str = "PACK"  #: PACK (image in the .blend) or EXR (file at exr_path)
     exr_path: str = "//caustics/"
     add_to_material: bool = True
@@ -265,6 +266,7 @@ class Effective:
             epsilon=self.epsilon,
             dispersion=self.dispersion,
             margin=self.margin,
+            light_samples=self.light_samples,
         )
 
     def override(self, **values) -> Effective:
@@ -297,6 +299,7 @@ OVERRIDABLE = (
     "epsilon",
     "energy_scale",
     "margin",
+    "light_samples",
 )
 
 
@@ -315,6 +318,7 @@ def effective_settings(settings, prefs=None) -> Effective:
         epsilon=float(settings.epsilon),
         energy_scale=float(settings.energy_scale),
         margin=int(settings.caustic_margin),
+        light_samples=int(getattr(settings, "light_samples", 0)),
         output=settings.caustic_output,
         exr_path=settings.caustic_exr_path,
         add_to_material=bool(settings.add_to_material),

@@ -18,6 +18,7 @@ from . import samples
 WATER_FILE = "caustics_water.blend"
 RING_FILE = "caustics_ring.blend"
 DISPERSION_FILE = "caustics_dispersion.blend"
+STUDIO_FILE = "caustics_studio.blend"
 DRAGON_FILE = "curvature_dragon.blend"
 
 #: The Stanford dragon as shipped next to the repository (../shared/models, see its SOURCES.md).
@@ -237,6 +238,85 @@ def build_dispersion_scene(scene=None):
         settings.dispersion = True
         settings.abbe_number = 20.0
     return _roles(scene, objs["glass"], objs["light"], objs["receiver"])
+
+
+# --- the studio: glass on a table against a curved backdrop under an area light ---------------------
+
+
+def cyclorama(width=1.6, depth=0.5, height=0.7, radius=0.25, z=0.0, y0=-0.1, nu=16, arc=12):
+    """A photo backdrop: a sheet lying on the table (from ``y0`` back to where the cove starts),
+    curving up through a quarter cylinder of ``radius`` into a wall; its UV map runs along the width
+    (u) and the sheet's length (v), so texels are square in the world wherever it bends.
+
+    Returns (vertices (n, 3), quads (m, 4), uv per quad corner (m, 4, 2)).
+    """
+    flat = depth - radius
+    wall = height - radius
+    # the profile in (y, z) by arc length s: flat part, the quarter circle, the wall
+    s_flat = np.linspace(0.0, flat, 5)
+    ang = np.linspace(0.0, 0.5 * np.pi, arc + 1)[1:]
+    s_arc = flat + radius * ang
+    s_wall = flat + radius * 0.5 * np.pi + np.linspace(0.0, wall, 6)[1:]
+    prof_y = np.concatenate([y0 + s_flat, y0 + flat + radius * np.sin(ang), np.full(s_wall.size, y0 + depth)])
+    prof_z = np.concatenate(
+        [np.zeros(s_flat.size), radius * (1 - np.cos(ang)), radius + (s_wall - s_arc[-1])]
+    )
+    s_all = np.concatenate([s_flat, s_arc, s_wall])
+    length = s_all[-1]
+    x = np.linspace(-0.5 * width, 0.5 * width, nu + 1)
+    X, J = np.meshgrid(x, np.arange(s_all.size), indexing="ij")
+    verts = np.stack([X, prof_y[J], z + prof_z[J]], axis=-1).reshape(-1, 3)
+    nv = s_all.size
+    i, j = np.meshgrid(np.arange(nu), np.arange(nv - 1), indexing="ij")
+    a = (i * nv + j).reshape(-1)
+    quads = np.stack([a, a + nv, a + nv + 1, a + 1], axis=1)  # counter-clockwise seen from the front
+    scale = max(width, length)
+    uvv = np.stack([(X + 0.5 * width) / scale, s_all[J] / scale], axis=-1).reshape(-1, 2)
+    return verts, quads, uvv[quads]
+
+
+def build_studio_scene(scene=None):
+    """A glass paperweight on a table against a curved backdrop (a cyclorama), lit by a disk area
+    light up to the front left: the caustic falls on the table and climbs the backdrop's cove.
+
+    Roles: the glass, the area light and the table as receiver (the backdrop is a second mesh with
+    its own UV map, to bake into as well)."""
+    import bmesh
+    import bpy
+
+    scene = scene or bpy.context.scene
+    table_z = 0.75
+    table = _floor(scene, "Table", 1.6, z=table_z, color=(0.75, 0.72, 0.68, 1.0))
+    v, q, uv = cyclorama(z=table_z + 0.001, y0=0.05)
+    me = samples.mesh_from_arrays("Backdrop", v, q)
+    layer = me.uv_layers.new(name="UVMap")
+    layer.uv.foreach_set("vector", uv.reshape(-1).astype(np.float32))
+    me.materials.append(samples.floor_material("Backdrop Material"))
+    me.shade_smooth()
+    backdrop = _link(scene, bpy.data.objects.new("Backdrop", me))
+
+    gme = bpy.data.meshes.new("Paperweight")
+    bm = bmesh.new()
+    bmesh.ops.create_uvsphere(bm, u_segments=64, v_segments=32, radius=0.12)
+    bm.to_mesh(gme)
+    bm.free()
+    gme.shade_smooth()
+    gme.materials.append(samples.glass_material("Paperweight Glass", ior=1.5))
+    glass = _link(scene, bpy.data.objects.new("Paperweight", gme))
+    glass.location = (0.0, -0.05, table_z + 0.12)
+
+    data = bpy.data.lights.new("Softbox", "AREA")
+    data.shape, data.size, data.energy = "DISK", 0.3, 150.0
+    light = _link(scene, bpy.data.objects.new("Softbox", data))
+    light.location = (-0.35, -0.55, table_z + 0.75)
+    d = np.asarray(glass.location) - np.asarray(light.location)
+    from mathutils import Vector
+
+    light.rotation_euler = Vector((-d).tolist()).to_track_quat("Z", "Y").to_euler()
+    _camera(scene, (0.0, -1.9, table_z + 0.55), (78.0, 0.0, 0.0))
+    out = _roles(scene, glass, light, table)
+    out["backdrop"] = backdrop
+    return out
 
 
 # --- the dragon ----------------------------------------------------------------------------------------

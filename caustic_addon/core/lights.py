@@ -26,12 +26,17 @@ The samples follow Cycles' emission models (measured in tests/test_light_units.p
 How many: as many as the blur needs at the texel size. The blur on the receiver is estimated as
 the light's angular extent seen from the glass times the glass-to-receiver distance (the image of
 the light through the glass's centre); samples per axis ``k`` = blur / texel rounded up to an even
-number (1 below a texel), at most ``MAX_PER_AXIS``. Each sample gets ``rays / k`` rays per axis,
-but at least ``MIN_RAYS`` (or the whole budget where that is smaller): coarser grids lose flux at
-the glass's silhouette (the core bake at 64^2 rays through the ball receives 0.9 % less than at
-512^2), a bias every sample would share. Measured on the bench's ball at 128^2 texels (docs in
-the report): a 0.1 m point light, 6 x 6 samples of 128^2 rays, 0.9 % L1 against 16 x 16 samples
-of 128^2, at 3.3x the CPU time of the ideal light's 512^2 bake.
+number (1 below a texel), at most ``MAX_PER_AXIS``; a curved receiver's distance is its farthest
+point in the glass's cone from the light (widened to twice its angle). The rays stay a budget: the
+N samples together trace ``RAY_FACTOR`` times the ideal light's ``rays^2``, each
+``rays * sqrt(RAY_FACTOR / N)`` per axis (at least ``MIN_RAYS``, at most ``rays``), so the cost of a
+light with extent is about RAY_FACTOR bakes plus N bakes' fixed overhead, until ``MIN_RAYS``
+holds: coarser grids lose a little flux at the glass's silhouette (the core bake at 64^2 rays
+through the ball receives 0.9 % less than at 512^2), and every sample's grid has the same
+orientation, so the ray triangles' traces line up into streaks where they are long (a backdrop
+far behind the glass; seen at 64^2 per sample, gone at 128^2). Large lights close to the glass
+then cost more (the studio sample's 19-degree softbox: 100 samples of 128^2 rays). Measured
+figures are in the README's *Lights* section and ``bench soft``.
 """
 
 from __future__ import annotations
@@ -44,6 +49,7 @@ import numpy as np
 from .scene import BakeResult, CausticScene, Light, SceneError
 
 __all__ = [
+    "RAY_FACTOR",
     "LightPlan",
     "ideal_light",
     "plan_light",
@@ -53,8 +59,9 @@ __all__ = [
     "MIN_RAYS",
 ]
 
-MAX_PER_AXIS = 16  #: light samples per axis at most (N <= 256)
+MAX_PER_AXIS = 12  #: light samples per axis at most (N <= 144)
 MIN_RAYS = 128  #: rays per axis of one light sample at least (or the whole budget, if smaller)
+RAY_FACTOR = 2.5  #: a light with extent traces this many times the ideal light's ray budget
 
 
 def _concentric_map(a, b):
@@ -126,9 +133,13 @@ def _texel_metres(receiver, size: int) -> float:
     return float(np.sqrt(wa / (ua * size * size)))
 
 
-def _receiver_distance(c, w, receiver) -> float:
-    """Distance from the glass centre ``c`` to the receiver along the light's direction ``w`` (the
-    receiver's nearest vertex where the ray misses its plane or it is curved)."""
+def _receiver_distance(c, r, w, origin, receiver) -> float:
+    """How far past the glass (centre ``c``, radius ``r``) the caustic lands, for the blur estimate.
+
+    A planar receiver: the distance from ``c`` to its plane along the light's direction ``w``. A
+    curved one: the farthest of its vertices and face centres inside the glass's cone from the light
+    (``origin``; None for a sun: the glass's cylinder) widened to twice its angle, where the light the
+    glass bends mostly goes; the nearest vertex if none is there."""
     v = receiver.vertices[np.unique(receiver.faces)]
     plane = receiver.plane()
     if plane is not None:
@@ -138,6 +149,20 @@ def _receiver_distance(c, w, receiver) -> float:
             t = float((p0 - c) @ n) / den
             if t > 0:
                 return t
+    pts = np.concatenate([v, receiver.vertices[receiver.faces].mean(axis=1)])
+    rel = pts - c
+    along = rel @ w
+    if origin is None:
+        off = np.linalg.norm(rel - along[:, None] * w, axis=1)
+        inside = (along > 0) & (off <= 2 * r)
+    else:
+        to = pts - origin
+        dist = np.linalg.norm(to, axis=1)
+        half = np.arcsin(min(1.0, r / max(float(np.linalg.norm(c - origin)), 1e-300)))
+        cos_off = (to @ w) / np.maximum(dist, 1e-300)
+        inside = (along > 0) & (cos_off >= np.cos(min(np.pi / 2, 2 * half)))
+    if inside.any():
+        return float(np.linalg.norm(rel[inside], axis=1).max())
     return float(np.linalg.norm(v - c, axis=1).min())
 
 
@@ -272,18 +297,20 @@ def plan_light(light: Light, glasses, receiver, settings) -> LightPlan:
     rays = int(settings.rays)
     if not light.has_extent:
         return LightPlan([light], 1, rays, 0.0, _texel_metres(receiver, int(settings.size)))
-    c, _, _ = _glass_sphere(glasses)
+    c, r, _ = _glass_sphere(glasses)
     texel = _texel_metres(receiver, int(settings.size))
     if light.kind == "SUN":
         ang = light.angle
         w = light.direction
+        origin = None
     else:
         to = c - light.position
         d = float(np.linalg.norm(to))
         w = to / d
         ext = 2 * light.radius if light.kind != "AREA" else max(light.size, light.size_y)
         ang = ext / d
-    blur = ang * _receiver_distance(c, w, receiver)
+        origin = light.position
+    blur = ang * _receiver_distance(c, r, w, origin, receiver)
     k = int(getattr(settings, "light_samples", 0) or 0)
     if k <= 0:
         # one sample per texel of blur, rounded up to an even count (no sample at the centre: an
@@ -293,7 +320,8 @@ def plan_light(light: Light, glasses, receiver, settings) -> LightPlan:
     samples = light_samples(light, k, glasses)
     if len(samples) == 1:
         return LightPlan(samples, 1, rays, blur, texel)
-    per = max(int(np.ceil(rays / np.sqrt(len(samples)))), min(rays, MIN_RAYS))
+    per = int(np.ceil(rays * np.sqrt(RAY_FACTOR / len(samples))))
+    per = min(rays, max(per, min(rays, MIN_RAYS)))
     return LightPlan(samples, k, per, blur, texel)
 
 

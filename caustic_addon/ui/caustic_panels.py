@@ -107,6 +107,7 @@ class CAUSTIC_PT_caustics_settings(bpy.types.Panel):
         col = layout.column()
         col.prop(settings, "caustic_rays")
         col.prop(settings, "caustic_size")
+        col.prop(settings, "light_samples")
         col.prop(settings, "caustic_margin")
         col.prop(settings, "energy_scale")
         col.separator()

@@ -150,6 +150,16 @@ class CausticSettings(bpy.types.PropertyGroup):
         min=1,
         soft_max=4096,
     )
+    light_samples: bpy.props.IntProperty(
+        name="Light Samples",
+        description=(
+            "Samples per axis over a light with size (radius, area, a sun's angle), each baked and "
+            "summed; 0: as many as the blur needs at the texel size"
+        ),
+        default=0,
+        min=0,
+        soft_max=16,
+    )
     caustic_margin: bpy.props.IntProperty(
         name="Margin",
         description="Bake margin: texels the caustic is extended by beyond the receiver's UV islands",
