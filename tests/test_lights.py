@@ -206,3 +206,17 @@ def test_several_lights_are_baked_and_summed_with_books_per_light():
     assert both.extra["light_samples"] == 1 + books[1]["samples"]
     with pytest.raises(SceneError, match="first of"):
         CausticScene(sc.glasses, b, sc.receiver, lights=[a, b])
+
+
+def test_several_receivers_keep_scene_receiver_and_are_refused_until_the_transport_bakes_them():
+    sc = _ball(Light("POINT", position=(0.0, 0.0, 4.0)))
+    wall = cs.plane_receiver(center=(0.0, 1.0, 1.0), half=(1.0, 1.0))
+    two = CausticScene(sc.glasses, sc.light, sc.receiver, receivers=[sc.receiver, wall])
+    assert two.all_receivers == [sc.receiver, wall] and sc.all_receivers == [sc.receiver]
+    loc = two.localized()
+    assert len(loc.receivers) == 2 and loc.receiver is loc.receivers[0]
+    assert np.allclose(loc.receivers[1].vertices + loc.origin, wall.vertices)
+    with pytest.raises(SceneError, match="first of CausticScene.receivers"):
+        CausticScene(sc.glasses, sc.light, wall, receivers=[sc.receiver, wall])
+    with pytest.raises(SceneError, match="several receivers at once"):
+        bake_caustics(two, BakeSettings(rays=8, size=4))

@@ -340,6 +340,11 @@ def bake_lights(scene: CausticScene, settings, bake_one) -> BakeResult:
     One light without extent is ``bake_one(scene, settings)`` itself (the same image, bitwise).
     """
     t0 = time.perf_counter()
+    if len(scene.all_receivers) > 1:
+        raise SceneError(
+            "Baking several receivers at once needs the bake on the full transport (issue 11), "
+            "which is not in this version; bake them one at a time."
+        )
     lights = scene.all_lights
     plans = [plan_light(L, scene.glasses, scene.receiver, settings) for L in lights]
     if len(lights) == 1 and plans[0].count == 1 and plans[0].samples[0] is lights[0]:

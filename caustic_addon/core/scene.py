@@ -260,22 +260,33 @@ class Receiver:
 @dataclass
 class CausticScene:
     """Glass, light and receiver. ``lights``: every light of a bake with several (each baked and
-    summed); empty means just ``light``, and where it is given ``light`` is its first."""
+    summed); empty means just ``light``, and where it is given ``light`` is its first.
+    ``receivers``: every receiver of a bake into several at once (each its own image, one pass of
+    rays, the nearest hit wins: TRANSPORT.md); empty means just ``receiver``, and where it is given
+    ``receiver`` is its first."""
 
     glasses: list[Glass]
     light: Light
     receiver: Receiver
     origin: np.ndarray = field(default_factory=lambda: np.zeros(3))  #: world position of local 0
     lights: list[Light] = field(default_factory=list)
+    receivers: list[Receiver] = field(default_factory=list)
 
     def __post_init__(self):
         if self.lights and self.light is not self.lights[0]:
             raise SceneError("CausticScene.light must be the first of CausticScene.lights.")
+        if self.receivers and self.receiver is not self.receivers[0]:
+            raise SceneError("CausticScene.receiver must be the first of CausticScene.receivers.")
 
     @property
     def all_lights(self) -> list[Light]:
         """Every light of the bake: ``lights``, or ``[light]``."""
         return list(self.lights) if self.lights else [self.light]
+
+    @property
+    def all_receivers(self) -> list[Receiver]:
+        """Every receiver of the bake: ``receivers``, or ``[receiver]``."""
+        return list(self.receivers) if self.receivers else [self.receiver]
 
     def localized(self) -> CausticScene:
         """The same scene about a local origin (the glass's bounding-box centre).
@@ -287,9 +298,14 @@ class CausticScene:
         o = 0.5 * (allv.min(axis=0) + allv.max(axis=0))
         glasses = [replace(g, vertices=g.vertices - o) for g in self.glasses]
         lights = [replace(L, position=L.position - o) for L in self.all_lights]
-        receiver = replace(self.receiver, vertices=self.receiver.vertices - o)
+        recs = [replace(r, vertices=r.vertices - o) for r in self.all_receivers]
         return CausticScene(
-            glasses, lights[0], receiver, origin=self.origin + o, lights=lights if self.lights else []
+            glasses,
+            lights[0],
+            recs[0],
+            origin=self.origin + o,
+            lights=lights if self.lights else [],
+            receivers=recs if self.receivers else [],
         )
 
 
@@ -317,3 +333,5 @@ class BakeResult:
     extra: dict = field(default_factory=dict)
     #: W reflected away (Fresnel) or absorbed inside: received + dropped + lost = emitted
     flux_lost: float = 0.0
+    #: one image per receiver (``CausticScene.all_receivers``) of a bake into several; empty: ``[image]``
+    images: list = field(default_factory=list)
