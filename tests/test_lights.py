@@ -220,3 +220,31 @@ def test_several_receivers_keep_scene_receiver_and_are_refused_until_the_transpo
         CausticScene(sc.glasses, sc.light, wall, receivers=[sc.receiver, wall])
     with pytest.raises(SceneError, match="several receivers at once"):
         bake_caustics(two, BakeSettings(rays=8, size=4))
+
+
+def test_an_area_light_on_the_gpu_host_matches_numpy():
+    """Each light sample goes through the GPU passes as an ideal light (the patch's cosine and spread
+    profile reach them through the per-triangle emitted flux)."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from gpu_hosts import host_or_skip
+
+    host_or_skip("moderngl")
+    light = Light(
+        "AREA",
+        position=(0.2, 0.0, 4.0),
+        power=500.0,
+        shape="RECTANGLE",
+        size=0.4,
+        size_y=0.2,
+        spread=np.radians(120),
+    )
+    sc = _ball(light)
+    st = BakeSettings(rays=48, size=32)
+    a = bake_caustics(sc, st, backend="numpy")
+    b = bake_caustics(sc, st, backend="moderngl")
+    assert b.backend == "moderngl" and b.extra["light_samples"] == a.extra["light_samples"] > 1
+    assert np.abs(a.image - b.image).sum() / a.image.sum() < 0.015  # the sphere tests' bound
+    assert b.flux_received == pytest.approx(a.flux_received, rel=0.01)
