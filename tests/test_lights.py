@@ -248,3 +248,17 @@ def test_an_area_light_on_the_gpu_host_matches_numpy():
     assert b.backend == "moderngl" and b.extra["light_samples"] == a.extra["light_samples"] > 1
     assert np.abs(a.image - b.image).sum() / a.image.sum() < 0.015  # the sphere tests' bound
     assert b.flux_received == pytest.approx(a.flux_received, rel=0.01)
+
+
+def test_a_light_with_extent_inside_the_glass_is_one_sentence_naming_it():
+    inside = Light("POINT", position=(0.0, 0.0, 1.0), power=100.0, radius=0.05, name="Bulb")
+    with pytest.raises(
+        SceneError, match=r"^Light 'Bulb' is inside the glass 'Glass'; move it outside the glass\.$"
+    ):
+        bake_caustics(_ball(inside), BakeSettings(rays=16, size=64))
+
+
+def test_a_large_light_reaching_into_the_glass_sphere_is_one_sentence():
+    big = Light("AREA", position=(0.0, 0.0, 1.7), power=100.0, size=0.8, name="Softbox")
+    with pytest.raises(SceneError, match=r"^Light 'Softbox' reaches into the bounding sphere of the glass"):
+        bake_caustics(_ball(big), BakeSettings(rays=16, size=64))

@@ -181,8 +181,37 @@ class LightPlan:
         return len(self.samples)
 
 
+def _check_outside(light: Light, glasses):
+    """A light (or a part of it) inside the glass's bounding sphere is one sentence naming it: the
+    core bake's own (inside the glass, or within its bounding sphere), else that its size reaches in."""
+    if light.kind == "SUN":
+        return
+    c, r, _ = _glass_sphere(glasses)
+    d = float(np.linalg.norm(c - light.position))
+    reach = light.radius if light.kind != "AREA" else 0.5 * float(np.hypot(light.size, light.size_y))
+    if d > r * (1 + 1e-9) + reach:
+        return
+    from .caustics import fit_light_frame
+    from .tracing import MeshTracer
+
+    if d <= r * (1 + 1e-9):
+        vs, fs, off = [], [], 0
+        for g in glasses:
+            vs.append(g.vertices)
+            fs.append(g.faces + off)
+            off += g.vertices.shape[0]
+        fit_light_frame(ideal_light(light), glasses, MeshTracer(np.concatenate(vs), np.concatenate(fs)))
+    names = ", ".join(f"'{g.name}'" for g in glasses)
+    raise SceneError(
+        f"Light '{light.name}' reaches into the bounding sphere of the glass {names} with its size "
+        f"({d:.4g} m from its centre, radius {r:.4g} m); move it farther than {r + reach:.4g} m away "
+        "or make it smaller."
+    )
+
+
 def _check_reaches(light: Light, glasses):
     """A light that cannot send anything to the glass is one sentence, before any work."""
+    _check_outside(light, glasses)
     c, r, v = _glass_sphere(glasses)
     if light.kind == "AREA":
         if ((v - light.position) @ light.direction <= 0).all():
@@ -223,9 +252,9 @@ def light_samples(light: Light, k: int, glasses) -> list:
                 position=light.position + x * e1 + y * e2,
                 power=light.power * scale / n,
                 radius=0.0,
-                name=f"{light.name} [{i + 1}/{n}]",
+                name=light.name,
             )
-            for i, (x, y) in enumerate(xy)
+            for x, y in xy
         ]
     if light.kind == "SUN":
         h = 0.5 * light.angle
@@ -244,9 +273,9 @@ def light_samples(light: Light, k: int, glasses) -> list:
                 direction=ct * w + st * (np.cos(p) * e1 + np.sin(p) * e2),
                 strength=s,
                 angle=0.0,
-                name=f"{light.name} [{i + 1}/{n}]",
+                name=light.name,
             )
-            for i, (ct, st, p) in enumerate(zip(cos_t, sin_t, phi, strict=True))
+            for ct, st, p in zip(cos_t, sin_t, phi, strict=True)
         ]
     # AREA: stratified over the shape, per axis in proportion to its sides
     su, sv = light.size, light.size_y
@@ -265,9 +294,9 @@ def light_samples(light: Light, k: int, glasses) -> list:
             color=light.color,
             spread=light.spread,
             area_patch=True,
-            name=f"{light.name} [{i + 1}/{n}]",
+            name=light.name,
         )
-        for i, (x, y) in enumerate(xy)
+        for x, y in xy
     ]
 
 
