@@ -8,6 +8,8 @@ from .running import _capture
 #: arguments for the other benchmarks of ``bench`` per mode (None: not run in that mode)
 OTHER_ARGS = {
     "preview": {"full": (), "quick": ("--rays", "64,128", "--repeat", "5"), "tiny": None},
+    # its dense references take ~20 min of CPU at full size uncached: the quick sizes in the report
+    "soft": {"full": ("--quick",), "quick": ("--quick",), "tiny": None},
 }
 
 
