@@ -137,11 +137,11 @@ def main(argv=None) -> int:
     ap.add_argument("--dense", type=int, default=16, help="light samples per axis of the dense reference")
     ap.add_argument("--dense-rays", type=int, default=128, help="rays per axis of each dense sample")
     ap.add_argument("--samples", type=int, default=0, help="Cycles samples per pixel per half (0: no Cycles)")
-    ap.add_argument("--quick", action="store_true", help="64^2 texels, 256^2 rays, a 6 x 6 dense reference")
+    ap.add_argument("--quick", action="store_true", help="64^2 texels, 256^2 rays, 8x8 dense samples of 64^2")
     ap.add_argument("--cache", default=None, help="folder to keep the references in")
     args = ap.parse_args(argv)
     if args.quick:
-        args.size, args.rays, args.dense = 64, 256, 6
+        args.size, args.rays, args.dense, args.dense_rays = 64, 256, 8, 64
     cache = Path(args.cache) if args.cache else None
     print(
         f"soft lights over the ball: {args.size}^2 texels, {args.rays}^2 rays; the reference: the bake with "
