@@ -144,12 +144,20 @@ def test_radius_zero_light_is_todays_bake_bitwise():
 def test_samples_from_the_blur_at_the_texel_size():
     sc = _ball(Light("POINT", position=(0.0, 0.0, 4.0), power=1000.0, radius=0.1))
     # blur ~ 0.2 m / 3 m x 1 m = 0.067 m; texel 2 m / size
-    for size, k in ((16, 1), (64, 3), (128, 5), (256, 9)):
+    for size, k in ((16, 1), (64, 4), (128, 6), (256, 10)):
         p = plan_light(sc.light, sc.glasses, sc.receiver, BakeSettings(rays=512, size=size))
         assert p.per_axis == k, (size, p.per_axis, p.blur, p.texel)
         assert p.count == (1 if k == 1 else k * k)
-    p = plan_light(sc.light, sc.glasses, sc.receiver, BakeSettings(rays=512, size=256))
-    assert p.rays == int(np.ceil(512 / 9))  # the ray budget is shared: rays / k per axis
+    from caustic_addon.core.lights import MIN_RAYS, RAY_FACTOR
+
+    p = plan_light(sc.light, sc.glasses, sc.receiver, BakeSettings(rays=2048, size=256))
+    # the samples together trace RAY_FACTOR times the ideal light's budget ...
+    assert p.rays == int(np.ceil(2048 * np.sqrt(RAY_FACTOR / 100)))
+    assert p.count * p.rays**2 == pytest.approx(RAY_FACTOR * 2048**2, rel=0.02)
+    p = plan_light(sc.light, sc.glasses, sc.receiver, BakeSettings(rays=256, size=256))
+    assert p.rays == MIN_RAYS  # ... each keeping MIN_RAYS^2 rays at least ...
+    p = plan_light(sc.light, sc.glasses, sc.receiver, BakeSettings(rays=48, size=256))
+    assert p.rays == 48  # ... or the whole budget, where that is less
     p = plan_light(sc.light, sc.glasses, sc.receiver, BakeSettings(rays=512, size=256, light_samples=2))
     assert p.count == 4
 
@@ -198,3 +206,59 @@ def test_several_lights_are_baked_and_summed_with_books_per_light():
     assert both.extra["light_samples"] == 1 + books[1]["samples"]
     with pytest.raises(SceneError, match="first of"):
         CausticScene(sc.glasses, b, sc.receiver, lights=[a, b])
+
+
+def test_several_receivers_keep_scene_receiver_and_are_refused_until_the_transport_bakes_them():
+    sc = _ball(Light("POINT", position=(0.0, 0.0, 4.0)))
+    wall = cs.plane_receiver(center=(0.0, 1.0, 1.0), half=(1.0, 1.0))
+    two = CausticScene(sc.glasses, sc.light, sc.receiver, receivers=[sc.receiver, wall])
+    assert two.all_receivers == [sc.receiver, wall] and sc.all_receivers == [sc.receiver]
+    loc = two.localized()
+    assert len(loc.receivers) == 2 and loc.receiver is loc.receivers[0]
+    assert np.allclose(loc.receivers[1].vertices + loc.origin, wall.vertices)
+    with pytest.raises(SceneError, match="first of CausticScene.receivers"):
+        CausticScene(sc.glasses, sc.light, wall, receivers=[sc.receiver, wall])
+    with pytest.raises(SceneError, match="several receivers at once"):
+        bake_caustics(two, BakeSettings(rays=8, size=4))
+
+
+def test_an_area_light_on_the_gpu_host_matches_numpy():
+    """Each light sample goes through the GPU passes as an ideal light (the patch's cosine and spread
+    profile reach them through the per-triangle emitted flux)."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from gpu_hosts import host_or_skip
+
+    host_or_skip("moderngl")
+    light = Light(
+        "AREA",
+        position=(0.2, 0.0, 4.0),
+        power=500.0,
+        shape="RECTANGLE",
+        size=0.4,
+        size_y=0.2,
+        spread=np.radians(120),
+    )
+    sc = _ball(light)
+    st = BakeSettings(rays=48, size=32)
+    a = bake_caustics(sc, st, backend="numpy")
+    b = bake_caustics(sc, st, backend="moderngl")
+    assert b.backend == "moderngl" and b.extra["light_samples"] == a.extra["light_samples"] > 1
+    assert np.abs(a.image - b.image).sum() / a.image.sum() < 0.015  # the sphere tests' bound
+    assert b.flux_received == pytest.approx(a.flux_received, rel=0.01)
+
+
+def test_a_light_with_extent_inside_the_glass_is_one_sentence_naming_it():
+    inside = Light("POINT", position=(0.0, 0.0, 1.0), power=100.0, radius=0.05, name="Bulb")
+    with pytest.raises(
+        SceneError, match=r"^Light 'Bulb' is inside the glass 'Glass'; move it outside the glass\.$"
+    ):
+        bake_caustics(_ball(inside), BakeSettings(rays=16, size=64))
+
+
+def test_a_large_light_reaching_into_the_glass_sphere_is_one_sentence():
+    big = Light("AREA", position=(0.0, 0.0, 1.7), power=100.0, size=0.8, name="Softbox")
+    with pytest.raises(SceneError, match=r"^Light 'Softbox' reaches into the bounding sphere of the glass"):
+        bake_caustics(_ball(big), BakeSettings(rays=16, size=64))

@@ -471,7 +471,9 @@ def read_light(obj, depsgraph=None) -> Light:
 
 
 def scene_from_objects(glass_objects, light_object, receiver_object, depsgraph=None) -> CausticScene:
-    """Read the three roles into a :class:`CausticScene`; raises :class:`SceneError` (one sentence)."""
+    """Read the three roles into a :class:`CausticScene`; raises :class:`SceneError` (one sentence).
+
+    ``light_object`` is one light object or a list of them (each baked, the images summed)."""
     glass_objects = list(glass_objects or [])
     if not glass_objects:
         raise SceneError(
@@ -480,10 +482,15 @@ def scene_from_objects(glass_objects, light_object, receiver_object, depsgraph=N
     if receiver_object is not None and any(g == receiver_object for g in glass_objects):
         raise SceneError(f"'{receiver_object.name}' cannot be both the glass and the receiver.")
     depsgraph = _depsgraph(depsgraph)
-    light = read_light(light_object, depsgraph)
+    several = isinstance(light_object, (list, tuple))
+    if several and not light_object:
+        raise SceneError("No light given: the light collection has no lights.")
+    lights = [read_light(o, depsgraph) for o in (light_object if several else [light_object])]
     glasses = [read_glass(g, depsgraph) for g in glass_objects]
     receiver = read_receiver(receiver_object, depsgraph)
-    return CausticScene(glasses=glasses, light=light, receiver=receiver)
+    return CausticScene(
+        glasses=glasses, light=lights[0], receiver=receiver, lights=lights if len(lights) > 1 else []
+    )
 
 
 # --- roles ---------------------------------------------------------------------------------------------
@@ -494,13 +501,22 @@ class Roles:
     glass: list
     light: object
     receiver: object
+    #: every light of a bake with several (a Light Collection); empty: just ``light``, its first
+    lights: list = field(default_factory=list)
+
+    @property
+    def all_lights(self) -> list:
+        return list(self.lights) if self.lights else ([self.light] if self.light is not None else [])
 
     def names(self) -> dict:
-        return {
+        out = {
             "glass": [g.name for g in self.glass],
             "light": self.light.name if self.light else None,
             "receiver": self.receiver.name if self.receiver else None,
         }
+        if self.lights:
+            out["lights"] = [o.name for o in self.lights]
+        return out
 
 
 def _pick_light(lights, where):
@@ -512,7 +528,7 @@ def _pick_light(lights, where):
             return lights[0]  # read_light() says why it cannot be used
         raise SceneError(f"{where} has no light.")
     names = ", ".join(sorted(o.name for o in usable))
-    raise SceneError(f"{where} has several lights ({names}): pick one.")
+    raise SceneError(f"{where} has several lights ({names}): pick one, or put them in a Light Collection.")
 
 
 def roles_from_selection(context) -> Roles:
@@ -604,6 +620,25 @@ def result_dict(result, **extra) -> dict:
     return out
 
 
+def light_sample_text(result) -> str:
+    """How many light samples a bake used, for the report and the panel: '1 light sample', '25
+    light samples (up to 5 per axis over 'Lamp', 103x103 rays each)', or per light for several."""
+    extra = getattr(result, "extra", None)
+    books = extra.get("lights") if isinstance(extra, dict) else None
+    if not books:
+        return "1 light sample"
+    total = sum(int(b["samples"]) for b in books)
+    noun = "light sample" if total == 1 else "light samples"
+    if len(books) == 1:
+        b = books[0]
+        if b["samples"] == 1:
+            return f"1 {noun}"
+        k, n = b["samples_per_axis"], b["rays_per_sample"]
+        return f"{total} {noun} (up to {k} per axis over '{b['name']}', {n}x{n} rays each)"
+    parts = ", ".join(f"'{b['name']}' {b['samples']}" for b in books)
+    return f"{len(books)} lights, {total} {noun} ({parts})"
+
+
 def result_summary(result, receiver_name: str) -> str:
     """One line for a report: where, how many rays and texels, how long, and the flux books
     (and the bake's ``extra['warning']``, where it has one)."""
@@ -611,7 +646,7 @@ def result_summary(result, receiver_name: str) -> str:
         f"Baked caustics on '{receiver_name}': {result.rays}x{result.rays} rays into "
         f"{result.size}x{result.size} texels in {result.seconds:.2f} s ({result.backend}); "
         f"flux {result.flux_emitted:.4g} W emitted, {result.flux_received:.4g} W received, "
-        f"{result.flux_dropped:.4g} W dropped"
+        f"{result.flux_dropped:.4g} W dropped; {light_sample_text(result)}"
     )
     extra = getattr(result, "extra", None)
     warning = extra.get("warning") if isinstance(extra, dict) else None

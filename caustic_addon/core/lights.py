@@ -25,10 +25,18 @@ The samples follow Cycles' emission models (measured in tests/test_light_units.p
 
 How many: as many as the blur needs at the texel size. The blur on the receiver is estimated as
 the light's angular extent seen from the glass times the glass-to-receiver distance (the image of
-the light through the glass's centre); samples per axis ``k = ceil(blur / texel)``, at most
-``MAX_PER_AXIS``. The ray budget stays a budget: each sample gets ``rays / k`` rays per axis (at
-least ``MIN_RAYS``), so N samples cost about what one bake at the full budget costs, plus the
-per-bake overhead.
+the light through the glass's centre); samples per axis ``k`` = blur / texel rounded up to an even
+number (1 below a texel), at most ``MAX_PER_AXIS``; a curved receiver's distance is its farthest
+point in the glass's cone from the light (widened to twice its angle). The rays stay a budget: the
+N samples together trace ``RAY_FACTOR`` times the ideal light's ``rays^2``, each
+``rays * sqrt(RAY_FACTOR / N)`` per axis (at least ``MIN_RAYS``, at most ``rays``), so the cost of a
+light with extent is about RAY_FACTOR bakes plus N bakes' fixed overhead, until ``MIN_RAYS``
+holds: coarser grids lose a little flux at the glass's silhouette (the core bake at 64^2 rays
+through the ball receives 0.9 % less than at 512^2), and every sample's grid has the same
+orientation, so the ray triangles' traces line up into streaks where they are long (a backdrop
+far behind the glass; seen at 64^2 per sample, gone at 128^2). Large lights close to the glass
+then cost more (the studio sample's 19-degree softbox: 100 samples of 128^2 rays). Measured
+figures are in the README's *Lights* section and ``bench soft``.
 """
 
 from __future__ import annotations
@@ -40,17 +48,24 @@ import numpy as np
 
 from .scene import BakeResult, CausticScene, Light, SceneError
 
-__all__ = ["LightPlan", "plan_light", "light_samples", "bake_lights", "MAX_PER_AXIS", "MIN_RAYS"]
+__all__ = [
+    "RAY_FACTOR",
+    "LightPlan",
+    "ideal_light",
+    "plan_light",
+    "light_samples",
+    "bake_lights",
+    "MAX_PER_AXIS",
+    "MIN_RAYS",
+]
 
-MAX_PER_AXIS = 16  #: light samples per axis at most (N <= 256)
-MIN_RAYS = 48  #: rays per axis of one light sample at least
+MAX_PER_AXIS = 12  #: light samples per axis at most (N <= 144)
+MIN_RAYS = 128  #: rays per axis of one light sample at least (or the whole budget, if smaller)
+RAY_FACTOR = 2.5  #: a light with extent traces this many times the ideal light's ray budget
 
 
-def _concentric(k: int) -> np.ndarray:
-    """Centres of k x k equal-area strata of the unit disk (Shirley-Chiu concentric map), (k*k, 2)."""
-    c = (2 * np.arange(k) + 1) / k - 1.0
-    a, b = np.meshgrid(c, c, indexing="ij")
-    a, b = a.reshape(-1), b.reshape(-1)
+def _concentric_map(a, b):
+    """Shirley-Chiu concentric map of [-1, 1]^2 onto the unit disk (area-preserving up to pi / 4)."""
     big = np.abs(a) > np.abs(b)
     with np.errstate(divide="ignore", invalid="ignore"):
         r = np.where(big, a, b)
@@ -58,13 +73,36 @@ def _concentric(k: int) -> np.ndarray:
             big, np.pi / 4 * b / np.where(a == 0, 1, a), np.pi / 2 - np.pi / 4 * a / np.where(b == 0, 1, b)
         )
     r = np.where((a == 0) & (b == 0), 0.0, r)
-    return np.stack([r * np.cos(phi), r * np.sin(phi)], axis=1)
+    return r * np.cos(phi), r * np.sin(phi)
+
+
+def _concentric(k: int) -> np.ndarray:
+    """One point per stratum of k x k equal-area strata of the unit disk (the concentric map of a
+    k x k grid), (k*k, 2): each stratum's centroid, all scaled radially so that the set's mean r^2
+    is the disk's 1/2 (the centroids alone would make the light's image too narrow by the strata's
+    own spread: at k = 5 its variance by 8 %)."""
+    m = 16  # sub-points per stratum and axis for its centroid
+    sub = (np.arange(m) + 0.5) / m
+    cells = (np.arange(k) / k) * 2 - 1.0
+    A = (cells[:, None] + 2 * sub[None, :] / k).reshape(-1)  # (k*m,)
+    a, b = np.meshgrid(A, A, indexing="ij")
+    x, y = _concentric_map(a, b)
+    x = x.reshape(k, m, k, m).mean(axis=(1, 3)).reshape(-1)
+    y = y.reshape(k, m, k, m).mean(axis=(1, 3)).reshape(-1)
+    r2 = float(np.mean(x * x + y * y))
+    s = np.sqrt(0.5 / r2) if r2 > 0 else 1.0
+    return np.stack([x * s, y * s], axis=1)
 
 
 def _square(ku: int, kv: int) -> np.ndarray:
-    """Centres of ku x kv cells of [-1, 1]^2, (ku*kv, 2)."""
+    """Centres of ku x kv cells of [-1, 1]^2, (ku*kv, 2), each axis with more than one cell scaled so
+    that the set's mean square is the square's 1/3 (the centres' is (1 - 1/k^2) / 3)."""
     a = (2 * np.arange(ku) + 1) / ku - 1.0
     b = (2 * np.arange(kv) + 1) / kv - 1.0
+    if ku > 1:
+        a = a * np.sqrt(ku * ku / (ku * ku - 1.0))
+    if kv > 1:
+        b = b * np.sqrt(kv * kv / (kv * kv - 1.0))
     A, B = np.meshgrid(a, b, indexing="ij")
     return np.stack([A.reshape(-1), B.reshape(-1)], axis=1)
 
@@ -95,9 +133,13 @@ def _texel_metres(receiver, size: int) -> float:
     return float(np.sqrt(wa / (ua * size * size)))
 
 
-def _receiver_distance(c, w, receiver) -> float:
-    """Distance from the glass centre ``c`` to the receiver along the light's direction ``w`` (the
-    receiver's nearest vertex where the ray misses its plane or it is curved)."""
+def _receiver_distance(c, r, w, origin, receiver) -> float:
+    """How far past the glass (centre ``c``, radius ``r``) the caustic lands, for the blur estimate.
+
+    A planar receiver: the distance from ``c`` to its plane along the light's direction ``w``. A
+    curved one: the farthest of its vertices and face centres inside the glass's cone from the light
+    (``origin``; None for a sun: the glass's cylinder) widened to twice its angle, where the light the
+    glass bends mostly goes; the nearest vertex if none is there."""
     v = receiver.vertices[np.unique(receiver.faces)]
     plane = receiver.plane()
     if plane is not None:
@@ -107,6 +149,20 @@ def _receiver_distance(c, w, receiver) -> float:
             t = float((p0 - c) @ n) / den
             if t > 0:
                 return t
+    pts = np.concatenate([v, receiver.vertices[receiver.faces].mean(axis=1)])
+    rel = pts - c
+    along = rel @ w
+    if origin is None:
+        off = np.linalg.norm(rel - along[:, None] * w, axis=1)
+        inside = (along > 0) & (off <= 2 * r)
+    else:
+        to = pts - origin
+        dist = np.linalg.norm(to, axis=1)
+        half = np.arcsin(min(1.0, r / max(float(np.linalg.norm(c - origin)), 1e-300)))
+        cos_off = (to @ w) / np.maximum(dist, 1e-300)
+        inside = (along > 0) & (cos_off >= np.cos(min(np.pi / 2, 2 * half)))
+    if inside.any():
+        return float(np.linalg.norm(rel[inside], axis=1).max())
     return float(np.linalg.norm(v - c, axis=1).min())
 
 
@@ -125,8 +181,37 @@ class LightPlan:
         return len(self.samples)
 
 
+def _check_outside(light: Light, glasses):
+    """A light (or a part of it) inside the glass's bounding sphere is one sentence naming it: the
+    core bake's own (inside the glass, or within its bounding sphere), else that its size reaches in."""
+    if light.kind == "SUN":
+        return
+    c, r, _ = _glass_sphere(glasses)
+    d = float(np.linalg.norm(c - light.position))
+    reach = light.radius if light.kind != "AREA" else 0.5 * float(np.hypot(light.size, light.size_y))
+    if d > r * (1 + 1e-9) + reach:
+        return
+    from .caustics import fit_light_frame
+    from .tracing import MeshTracer
+
+    if d <= r * (1 + 1e-9):
+        vs, fs, off = [], [], 0
+        for g in glasses:
+            vs.append(g.vertices)
+            fs.append(g.faces + off)
+            off += g.vertices.shape[0]
+        fit_light_frame(ideal_light(light), glasses, MeshTracer(np.concatenate(vs), np.concatenate(fs)))
+    names = ", ".join(f"'{g.name}'" for g in glasses)
+    raise SceneError(
+        f"Light '{light.name}' reaches into the bounding sphere of the glass {names} with its size "
+        f"({d:.4g} m from its centre, radius {r:.4g} m); move it farther than {r + reach:.4g} m away "
+        "or make it smaller."
+    )
+
+
 def _check_reaches(light: Light, glasses):
     """A light that cannot send anything to the glass is one sentence, before any work."""
+    _check_outside(light, glasses)
     c, r, v = _glass_sphere(glasses)
     if light.kind == "AREA":
         if ((v - light.position) @ light.direction <= 0).all():
@@ -167,9 +252,9 @@ def light_samples(light: Light, k: int, glasses) -> list:
                 position=light.position + x * e1 + y * e2,
                 power=light.power * scale / n,
                 radius=0.0,
-                name=f"{light.name} [{i + 1}/{n}]",
+                name=light.name,
             )
-            for i, (x, y) in enumerate(xy)
+            for x, y in xy
         ]
     if light.kind == "SUN":
         h = 0.5 * light.angle
@@ -188,9 +273,9 @@ def light_samples(light: Light, k: int, glasses) -> list:
                 direction=ct * w + st * (np.cos(p) * e1 + np.sin(p) * e2),
                 strength=s,
                 angle=0.0,
-                name=f"{light.name} [{i + 1}/{n}]",
+                name=light.name,
             )
-            for i, (ct, st, p) in enumerate(zip(cos_t, sin_t, phi, strict=True))
+            for ct, st, p in zip(cos_t, sin_t, phi, strict=True)
         ]
     # AREA: stratified over the shape, per axis in proportion to its sides
     su, sv = light.size, light.size_y
@@ -209,10 +294,30 @@ def light_samples(light: Light, k: int, glasses) -> list:
             color=light.color,
             spread=light.spread,
             area_patch=True,
-            name=f"{light.name} [{i + 1}/{n}]",
+            name=light.name,
         )
-        for i, (x, y) in enumerate(xy)
+        for x, y in xy
     ]
+
+
+def ideal_light(light: Light) -> Light:
+    """The light as one ideal light with the same emission along its axis: a radius, a sun's angle
+    dropped; an area light as one patch of its whole power at its centre (the live preview's
+    light: sharp, in the right units)."""
+    if light.kind == "AREA":
+        return Light(
+            "POINT",
+            position=light.position,
+            direction=light.direction,
+            power=light.power,
+            color=light.color,
+            spread=light.spread,
+            area_patch=True,
+            name=light.name,
+        )
+    if light.kind == "SUN":
+        return replace(light, angle=0.0)
+    return replace(light, radius=0.0)
 
 
 def plan_light(light: Light, glasses, receiver, settings) -> LightPlan:
@@ -221,26 +326,32 @@ def plan_light(light: Light, glasses, receiver, settings) -> LightPlan:
     rays = int(settings.rays)
     if not light.has_extent:
         return LightPlan([light], 1, rays, 0.0, _texel_metres(receiver, int(settings.size)))
-    c, _, _ = _glass_sphere(glasses)
+    c, r, _ = _glass_sphere(glasses)
     texel = _texel_metres(receiver, int(settings.size))
     if light.kind == "SUN":
         ang = light.angle
         w = light.direction
+        origin = None
     else:
         to = c - light.position
         d = float(np.linalg.norm(to))
         w = to / d
         ext = 2 * light.radius if light.kind != "AREA" else max(light.size, light.size_y)
         ang = ext / d
-    blur = ang * _receiver_distance(c, w, receiver)
+        origin = light.position
+    blur = ang * _receiver_distance(c, r, w, origin, receiver)
     k = int(getattr(settings, "light_samples", 0) or 0)
     if k <= 0:
-        k = int(np.clip(np.ceil(blur / texel), 1, MAX_PER_AXIS)) if np.isfinite(texel) else 1
+        # one sample per texel of blur, rounded up to an even count (no sample at the centre: an
+        # odd grid's middle stratum sits on the axis and measured worse, k = 5 and 7 against 6)
+        x = blur / texel if np.isfinite(texel) else 0.0
+        k = 1 if x <= 1 else int(min(MAX_PER_AXIS, 2 * np.ceil(x / 2)))
     samples = light_samples(light, k, glasses)
     if len(samples) == 1:
         return LightPlan(samples, 1, rays, blur, texel)
-    per = max(MIN_RAYS, int(np.ceil(rays / np.sqrt(len(samples)))))
-    return LightPlan(samples, k, min(per, rays), blur, texel)
+    per = int(np.ceil(rays * np.sqrt(RAY_FACTOR / len(samples))))
+    per = min(rays, max(per, min(rays, MIN_RAYS)))
+    return LightPlan(samples, k, per, blur, texel)
 
 
 def _sum_rgb(acc, fr):
@@ -258,6 +369,11 @@ def bake_lights(scene: CausticScene, settings, bake_one) -> BakeResult:
     One light without extent is ``bake_one(scene, settings)`` itself (the same image, bitwise).
     """
     t0 = time.perf_counter()
+    if len(scene.all_receivers) > 1:
+        raise SceneError(
+            "Baking several receivers at once needs the bake on the full transport (issue 11), "
+            "which is not in this version; bake them one at a time."
+        )
     lights = scene.all_lights
     plans = [plan_light(L, scene.glasses, scene.receiver, settings) for L in lights]
     if len(lights) == 1 and plans[0].count == 1 and plans[0].samples[0] is lights[0]:

@@ -46,7 +46,9 @@ class CAUSTIC_PT_caustics(bpy.types.Panel):
         if settings.glass_collection is None:
             col.prop(settings, "glass")
         col.prop(settings, "glass_collection")
-        col.prop(settings, "light")
+        if settings.light_collection is None:
+            col.prop(settings, "light")
+        col.prop(settings, "light_collection")
         col.prop(settings, "receiver")
         problem = _roles_problem(context, settings)
         if problem:
@@ -105,6 +107,7 @@ class CAUSTIC_PT_caustics_settings(bpy.types.Panel):
         col = layout.column()
         col.prop(settings, "caustic_rays")
         col.prop(settings, "caustic_size")
+        col.prop(settings, "light_samples")
         col.prop(settings, "caustic_margin")
         col.prop(settings, "energy_scale")
         col.separator()

@@ -198,7 +198,12 @@ class CausticSettings(bpy.types.PropertyGroup):
         name="Light",
         type=bpy.types.Object,
         poll=ui_callback(_poll_light),
-        description="The point, spot or sun light whose rays the glass bends",
+        description="The light whose rays the glass bends (point, spot, sun or area, with its size)",
+    )
+    light_collection: bpy.props.PointerProperty(
+        name="Light Collection",
+        type=bpy.types.Collection,
+        description="Several lights: every light in this collection, baked and summed (instead of Light)",
     )
     receiver: bpy.props.PointerProperty(
         name="Receiver",
@@ -224,6 +229,16 @@ class CausticSettings(bpy.types.PropertyGroup):
         default=256,
         min=1,
         soft_max=4096,
+    )
+    light_samples: bpy.props.IntProperty(
+        name="Light Samples",
+        description=(
+            "Samples per axis over a light with size (radius, area, a sun's angle), each baked and "
+            "summed; 0: as many as the blur needs at the texel size"
+        ),
+        default=0,
+        min=0,
+        soft_max=16,
     )
     caustic_margin: bpy.props.IntProperty(
         name="Margin",

@@ -10,8 +10,8 @@ from .running import _capture
 #: not run: a benchmark's default is its full run (``bench soft``: 2 x 4096 Cycles samples per pixel)
 OTHER_ARGS = {
     "preview": {"full": (), "quick": ("--rays", "64,128", "--repeat", "5"), "tiny": None},
-    # Cycles at 4096 spp by default: far too long for the tiny smoke test (it hung make test)
-    "soft": {"full": (), "quick": ("--quick",), "tiny": None},
+    # its dense references take ~20 min of CPU at full size uncached: the quick sizes in the report
+    "soft": {"full": ("--quick",), "quick": ("--quick",), "tiny": None},
 }
 
 
