@@ -85,6 +85,21 @@ def face_components(faces, same=None) -> np.ndarray:
     return labels
 
 
+def _cross(a, b):
+    return np.stack(
+        [
+            a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1],
+            a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
+            a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0],
+        ],
+        axis=1,
+    )
+
+
+def _dot(a, b):
+    return np.einsum("ij,ij->i", a, b)
+
+
 class MeshTracer:
     """Closest-hit queries against one triangle mesh (several glasses merged are fine)."""
 
@@ -98,11 +113,12 @@ class MeshTracer:
         self.e2 = p[:, 2] - p[:, 0]
         ng = np.cross(self.e1, self.e2)
         self.ng = ng / np.linalg.norm(ng, axis=1, keepdims=True).clip(1e-300)
+        self._face = np.stack([self.p0, self.e1, self.e2, self.ng], axis=1)
         lo, hi = self.v.min(axis=0), self.v.max(axis=0)
         self.scale = float(np.linalg.norm(hi - lo)) or 1.0
         self.embree = have_embree() if use_embree is None else bool(use_embree and have_embree())
         if self.embree:
-            self._scene = _rtcs.EmbreeScene()
+            self._scene = _rtcs.EmbreeScene(robust=True)
             self._mesh = _EmbreeMesh(self._scene, self.v.astype(np.float32), self.f.astype(np.int32))
 
     # ------------------------------------------------------------------------------------------
@@ -178,20 +194,23 @@ class MeshTracer:
         hit = prim >= 0
         t = np.full(n, np.inf)
         b = np.zeros((n, 3))
+        ns = np.zeros((n, 3))
+        ng = np.zeros((n, 3))
         i = np.nonzero(hit)[0]
         if i.size:
             pr = prim[i]
             oo, dd = o[i], d[i]
-            e1, e2 = self.e1[pr], self.e2[pr]
-            pv = np.cross(dd, e2)
-            det = np.sum(e1 * pv, axis=1)
-            tv = oo - self.p0[pr]
+            face = self._face[pr]  # (k, 4, 3): p0, e1, e2, ng
+            p0, e1, e2 = face[:, 0], face[:, 1], face[:, 2]
+            pv = _cross(dd, e2)
+            det = _dot(e1, pv)
+            tv = oo - p0
             with np.errstate(divide="ignore", invalid="ignore"):
                 inv = 1.0 / det
-                u = np.sum(tv * pv, axis=1) * inv
-                qv = np.cross(tv, e1)
-                v = np.sum(dd * qv, axis=1) * inv
-                tt = np.sum(e2 * qv, axis=1) * inv
+                u = _dot(tv, pv) * inv
+                qv = _cross(tv, e1)
+                v = _dot(dd, qv) * inv
+                tt = _dot(e2, qv) * inv
             good = np.isfinite(tt) & (det != 0)
             # parallel to the triangle (grazing): fall back to the closest point of the ray's plane
             u = np.where(good, u, 1 / 3)
@@ -203,15 +222,17 @@ class MeshTracer:
             s = np.where(over, s, 1.0)
             u = u / s
             v = v / s
-            pnt = self.p0[pr] + u[:, None] * e1 + v[:, None] * e2
-            tt = np.where(good, tt, np.sum((pnt - oo) * dd, axis=1))
+            w0 = 1 - u - v
+            if not good.all():
+                pnt = p0 + u[:, None] * e1 + v[:, None] * e2
+                tt = np.where(good, tt, _dot(pnt - oo, dd))
             t[i] = tt
-            b[i] = np.stack([1 - u - v, u, v], axis=1)
-        prim_safe = np.where(hit, prim, 0)
-        fv = self.f[prim_safe]
+            b[i, 0], b[i, 1], b[i, 2] = w0, u, v
+            fn = self.n[self.f[pr]]  # (k, 3, 3) vertex normals
+            nsi = w0[:, None] * fn[:, 0] + u[:, None] * fn[:, 1] + v[:, None] * fn[:, 2]
+            ln = np.sqrt(_dot(nsi, nsi))[:, None]
+            ngi = face[:, 3]
+            ns[i] = np.where(ln > 0, nsi / np.where(ln > 0, ln, 1), ngi)
+            ng[i] = ngi
         p = o + np.where(hit, t, 0)[:, None] * d
-        ns = np.einsum("nk,nkj->nj", b, self.n[fv])
-        ln = np.linalg.norm(ns, axis=1, keepdims=True)
-        ng = self.ng[prim_safe]
-        ns = np.where(ln > 0, ns / np.where(ln > 0, ln, 1), ng)
         return {"hit": hit, "t": t, "prim": np.where(hit, prim, -1), "b": b, "p": p, "ns": ns, "ng": ng}
