@@ -7,7 +7,8 @@ tracer that fills the same record (the GPU passes of ``caustic_addon.gpu``) can 
 A path (TRANSPORT.md): each segment is intersected with every glass object and every receiver,
 the nearest hit wins.
 
-* Receiver first: the path LANDS there if it had a glass event (its weight is deposited at the
+* Receiver first (or within rounding of the glass hit, where a glass stands on the receiver):
+  the path LANDS there if it had a glass event (its weight is deposited at the
   hit's UV), else it is direct light (fate ``DIRECT``, not glass flux). Receivers are two-sided.
 * Nothing hit: ``MISSED_GLASS`` (no glass event yet), ``GRAZING`` (inside a closed SOLID: only a
   ray grazing the silhouette, which touched the mesh at an edge and left within the start
@@ -115,6 +116,8 @@ DEFAULT_CAP = 16
 MODEL_CODES = {"SOLID": 0, "SHEET": 1, "MIRROR": 2}
 _AIR = 3  #: model code of the medium "air" (the row after the glasses)
 
+#: a receiver hit this close (relative to the glass's size) behind a glass hit counts as first
+CONTACT = 1e-9
 #: segment start offset along the ray, relative to the glass's size
 OFFSET = 1e-7
 #: sideways shift of the float32 candidate search start off the face a ray leaves, relative size
@@ -385,7 +388,9 @@ def trace(
         first = False
         tg = np.where(g["hit"], g["t"], np.inf)
         tr = np.where(r["hit"], r["t"], np.inf)
-        rec_first = r["hit"] & (tr < tg)
+        # a glass standing on the receiver touches it: there the receiver wins the tie (within
+        # rounding), so a ray inside the glass lands where the two surfaces coincide
+        rec_first = r["hit"] & (tr <= tg + CONTACT * scale)
         glass_hit = g["hit"] & ~rec_first
         none = ~g["hit"] & ~r["hit"]
         nev = rec.n_events[i]
