@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["splat_exact", "splat_supersampled", "signed_area"]
+__all__ = ["splat_exact", "splat_supersampled", "splat_points", "signed_area", "inside_fraction"]
 
 
 def signed_area(p) -> np.ndarray:
@@ -61,12 +61,11 @@ def splat_exact(p, weight, width: int, height: int, degenerate_rtol: float = 1e-
     lo = p.min(axis=1)
     hi = p.max(axis=1)
     area = signed_area(p)
-    ext = np.maximum(hi[:, 0] - lo[:, 0], hi[:, 1] - lo[:, 1])
     flo = np.floor(lo)
     fhi = np.floor(hi)
     inside_grid = (lo[:, 0] >= 0) & (lo[:, 1] >= 0) & (hi[:, 0] < width) & (hi[:, 1] < height)
     one = inside_grid & (flo[:, 0] == fhi[:, 0]) & (flo[:, 1] == fhi[:, 1])
-    degen = ~one & ~(np.abs(area) > degenerate_rtol * ext * ext)
+    degen = ~one & _is_degenerate(p, degenerate_rtol)
     # whole weight into one texel: triangles inside one texel, and degenerate ones at the centroid
     direct = one | degen
     if direct.any():
@@ -89,6 +88,98 @@ def splat_exact(p, weight, width: int, height: int, degenerate_rtol: float = 1e-
     img = -np.cumsum(out.reshape(height, width + 1, k), axis=1)[:, :width]
     img = img + direct_img.reshape(height, width, k)
     return img[..., 0] if squeeze else img
+
+
+def _is_degenerate(p, degenerate_rtol):
+    lo, hi = p.min(axis=1), p.max(axis=1)
+    ext = np.maximum(hi[:, 0] - lo[:, 0], hi[:, 1] - lo[:, 1])
+    return ~(np.abs(signed_area(p)) > degenerate_rtol * ext * ext)
+
+
+def inside_fraction(p, width: int, height: int, degenerate_rtol: float = 1e-10) -> np.ndarray:
+    """Fraction of each triangle's area (m, 3, 2) inside the grid [0, width] x [0, height].
+
+    Computed by clipping (Sutherland-Hodgman against the four sides), independently of the
+    deposit, with :func:`splat_exact`'s rule for degenerate triangles (all or nothing, by the
+    centroid's texel). So ``weight x (1 - inside_fraction)`` is what a deposit puts off the grid.
+    """
+    p = np.asarray(p, dtype=np.float64)
+    m = p.shape[0]
+    out = np.ones(m)
+    if m == 0:
+        return out
+    lo, hi = p.min(axis=1), p.max(axis=1)
+    inside = (lo[:, 0] >= 0) & (lo[:, 1] >= 0) & (hi[:, 0] <= width) & (hi[:, 1] <= height)
+    degen = _is_degenerate(p, degenerate_rtol)
+    c = p.mean(axis=1)
+    cin = (c[:, 0] >= 0) & (c[:, 0] < width) & (c[:, 1] >= 0) & (c[:, 1] < height)
+    out[degen] = cin[degen]
+    todo = np.nonzero(~inside & ~degen)[0]
+    if todo.size == 0:
+        return out
+    poly = np.full((todo.size, 7, 2), np.nan)
+    poly[:, :3] = p[todo]
+    cnt = np.full(todo.size, 3)
+    for axis, bound, keep_below in ((0, 0.0, False), (0, width, True), (1, 0.0, False), (1, height, True)):
+        new = np.full_like(poly, np.nan)
+        ncnt = np.zeros_like(cnt)
+        rows = np.arange(todo.size)
+        for k in range(poly.shape[1]):
+            valid = k < cnt
+            a = poly[:, k]
+            b = poly[rows, np.where(k + 1 < cnt, k + 1, 0)]
+            ia = a[:, axis] <= bound if keep_below else a[:, axis] >= bound
+            ib = b[:, axis] <= bound if keep_below else b[:, axis] >= bound
+            put = valid & ia
+            new[rows[put], ncnt[put]] = a[put]
+            ncnt += put
+            cross = valid & (ia != ib)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                t = (bound - a[:, axis]) / (b[:, axis] - a[:, axis])
+                q = a + t[:, None] * (b - a)
+            new[rows[cross], ncnt[cross]] = q[cross]
+            ncnt += cross
+        poly = np.concatenate([new, np.full((todo.size, 1, 2), np.nan)], axis=1)
+        cnt = ncnt
+    x, y = poly[..., 0], poly[..., 1]
+    k = np.arange(poly.shape[1])
+    nxt = np.where(k[None] + 1 < cnt[:, None], k[None] + 1, 0)
+    xn = np.take_along_axis(x, nxt, axis=1)
+    yn = np.take_along_axis(y, nxt, axis=1)
+    term = np.where(k[None] < cnt[:, None], x * yn - xn * y, 0.0)
+    clipped = 0.5 * np.abs(np.nansum(term, axis=1))
+    out[todo] = clipped / np.abs(signed_area(p[todo]))
+    return np.clip(out, 0.0, 1.0)
+
+
+def splat_points(p, weight, width: int, height: int):
+    """Deposit point weights ``weight`` (m, k) at ``p`` (m, 2) bilinearly among the four texels
+    whose centres surround each point (a tent of one texel: continuous in the position, so a
+    point on a texel edge does not jump between texels on rounding). Returns ``(image (height,
+    width, k), off (k,))``: what fell on texels outside the grid."""
+    p = np.asarray(p, dtype=np.float64)
+    w = np.asarray(weight, dtype=np.float64).reshape(p.shape[0], -1)
+    k = w.shape[1]
+    img = np.zeros((height * width, k))
+    off = np.zeros(k)
+    x = p[:, 0] - 0.5
+    y = p[:, 1] - 0.5
+    c0 = np.floor(x).astype(np.int64)
+    r0 = np.floor(y).astype(np.int64)
+    fx = x - c0
+    fy = y - r0
+    for dc, dr, f in (
+        (0, 0, (1 - fx) * (1 - fy)),
+        (1, 0, fx * (1 - fy)),
+        (0, 1, (1 - fx) * fy),
+        (1, 1, fx * fy),
+    ):
+        c, r = c0 + dc, r0 + dr
+        ok = (c >= 0) & (c < width) & (r >= 0) & (r < height)
+        ww = w * f[:, None]
+        _bincount_into(img, (r * width + c)[ok], ww[ok])
+        off += ww[~ok].sum(axis=0)
+    return img.reshape(height, width, k), off
 
 
 def _split(e, ta, tb, c0, dc, limit):
