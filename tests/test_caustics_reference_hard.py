@@ -6,6 +6,7 @@ must stay under a third of the 1% target).
 """
 
 import numpy as np
+import pytest
 from test_caustics_reference import TARGET, check_books, compare
 
 from caustic_addon.core import caustic_scenes as cs
@@ -23,6 +24,10 @@ def test_receiver_cutting_the_fold_ring_before_the_focus():
     check_books(r, books)
 
 
+# The bake follows TIR now (TRANSPORT.md); this reference still ends a photon at TIR, so the
+# two differ by the light TIR carries to the floor (measured 20.8% L1). Strict: once the
+# reference follows TIR too (issue 10), this must pass and the marker goes.
+@pytest.mark.xfail(strict=True, reason="reference drops TIR; the bake follows it (TRANSPORT.md)")
 def test_total_internal_reflection_in_a_prism_is_dropped_and_counted():
     v, f, n = cs.prism(length=1.2, side=0.5, center=(0, 0, 0.8))
     light = Light("SUN", direction=(0, 0.5, -1.0), strength=1.0)

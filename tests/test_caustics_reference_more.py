@@ -6,12 +6,16 @@ the 1% target.
 """
 
 import numpy as np
+import pytest
 from test_caustics_reference import TARGET, check_books, compare
 
 from caustic_addon.core import caustic_scenes as cs
 from caustic_addon.core.scene import CausticScene, Light
 
 
+# IOR < 1: TIR happens at entry and the bake reflects that light on (TRANSPORT.md); this
+# reference ends those photons (measured 33.5% L1 apart). Strict, as for the prism.
+@pytest.mark.xfail(strict=True, reason="reference drops TIR; the bake follows it (TRANSPORT.md)")
 def test_ior_below_one_a_bubble():
     sc = cs.sphere_scene("POINT", segments=96, rings=48, ior=0.75, half=2.0)
     r, err, noise, books = compare(sc, size=32, photons=1448)

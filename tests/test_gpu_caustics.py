@@ -88,12 +88,15 @@ def test_optics_glsl_matches_numpy(host):
     assert np.abs(f_gpu[..., 2:4] - optics.reflect(d, n)[..., :2]).max() < 1e-5
 
 
-# measured GPU vs numpy relative L1 at 128^2 rays, 64^2 texels, 4x4 samples: point 1.09%,
-# sun 1.07% (the sun's disk edge and the point light's focus are where the sampled coverage
-# differs from the exact one; the per-ray paths agree to float32, see below)
+# measured GPU at 128^2 rays (64^2 texels, 4x4 samples) vs the numpy bake at 512^2 rays (its
+# own error there about 0.1%): point 1.43%, sun 1.43% (the sun's disk edge and the point
+# light's focus are where the sampled coverage differs from the exact one; the per-ray paths
+# agree to float32, see below). The numpy bake is adaptive since the "any glass" issue: at
+# 128^2 rays it is a different approximation (1.1% / 0.7% from its 768^2 bake), so the GPU is
+# compared with a converged one.
 @pytest.mark.parametrize("kind,bound", [("POINT", 0.015), ("SUN", 0.015)])
 def test_gpu_matches_numpy_on_the_sphere(host, kind, bound):
-    ref = numpy_bake(kind, 128, 64)
+    ref = numpy_bake(kind, 512, 64)
     r = bake_caustics_gpu(cs.sphere_scene(kind), BakeSettings(rays=128, size=64), host)
     assert r.backend == host.name
     err = rel_l1(r.image[..., 1], ref.image[..., 1])

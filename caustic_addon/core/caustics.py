@@ -1,38 +1,46 @@
-"""The caustic bake on the CPU, numpy only (no bpy, no GL): the paper's passes with exact hits.
+"""The caustic bake on the CPU (numpy + Embree, no bpy, no GL): every surface, exact deposit.
 
-Pipeline (DESIGN §3, issue 4), one pass per colour channel with dispersion, one otherwise:
+Pipeline (DESIGN §3, TRANSPORT.md), one pass per colour channel with dispersion, one otherwise:
 
 1. :func:`fit_light_frame`: a perspective frustum from a point or spot light that just encloses
    the glass's bounding sphere, an orthographic box for a sun. A light inside that sphere is a
    :class:`SceneError`.
-2. A ray grid of ``rays x rays`` vertices over the frame, split into triangles (two per cell).
-   Each triangle's emitted flux is exact for its footprint: the solid angle of the spherical
-   triangle of its three corner directions times I (times the spot factor, averaged over the
-   corners), or its area times S for a sun.
-3. First interface (exact, :class:`~caustic_addon.core.tracing.MeshTracer`), smooth normals as
-   Cycles shades them; triangles that straddle the glass's silhouette are clipped to it: the
-   silhouette point on each crossing grid edge is found by bisection and becomes a ray of its
-   own, so those triangles carry the flux of their part on the glass instead of being dropped.
-4. Snell + Fresnel in, second interface exact, Snell + Fresnel out (TIR marked, not NaN),
-   Beer-Lambert along the inside path; a SHEET refracts once, a MIRROR reflects.
-5. Receiver hit: analytic for a planar receiver with an affine UV map (the hit's UV is the map's
-   value, extended past the border so that triangles straddling it are clipped by the texel grid,
-   not dropped), an exact mesh hit otherwise.
-6. Per ray, the four neighbour triplets in a 2PP frame perpendicular to the exit ray give A, B, C
-   (eq. 7, :mod:`caustic_addon.core.rayspace`) and the area at the receiver (eq. 8); their
-   E / (|Area| + eps) averaged (eq. 10) is returned per ray in ``extra['eq8_irradiance']``.
-7. The bake: each ray-grid triangle lands on the receiver's UV map and deposits exactly its own
-   flux, uniformly over its |landing area| (no culling by winding: folds flip triangles), with
-   exact texel coverage (:func:`caustic_addon.core.raster.splat_exact`); each texel is divided
-   by its world-space area. Triangles whose corners entered or left the glass on different smooth
-   patches (a sharp edge), or that had TIR, got lost inside, or missed the receiver are dropped
-   and their flux is counted.
+2. Rays: an adaptive quadtree over the frame (:mod:`caustic_addon.core.refine`), starting from
+   a coarse grid and refined best first where the corners of a cell took different paths, or
+   where its landing map is not linear to within ``settings.tolerance`` texels, down to
+   ``settings.depth`` levels; ``settings.rays``^2 is the budget of rays traced (refinement and
+   the boundary clip together). The frame is cut into tiles of rays (each refined and deposited
+   on its own, the budget shared by what a coarse pre-pass saw), so memory is the texture plus
+   one tile whatever the budget.
+3. Each ray follows TRANSPORT.md (:func:`caustic_addon.core.transport.trace`): every glass
+   object and receiver at each step, the medium stack, Snell and Fresnel, TIR followed,
+   mirrors, absorption, up to ``settings.cap`` glass events. It returns one
+   :class:`~caustic_addon.core.transport.PathRecord` per ray.
+4. Deposit: each leaf of the quadtree is fanned into triangles (its centre to every ray on its
+   boundary: no cracks). A triangle whose three corners have the same path signature (fate,
+   objects, smoothing patches, event kinds, receiver, UV island) is deposited whole: its exact
+   flux (I x the solid angle of its spherical triangle, x the spot factor averaged over its
+   corners; or S x its area for a sun) times its corners' mean landed weight, uniformly over its
+   landing triangle in the receiver's UV map, with exact texel coverage
+   (:func:`caustic_addon.core.raster.splat_exact`). A triangle with two paths among its corners
+   is cut along the boundary (bisection on the crossing edges), each piece deposited with its own
+   path; one with three paths (rare after refinement) gives each corner a third of its flux,
+   deposited at the corner's landing (``extra['flux_approx']`` says how much). Each texel is
+   divided by its world-space area.
 
-Flux books (W; the mean of the three channels, per channel in ``extra['flux_rgb']``):
-``flux_emitted`` is what left the light toward the glass (the triangles on the glass after the
-silhouette clip); ``flux_received`` what the texture holds; ``flux_dropped`` what dropped
-triangles carried (after Fresnel); ``flux_lost`` Fresnel reflection and absorption. They balance:
-received + dropped + lost = emitted.
+Flux books (W per channel, ``extra['books']``), each summed where it happens: ``emitted`` from
+the light model (I x the frustum's solid angle, the spot cone integrated numerically, or S x the
+sun's window); ``received`` from the image (irradiance x texel world area); per cause, from the
+rays' own books (:data:`caustic_addon.core.transport.BOOKS`: missed glass, direct light, missed
+receiver, cap, grazing, Fresnel reflection, absorption, colour) times the flux of the triangles
+they span; ``off_texture`` (landed outside the texture's UV square: the landing triangles clipped
+against it) and ``off_outline`` (landed on texels, or parts of texels, where the receiver is not).
+``extra['imbalance']`` is emitted minus the sum of all the others, relative to emitted: rounding
+for point lights and suns, the corner-averaged spot factor's quadrature error for a spot.
+
+``BakeResult``: ``flux_emitted`` is what reached the glass (emitted less missed glass and direct
+light), ``flux_received`` the image's, ``flux_dropped`` missed receiver + cap + grazing + off
+texture + off outline, ``flux_lost`` Fresnel + absorption + colour (means of the three channels).
 """
 
 from __future__ import annotations
@@ -42,10 +50,32 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import optics, rayspace
-from .raster import splat_exact, splat_supersampled
+from . import rayspace
+from . import transport as tp
+from .raster import inside_fraction, splat_exact, splat_points, splat_supersampled
+from .refine import Lattice, RayStore, _mix_records, clip_mixed, leaf_fans, refine
 from .scene import BakeResult, BakeSettings, CausticScene, SceneError
-from .tracing import MeshTracer, face_components
+from .tracing import MeshTracer
+
+# the two-interface model of today's GPU passes (they and their tests import it from here)
+from .two_surface import (  # noqa: F401
+    LOST_INSIDE,
+    MISS_GLASS,
+    MISS_RECEIVER,
+    MODEL_CODES,
+    OK,
+    TIR,
+    TIR_IN,
+    _emitted,
+    _Glass,
+    _grid,
+    _grid_triangles,
+    _prepare_glass,
+    _prepare_receiver,
+    _Receiver,
+    _Tracer,
+    trace_paths,
+)
 
 __all__ = [
     "LightFrame",
@@ -53,19 +83,34 @@ __all__ = [
     "glass_bounds",
     "bake_caustics",
     "texel_world_area",
-    "trace_paths",
+    "emitted_flux",
+    "per_ray_irradiance",
     "MODEL_CODES",
+    "BOOK_LINES",
 ]
 
-MODEL_CODES = {"SOLID": 0, "SHEET": 1, "MIRROR": 2}
+#: the bake's flux books, in the order printed
+BOOK_LINES = ("emitted", "received", *tp.BOOKS, "off_texture", "off_outline")
+DROPPED = ("missed_receiver", "cap", "grazing", "off_texture", "off_outline")
+LOST = ("fresnel", "absorbed", "colour")
 
-# per-ray status after a trace
-OK, MISS_GLASS, TIR, LOST_INSIDE, MISS_RECEIVER, TIR_IN = 0, 1, 2, 3, 4, 5
-
-#: ray start offsets (second interface), relative to the glass's size
-_OFFSET = 1e-7
-#: inward shift of the second interface's float32 search start, relative to the glass's size
-_NUDGE = 1e-6
+#: level-0 grid = rays / this per axis; most of the budget goes to refinement
+COARSE = 4
+#: rounds of cutting triangles with two paths and splitting those with three (then a third
+#: of the flux of what is left per corner)
+ROUNDS = 4
+#: rays the refinement leaves for the clip per leaf whose rays disagree (measured: about 50 on
+#: a glass ball's silhouette, where thin bands of grazing paths lie between the main ones)
+CLIP_RESERVE = 40
+#: fewest bisections of a crossing edge (a bracket of 1/8 of the edge)
+MIN_ITERS = 3
+#: at most this share of the emitted flux goes to corner shares because it is too little to cut
+APPROX = 1e-5
+#: the frame's window is this much (relative) wider than the glass's bounding sphere, so that the
+#: rays on its border miss a glass whose vertices lie on that sphere by more than float32 rounding
+_MARGIN = 1e-6
+#: at most this many rays per tile (memory: about tp.BYTES_PER_RAY each, plus the trace's work)
+TILE_RAYS = 1 << 19
 
 
 def glass_bounds(glasses):
@@ -114,7 +159,7 @@ def fit_light_frame(light, glasses, tracer: MeshTracer | None = None) -> LightFr
     c, r = glass_bounds(glasses)
     if light.kind == "SUN":
         x, y, w = _basis(light.direction)
-        return LightFrame("ORTHOGRAPHIC", c - w * (2.0 * r), x, y, w, r * (1 + 1e-9))
+        return LightFrame("ORTHOGRAPHIC", c - w * (2.0 * r), x, y, w, r * (1 + _MARGIN))
     to_c = c - light.position
     dist = float(np.linalg.norm(to_c))
     if dist <= r * (1 + 1e-9):
@@ -128,7 +173,7 @@ def fit_light_frame(light, glasses, tracer: MeshTracer | None = None) -> LightFr
         )
     x, y, w = _basis(to_c / dist)
     sin_a = r / dist
-    half = sin_a / np.sqrt(max(1 - sin_a * sin_a, 1e-300)) * (1 + 1e-9)
+    half = sin_a / np.sqrt(max(1 - sin_a * sin_a, 1e-300)) * (1 + _MARGIN)
     return LightFrame("PERSPECTIVE", light.position.copy(), x, y, w, float(half))
 
 
@@ -149,92 +194,6 @@ def _inside_mesh(tracer, p):
     return votes >= 2
 
 
-# ---------------------------------------------------------------------------------------------
-# scene preparation
-
-
-@dataclass
-class _Glass:
-    tracer: MeshTracer
-    glass_of_face: np.ndarray
-    patch: np.ndarray  #: smooth patch label per face
-    ior: np.ndarray  #: (n_glass, 3)
-    ka: np.ndarray  #: (n_glass, 3)
-    color: np.ndarray  #: (n_glass, 3)
-    model: np.ndarray  #: (n_glass,) MODEL_CODES
-
-
-def _prepare_glass(glasses) -> _Glass:
-    vs, fs, ns, gof = [], [], [], []
-    off = 0
-    for k, g in enumerate(glasses):
-        vs.append(g.vertices)
-        fs.append(g.faces + off)
-        if g.normals is not None and g.normals.shape == g.vertices.shape:
-            ns.append(g.normals / np.linalg.norm(g.normals, axis=1, keepdims=True).clip(1e-300))
-        else:
-            from .tracing import vertex_normals
-
-            ns.append(vertex_normals(g.vertices, g.faces))
-        gof.append(np.full(g.faces.shape[0], k))
-        off += g.vertices.shape[0]
-    v, f, n = np.concatenate(vs), np.concatenate(fs), np.concatenate(ns)
-    tracer = MeshTracer(v, f, n)
-    return _Glass(
-        tracer=tracer,
-        glass_of_face=np.concatenate(gof),
-        patch=face_components(f),
-        ior=np.array([g.ior for g in glasses]),
-        ka=np.array([g.absorption for g in glasses]),
-        color=np.array([g.color for g in glasses]),
-        model=np.array([MODEL_CODES[g.model] for g in glasses]),
-    )
-
-
-@dataclass
-class _Receiver:
-    plane: tuple | None
-    affine: np.ndarray | None  #: (4, 2): uv = [p, 1] @ affine
-    tracer: MeshTracer | None
-    uv: np.ndarray  #: (m, 3, 2)
-    island: np.ndarray  #: per face
-
-
-def _prepare_receiver(rec) -> _Receiver:
-    uv = rec.uv
-    e1 = uv[:, 1] - uv[:, 0]
-    e2 = uv[:, 2] - uv[:, 0]
-    uv_area = np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]).sum()
-    if not uv_area > 0:
-        raise SceneError(f"Receiver '{rec.name}' has no UV layout (every face has zero UV area); unwrap it.")
-    plane = rec.plane()
-    affine = None
-    if plane is not None:
-        p = rec.vertices[rec.faces].reshape(-1, 3)
-        q = uv.reshape(-1, 2)
-        a = np.concatenate([p - plane[0], np.ones((p.shape[0], 1))], axis=1)
-        x, *_ = np.linalg.lstsq(a, q, rcond=None)
-        err = np.abs(a @ x - q).max()
-        if err <= 1e-9 * max(np.ptp(q, axis=0).max(), 1e-300):
-            affine = x
-    tracer = None
-    island = np.zeros(rec.faces.shape[0], dtype=np.int64)
-    if affine is None:
-        tracer = MeshTracer(rec.vertices, rec.faces)
-        f = rec.faces
-
-        def same_uv(fa, fb, edge):
-            ok = np.ones(fa.size, bool)
-            for vid in (edge[:, 0], edge[:, 1]):
-                ka = np.argmax(f[fa] == vid[:, None], axis=1)
-                kb = np.argmax(f[fb] == vid[:, None], axis=1)
-                ok &= np.all(np.abs(uv[fa, ka] - uv[fb, kb]) <= 1e-9, axis=1)
-            return ok
-
-        island = face_components(f, same_uv)
-    return _Receiver(plane, affine, tracer, uv, island)
-
-
 def texel_world_area(receiver, size: int) -> np.ndarray:
     """World-space area [m^2] of the receiver inside each texel of its UV map, (size, size)."""
     p = receiver.vertices[receiver.faces]
@@ -243,340 +202,335 @@ def texel_world_area(receiver, size: int) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------------------------------
-# tracing
+# flux from the light model
 
 
-def _orient_normal(d, ns, ng):
-    """The smooth normal where it agrees with the geometric side of the ray, else the geometric."""
-    agree = np.sign(np.sum(d * ns, axis=1)) == np.sign(np.sum(d * ng, axis=1))
-    return np.where(agree[:, None], ns, ng)
+def _rect_solid_angle(frame, s0, t0, s1, t1):
+    """Exact solid angle of the frame's rectangles [s0, s1] x [t0, t1] (perspective)."""
+
+    def F(s, t):
+        x, y = frame.half * s, frame.half * t
+        return np.arctan(x * y / np.sqrt(1 + x * x + y * y))
+
+    return F(s1, t1) - F(s0, t1) - F(s1, t0) + F(s0, t0)
 
 
-def trace_paths(gl: _Glass, rc: _Receiver, o, d, first, channel: int):
-    """Trace rays from the light through the glass to the receiver for one channel's IOR.
+def emitted_flux(frame: LightFrame, light, cells: int = 1024) -> np.ndarray:
+    """Flux (3,) [W] the light sends into the frame's window, from the light model alone.
 
-    ``first`` is the first glass hit of (o, d). Returns a dict of per-ray arrays: ``status``,
-    ``patch_in``, ``patch_out``, ``island``, ``uv``, ``trans`` (n, 3) (Fresnel x absorption x
-    colour of what reaches the receiver), ``carried`` (n, 3) (what was still travelling where the
-    path ended), exit ray ``S``, ``D``, receiver distance ``t_r``, receiver normal ``n_r``.
+    Point: I x the frustum's solid angle (exact); spot: I x the integral of Blender's spot
+    factor over the frustum (exact solid angle per cell of a ``cells``^2 grid, the factor at the
+    cell's centre); sun: S x the window's area.
     """
-    n = o.shape[0]
-    status = np.full(n, MISS_GLASS, dtype=np.int8)
-    hit = first["hit"]
-    face = np.where(hit, first["prim"], 0)
-    gid = gl.glass_of_face[face]
-    model = gl.model[gid]
-    ior = gl.ior[gid, channel]
-    ka = gl.ka[gid]
-    color = gl.color[gid]
-    trans = np.zeros((n, 3))
-    carried = np.zeros((n, 3))
-    S = first["p"].copy()
-    D = d.copy()
-    patch_in = np.where(hit, gl.patch[face], -1)
-    patch_out = patch_in.copy()
-    ng1 = first["ng"]
-    n1 = _orient_normal(d, first["ns"], ng1)
-    entering = np.sum(d * ng1, axis=1) < 0
-    eta1 = np.where(entering, 1.0 / ior, ior)
-    t1, tir1 = optics.refract(d, n1, eta1)
-    _, T1, _ = optics.fresnel_dielectric(d, n1, eta1)
-    status[hit] = OK
-    # MIRROR: reflect, keep the colour
-    mir = hit & (model == 2)
-    D[mir] = optics.reflect(d[mir], n1[mir])
-    trans[mir] = color[mir]
-    # SHEET: refract once; the inside path runs to the receiver (absorption added below)
-    sheet = hit & (model == 1)
-    D[sheet] = t1[sheet]
-    trans[sheet] = (T1[sheet])[:, None] * color[sheet]
-    # SOLID: in, through, out
-    solid = hit & (model == 0)
-    tir_in = solid & tir1
-    status[tir_in | (sheet & tir1)] = TIR_IN  # reflected at entry: T1 = 0, nothing travels on
-    go = solid & ~tir1
-    idx = np.nonzero(go)[0]
-    if idx.size:
-        # start the search a little inside: a ray refracted almost along the surface (IOR < 1
-        # near TIR) must not begin outside the glass after float32 rounding
-        inward = np.where(entering[idx, None], -ng1[idx], ng1[idx]) * (_NUDGE * gl.tracer.scale)
-        sec = gl.tracer.intersect(S[idx], t1[idx], offset=_OFFSET, exclude=first["prim"][idx], nudge=inward)
-        h2 = sec["hit"]
-        # no second hit: in a closed mesh only a ray grazing the silhouette does that (it touched
-        # the mesh at an edge and left within the start offset: inside path 0), so it goes on
-        # refracted back out where it came in
-        graze = ~h2
-        gi = idx[graze]
-        if gi.size:
-            t_out, tir_g = optics.refract(t1[gi], n1[gi], ior[gi])
-            _, T1b, _ = optics.fresnel_dielectric(t1[gi], n1[gi], ior[gi])
-            D[gi] = t_out
-            trans[gi] = (T1[gi] * T1b)[:, None] * color[gi]
-            status[gi[tir_g]] = TIR
-            carried[gi[tir_g]] = T1[gi[tir_g], None] * color[gi[tir_g]]
-        lost = idx[~h2 & ~graze]
-        status[lost] = LOST_INSIDE
-        carried[lost] = T1[lost, None] * color[lost]
-        j = idx[h2]
-        dj = t1[j]
-        ng2 = sec["ng"][h2]
-        n2 = _orient_normal(dj, sec["ns"][h2], ng2)
-        leaving = np.sum(dj * ng2, axis=1) > 0
-        eta2 = np.where(leaving, ior[j], 1.0 / ior[j])
-        t2, tir2 = optics.refract(dj, n2, eta2)
-        _, T2, _ = optics.fresnel_dielectric(dj, n2, eta2)
-        path = sec["t"][h2]
-        absorb = optics.beer_lambert(ka[j], path[:, None])
-        S[j] = sec["p"][h2]
-        D[j] = t2
-        patch_out[j] = gl.patch[sec["prim"][h2]]
-        trans[j] = (T1[j] * T2)[:, None] * absorb * color[j]
-        jt = j[tir2]
-        status[jt] = TIR
-        carried[jt] = (T1[jt])[:, None] * absorb[tir2] * color[jt]
-    # receiver
-    uv = np.zeros((n, 2))
-    island = np.zeros(n, dtype=np.int64)
-    t_r = np.full(n, np.inf)
-    n_r = np.zeros((n, 3))
-    live = np.nonzero(status == OK)[0]
-    if live.size:
-        So, Do = S[live], D[live]
-        if rc.affine is not None:
-            p0, nn = rc.plane
-            den = Do @ nn
-            with np.errstate(divide="ignore", invalid="ignore"):
-                tt = ((p0 - So) @ nn) / den
-            okr = np.isfinite(tt) & (tt > 0)
-            pr = So + np.where(okr, tt, 0)[:, None] * Do
-            uv[live] = np.concatenate([pr - p0, np.ones((live.size, 1))], axis=1) @ rc.affine
-            n_r[live] = nn
-        else:
-            hr = rc.tracer.intersect(So, Do)
-            okr = hr["hit"]
-            tt = hr["t"]
-            fr = np.where(okr, hr["prim"], 0)
-            uv[live] = np.einsum("nk,nkj->nj", hr["b"], rc.uv[fr])
-            island[live] = rc.island[fr]
-            n_r[live] = hr["ng"]
-        t_r[live] = np.where(okr, tt, np.inf)
-        miss = live[~okr]
-        status[miss] = MISS_RECEIVER
-        carried[miss] = trans[miss]
-        # the sheet's inside path (to the receiver) absorbs
-        sl = live[okr & sheet[live] & entering[live]]
-        if sl.size:
-            trans[sl] *= optics.beer_lambert(ka[sl], t_r[sl, None])
-    ok = status == OK
-    carried[ok] = trans[ok]
-    return {
-        "status": status,
-        "patch_in": patch_in,
-        "patch_out": patch_out,
-        "island": island,
-        "uv": uv,
-        "trans": trans,
-        "carried": carried,
-        "S": S,
-        "D": D,
-        "t_r": t_r,
-        "n_r": n_r,
-    }
+    if frame.kind == "ORTHOGRAPHIC":
+        return (2 * frame.half) ** 2 * light.strength * light.color
+    if light.kind != "SPOT":
+        return float(_rect_solid_angle(frame, -1.0, -1.0, 1.0, 1.0)) * light.intensity * light.color
+    e = np.linspace(-1.0, 1.0, cells + 1)
+    c = 0.5 * (e[1:] + e[:-1])
+    tot = 0.0
+    for r in range(cells):
+        om = _rect_solid_angle(frame, e[:-1], e[r], e[1:], e[r + 1])
+        _, d = frame.rays(c, np.full(cells, c[r]))
+        tot += float((om * light.spot_factor(d)).sum())
+    return tot * light.intensity * light.color
 
 
-# ---------------------------------------------------------------------------------------------
-# the ray grid and its triangles
-
-
-def _grid(frame: LightFrame, n: int):
-    g = np.linspace(-1.0, 1.0, n)
-    s, t = np.meshgrid(g, g)  # [j, i]: s varies along axis 1
-    return s.reshape(-1), t.reshape(-1)
-
-
-def _grid_triangles(n: int) -> np.ndarray:
-    i, j = np.meshgrid(np.arange(n - 1), np.arange(n - 1))
-    v00 = (j * n + i).reshape(-1)
-    v10 = v00 + 1
-    v01 = v00 + n
-    v11 = v01 + 1
-    return np.concatenate([np.stack([v00, v10, v11], 1), np.stack([v00, v11, v01], 1)])
-
-
-def _class_key(path):
-    """One integer per ray naming everything that must agree across a landing triangle: the
-    fate (status), the smooth patches it entered and left by, the receiver's UV island."""
-    st = path["status"].astype(np.int64)
-    pin = path["patch_in"].astype(np.int64) + 1
-    pout = path["patch_out"].astype(np.int64) + 1
-    isl = path["island"].astype(np.int64)
-    return ((st * 1_000_003 + pin) * 1_000_003 + pout) * 1_000_003 + isl
-
-
-class _Tracer:
-    """Traces grid rays (s, t) of the frame all the way, for one channel."""
-
-    def __init__(self, frame, gl, rc, channel):
-        self.frame, self.gl, self.rc, self.channel = frame, gl, rc, channel
-
-    def __call__(self, s, t):
-        o, d = self.frame.rays(s, t)
-        first = self.gl.tracer.intersect(o, d)
-        return o, d, trace_paths(self.gl, self.rc, o, d, first, self.channel)
-
-
-def _clip_by_class(key_fn, s, t, tris, key, iters=36):
-    """Split ray-grid triangles whose corners differ in class (missed the glass, TIR, another
-    smooth patch or UV island) along the boundary between the classes.
-
-    The boundary on each crossing grid edge is found by bisection with full traces; the two
-    rays that bracket it (2^-iters of the edge apart) become corners of the two parts, each on
-    its own side. A triangle with two classes becomes a triangle and a quad (two triangles);
-    with three classes it is left whole (and so dropped). Returns the new rays' (s, t) and the
-    triangles as indices into the extended ray arrays, with a flag for unresolved ones.
-    """
-    k = key[tris]
-    n_cls = 1 + (k[:, 0] != k[:, 1]) + ((k[:, 2] != k[:, 0]) & (k[:, 2] != k[:, 1]))
-    same = (k[:, 0] == k[:, 1]) & (k[:, 1] == k[:, 2])
-    two = ~same & (n_cls == 2)
-    keep = tris[same | (n_cls == 3)]
-    unresolved = np.concatenate([np.zeros((same).sum(), bool), np.ones((n_cls == 3).sum(), bool)])
-    keep = np.concatenate([tris[same], tris[n_cls == 3]])
-    mixed = tris[two]
-    if mixed.size == 0:
-        return s, t, keep, unresolved
-    a = mixed.reshape(-1)
-    b = np.roll(mixed, -1, axis=1).reshape(-1)
-    cross = key[a] != key[b]
-    pair = np.unique(np.sort(np.stack([a[cross], b[cross]], 1), axis=1), axis=0)
-    pa, pb = pair[:, 0], pair[:, 1]
-    lo = np.zeros(pa.size)
-    hi = np.ones(pa.size)
-    for _ in range(iters):
-        mid = 0.5 * (lo + hi)
-        on_a = key_fn(s[pa] + mid * (s[pb] - s[pa]), t[pa] + mid * (t[pb] - t[pa])) == key[pa]
-        lo = np.where(on_a, mid, lo)
-        hi = np.where(on_a, hi, mid)
-    base = s.size
-    npair = pa.size
-    # new rays: index base + i is pair i's ray on a's side, base + npair + i on b's side
-    s2 = np.concatenate([s, s[pa] + lo * (s[pb] - s[pa]), s[pa] + hi * (s[pb] - s[pa])])
-    t2 = np.concatenate([t, t[pa] + lo * (t[pb] - t[pa]), t[pa] + hi * (t[pb] - t[pa])])
-    code = pa * (base + 1) + pb
-    order = np.argsort(code)
-    code_sorted = code[order]
-
-    def boundary(ci, cj, side_of):
-        """Ray on ``side_of``'s side of the boundary on edge (ci, cj)."""
-        x, y = np.minimum(ci, cj), np.maximum(ci, cj)
-        # (edges that do not cross get a meaningless index; the caller masks them)
-        i = order[np.minimum(np.searchsorted(code_sorted, x * (base + 1) + y), npair - 1)]
-        return np.where(side_of == x, base + i, base + npair + i)
-
-    out = []
-    km = key[mixed]
-    for cls_pick in (0, 1):
-        # class X: that of corner 0, then the other one
-        if cls_pick == 0:
-            X = km[:, 0]
-        else:
-            X = np.where(km[:, 1] != km[:, 0], km[:, 1], km[:, 2])
-        poly = np.full((mixed.shape[0], 4), -1, dtype=np.int64)
-        cnt = np.zeros(mixed.shape[0], dtype=np.int64)
-        rows = np.arange(mixed.shape[0])
-        for e in range(3):
-            ci, cj = mixed[:, e], mixed[:, (e + 1) % 3]
-            in_i = km[:, e] == X
-            in_j = km[:, (e + 1) % 3] == X
-            m1 = in_i
-            poly[rows[m1], cnt[m1]] = ci[m1]
-            cnt += m1
-            m2 = in_i != in_j
-            side = np.where(in_i, ci, cj)
-            br = boundary(ci, cj, side)
-            poly[rows[m2], cnt[m2]] = br[m2]
-            cnt += m2
-        for j in (1, 2):
-            ok = cnt > j + 0
-            ok &= cnt >= j + 2
-            out.append(np.stack([poly[ok, 0], poly[ok, j], poly[ok, j + 1]], 1))
-    clipped = np.concatenate(out) if out else np.zeros((0, 3), np.int64)
-    tris_all = np.concatenate([keep, clipped])
-    unresolved = np.concatenate([unresolved, np.zeros(clipped.shape[0], bool)])
-    return s2, t2, tris_all, unresolved
-
-
-def _emitted(frame, light, o, d, tris):
-    """Flux (m, 3) that each ray triangle carries from the light."""
+def _tri_flux(frame, light, st):
+    """Emitted flux (q,) of triangles in the frame's parameter square, ``st`` (q, 3, 2): I x the
+    solid angle of the spherical triangle (a straight edge in (s, t) is a great circle, so such
+    triangles tile the frustum exactly) x the spot factor averaged over its corners; for a sun
+    S x its area."""
+    o, d = frame.rays(st[..., 0], st[..., 1])
     if frame.kind == "PERSPECTIVE":
-        a, b, c = d[tris[:, 0]], d[tris[:, 1]], d[tris[:, 2]]
-        num = np.abs(np.sum(a * np.cross(b, c), axis=1))
-        den = 1 + np.sum(a * b, axis=1) + np.sum(b * c, axis=1) + np.sum(c * a, axis=1)
+        a, b, c = d[:, 0], d[:, 1], d[:, 2]
+        num = np.abs(np.einsum("ij,ij->i", a, np.cross(b, c)))
+        den = 1 + np.einsum("ij,ij->i", a, b) + np.einsum("ij,ij->i", b, c) + np.einsum("ij,ij->i", c, a)
         omega = 2 * np.arctan2(num, den)
-        spot = light.spot_factor(np.stack([a, b, c], 1)).mean(axis=1)
-        flux = omega * light.intensity * spot
-    else:
-        a, b, c = o[tris[:, 0]], o[tris[:, 1]], o[tris[:, 2]]
-        flux = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1) * light.strength
-    return flux[:, None] * light.color[None, :]
+        return omega * light.intensity * light.spot_factor(d).mean(axis=1)
+    a, b, c = o[:, 0], o[:, 1], o[:, 2]
+    return 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1) * light.strength
 
 
-def _triplet_flux(frame, light, o, d, tri3):
-    return _emitted(frame, light, o, d, tri3)
+def _fan_flux(frame, light, total):
+    """Emitted flux of triangles relative to ``total`` (the frame's): the refinement's
+    priorities then do not depend on the scene's scale or the light's power."""
 
+    def flux(st):
+        return _tri_flux(frame, light, st) / total
 
-def _eq8(frame, light, o, d, path, n, eps_rel):
-    """Per-ray eq. 8-10 irradiance on the grid (n x n): the four triplets around each ray."""
-    N = n
-    S = path["S"][: N * N].reshape(N, N, 3)
-    D = path["D"][: N * N].reshape(N, N, 3)
-    t_r = path["t_r"][: N * N].reshape(N, N)
-    n_r = path["n_r"][: N * N].reshape(N, N, 3)
-    okr = (path["status"][: N * N] == OK).reshape(N, N)
-    tr = path["trans"][: N * N, 1].reshape(N, N)
-    frame_r = rayspace.frame_from_direction(D)
-    acc = np.zeros((N, N))
-    cnt = np.zeros((N, N))
-    ids = np.arange(N * N).reshape(N, N)
-    # neighbour offsets (di, dj) in [j, i] layout for the four triplets, counter-clockwise
-    nb = [((0, 1), (1, 0)), ((1, 0), (0, -1)), ((0, -1), (-1, 0)), ((-1, 0), (0, 1))]
-    for (a0, a1), (b0, b1) in nb:
-        js = slice(max(0, -a0, -b0), N - max(0, a0, b0))
-        is_ = slice(max(0, -a1, -b1), N - max(0, a1, b1))
-        c = ids[js, is_]
-        jj, ii = np.unravel_index(c.reshape(-1), (N, N))
-        r1 = (jj + a0) * N + (ii + a1)
-        r2 = (jj + b0) * N + (ii + b1)
-        r0 = c.reshape(-1)
-        valid = okr.reshape(-1)[r0] & okr.reshape(-1)[r1] & okr.reshape(-1)[r2]
-        oo = np.stack([S.reshape(-1, 3)[r] for r in (r0, r1, r2)], 1)
-        dd = np.stack([D.reshape(-1, 3)[r] for r in (r0, r1, r2)], 1)
-        fr = frame_r.reshape(-1, 3, 3)[r0]
-        A, B, C = rayspace.triplet_coefficients_from_rays(oo, dd, frame=fr, frame_origin=S.reshape(-1, 3)[r0])
-        lam = t_r.reshape(-1)[r0]
-        with np.errstate(invalid="ignore"):
-            area = 0.5 * np.abs(rayspace.area_at_depth(A, B, C, np.where(valid, lam, 0)))
-            cosr = np.abs(np.sum(D.reshape(-1, 3)[r0] * n_r.reshape(-1, 3)[r0], axis=1))
-            area_r = area / np.maximum(cosr, 1e-300)
-        E = _triplet_flux(frame, light, o, d, np.stack([r0, r1, r2], 1))[:, 1]
-        E = E * (tr.reshape(-1)[r0] + tr.reshape(-1)[r1] + tr.reshape(-1)[r2]) / 3
-        eps = eps_rel * 0.5 * np.abs(C) / np.maximum(cosr, 1e-300)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            val = E / (area_r + eps)
-        valid &= np.isfinite(val)
-        acc.reshape(-1)[r0[valid]] += val[valid]
-        cnt.reshape(-1)[r0[valid]] += 1
-    return np.where(cnt > 0, acc / np.maximum(cnt, 1), 0.0)
+    return flux
 
 
 # ---------------------------------------------------------------------------------------------
+# memory
 
 
-def bake_caustics(scene: CausticScene, settings: BakeSettings, coverage: str = "exact") -> BakeResult:
-    """The CPU bake (numpy + exact intersections). See the module docstring.
+def _mem_available() -> float:
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable"):
+                    return int(line.split()[1]) * 1024.0
+    except OSError:
+        pass
+    return float("inf")
+
+
+#: bytes per texel the bake holds at its peak (flux image, texel areas, the deposit's prefix sums)
+BYTES_PER_TEXEL = 200
+
+
+def _check_memory(size: int) -> None:
+    need = float(size) * size * BYTES_PER_TEXEL + TILE_RAYS * 3 * tp.BYTES_PER_RAY
+    avail = _mem_available()
+    if need > 0.8 * avail:
+        raise SceneError(
+            f"A {size} x {size} caustic texture needs about {need / 2**30:.1f} GiB of memory, more than "
+            f"the {avail / 2**30:.1f} GiB free on this machine; bake a smaller size."
+        )
+
+
+# ---------------------------------------------------------------------------------------------
+# the bake
+
+
+def _tiles(n0: int, budget: int):
+    k = int(np.ceil(np.sqrt(max(1.0, budget / TILE_RAYS))))
+    k = min(k, n0)
+    cuts = np.linspace(0, n0, k + 1).round().astype(int)
+    return [(cuts[a], cuts[a + 1], cuts[b], cuts[b + 1]) for b in range(k) for a in range(k)]
+
+
+def _tile_budgets(tiles, n0, depth, budget, trace_st, size, tol, flux_fn):
+    """Share the ray budget among tiles by what a coarse pre-pass sees in each (rays traced by
+    the pre-pass are part of the budget)."""
+    if len(tiles) == 1:
+        return [budget], 0
+    from .refine import coarse_demand
+
+    m = min(n0, 64)
+    ci, cj, dem, traced = coarse_demand(m, trace_st, size, tol, flux_fn)
+    base = np.array([2 * (t[1] - t[0]) * (t[3] - t[2]) for t in tiles], float)
+    want = np.zeros(len(tiles))
+    for k, (a0, a1, b0, b1) in enumerate(tiles):
+        x = (ci + 0.5) / m * n0
+        y = (cj + 0.5) / m * n0
+        inside = (x >= a0) & (x < a1) & (y >= b0) & (y < b1)
+        want[k] = dem[inside].sum()
+    extra = max(0.0, budget - traced - base.sum())
+    share = want / want.sum() if want.sum() > 0 else base / base.sum()
+    return list((base + extra * share).astype(np.int64)), traced
+
+
+@dataclass
+class _Acc:
+    """What one pass adds up: the flux image, the books, counters."""
+
+    flux: np.ndarray
+    books: dict
+    approx: np.ndarray
+    triangles: int = 0
+    leaves: int = 0
+    rays: int = 0
+
+
+def _book_rows(acc, P, rows, flux):
+    """Books: ``flux`` (m, 3) carried by the rays ``rows`` (m,), times each ray's books."""
+    u, inv = np.unique(rows, return_inverse=True)
+    fr = np.stack([np.bincount(inv, weights=flux[:, c], minlength=u.size) for c in range(3)], 1)
+    tot = np.einsum("uc,ubc->bc", fr, P.field("books", u))
+    for k, name in enumerate(tp.BOOKS):
+        acc.books[name] += tot[k]
+
+
+def _deposit(acc: _Acc, frame, light, size, mask, P, tris, coverage):
+    """Deposit triangles ``tris`` (q, 3) of ``P``'s rows whose corners took one path: their
+    flux from their corners' (s, t), landed (if they landed) uniformly over their corners'
+    landing triangle times the corners' mean weight; the rest into the corners' books."""
+    if tris.shape[0] == 0:
+        return
+    F = _tri_flux(frame, light, P.pts[tris])[:, None] * (light.color * mask)[None]
+    _book_rows(acc, P, tris.reshape(-1), np.repeat(F / 3.0, 3, axis=0))
+    landed = P.field("fate", tris[:, 0]) == tp.LANDED
+    if not landed.any():
+        return
+    t = tris[landed]
+    w = F[landed] * P.field("weight", t.reshape(-1)).reshape(-1, 3, 3).mean(axis=1)
+    uv = P.field("uv", t.reshape(-1)).reshape(-1, 3, 2) * size
+    _splat(acc, uv, w, size, coverage)
+    acc.triangles += int(landed.sum())
+
+
+def _splat(acc, uv, w, size, coverage, chunk=200_000):
+    for a in range(0, uv.shape[0], chunk):
+        p, ww = uv[a : a + chunk], w[a : a + chunk]
+        acc.books["off_texture"] += (ww * (1 - inside_fraction(p, size, size))[:, None]).sum(axis=0)
+        if coverage == "exact":
+            acc.flux += splat_exact(p, ww, size, size)
+        else:
+            acc.flux += splat_supersampled(p, ww, size, size, coverage)
+
+
+def _corner_shares(acc, frame, light, size, mask, P, tris, coverage):
+    """Triangles where several paths meet and that are left: a third of the flux per corner,
+    landed at the corner's landing point (a one-texel tent, :func:`splat_points`) or into that
+    corner's books (``extra['flux_approx']`` counts what was landed this way)."""
+    if tris.shape[0] == 0:
+        return
+    F = _tri_flux(frame, light, P.pts[tris])[:, None] * (light.color * mask)[None] / 3.0
+    rows = tris.reshape(-1)
+    Fr = np.repeat(F, 3, axis=0)
+    _book_rows(acc, P, rows, Fr)
+    ok = P.field("fate", rows) == tp.LANDED
+    if ok.any():
+        w = Fr[ok] * P.field("weight", rows[ok])
+        img, off = splat_points(P.field("uv", rows[ok]) * size, w, size, size)
+        acc.flux += img
+        acc.books["off_texture"] += off
+        acc.approx += w.sum(axis=0)
+
+
+def _n_keys(k):
+    return 1 + (k[:, 0] != k[:, 1]) + ((k[:, 2] != k[:, 0]) & (k[:, 2] != k[:, 1]))
+
+
+class _Points:
+    """The rays of a tile's deposit: (s, t), keys and records; the lattice's first (the store's
+    records, not copied), then what the clip and the subdivision add."""
+
+    def __init__(self, pts, rec, key):
+        self.pts, self.key = pts, key
+        self.base = rec
+        self.n0 = pts.shape[0]
+        self.extra = []
+
+    def add(self, pts, rec):
+        rows = self.pts.shape[0] + np.arange(pts.shape[0])
+        self.pts = np.concatenate([self.pts, pts])
+        self.key = np.concatenate([self.key, rec.key()])
+        self.extra.append(rec)
+        return rows
+
+    def take(self, rows) -> tp.PathRecord:
+        rows = np.asarray(rows).reshape(-1)
+        self._flat()
+        if not self.extra:
+            return self.base.take(rows)
+        ex = rows >= self.n0
+        return _mix_records(self.base, np.where(ex, 0, rows), self.extra[0], rows - self.n0, ex)
+
+    def field(self, name, rows) -> np.ndarray:
+        """One field of the records of ``rows`` (gathered, not the whole records)."""
+        rows = np.asarray(rows)
+        base = getattr(self.base, name)
+        self._flat()
+        if not self.extra:
+            return base[rows]
+        ex = rows >= self.n0
+        out = base[np.where(ex, 0, rows)]
+        if ex.any():
+            out[ex] = getattr(self.extra[0], name)[rows[ex] - self.n0]
+        return out
+
+    def _flat(self):
+        if len(self.extra) > 1:
+            self.extra = [tp.PathRecord.concat(self.extra)]
+
+
+def _bake_tile(acc, store, frame, light, size, mask, tol, budget, coverage, flux_fn, clip_iters):
+    lev, ci, cj = refine(store, size, tol, budget, flux_fn, clip_cost=CLIP_RESERVE)
+    acc.leaves += lev.size
+    todo = leaf_fans(store, lev, ci, cj)
+    i, j = store.lat.ij(store.ids)
+    P = _Points(np.stack(store.lat.param(i, j), axis=1), store.rec, store.key)
+
+    def deposit(tris, shares=False):
+        fn = _corner_shares if shares else _deposit
+        fn(acc, frame, light, size, mask, P, tris, coverage)
+
+    slack = APPROX * float(acc.books["emitted"].mean()) / ROUNDS
+    for round_ in range(ROUNDS):
+        tk = P.key[todo]
+        whole = (tk[:, 0] == tk[:, 1]) & (tk[:, 1] == tk[:, 2])
+        deposit(todo[whole])  # one path (landed: deposited; else its books)
+        mixed = todo[~whole]
+        # the mixed triangles that carry least, up to ``slack`` W in all, are not worth rays: a
+        # third of their flux per corner (to the image or to the books)
+        f = _tri_flux(frame, light, P.pts[mixed])
+        order = np.argsort(f, kind="stable")
+        cheap = np.zeros(mixed.shape[0], bool)
+        cheap[order[np.cumsum(f[order]) <= slack]] = True
+        deposit(mixed[cheap], shares=True)
+        mixed = mixed[~cheap]
+        f = f[~cheap]
+        n_cls = _n_keys(P.key[mixed])
+        two, three = mixed[n_cls == 2], mixed[n_cls == 3]
+        f2 = f[n_cls == 2]
+        nxt = []
+        if two.size:
+            # what the budget allows, at least MIN_ITERS bisections per crossing edge (about two
+            # edges per triangle); the triangles that carry least go to corner shares first
+            fit = max(0, (budget - store.traced) // (2 * MIN_ITERS))
+            if fit < two.shape[0]:
+                keep = np.zeros(two.shape[0], bool)
+                keep[np.argsort(-f2, kind="stable")[:fit]] = True
+                deposit(two[~keep], shares=True)
+                two = two[keep]
+        if two.size:
+            new_pts, new_rec, pieces = clip_mixed(
+                P.key,
+                P,
+                P.pts,
+                two,
+                store.trace_params,
+                clip_iters if round_ == 0 else max(MIN_ITERS, clip_iters - 2),
+                max_rays=budget - store.traced,
+                min_iters=MIN_ITERS,
+            )
+            P.add(new_pts, new_rec)
+            nxt.append(pieces)
+        if three.size:
+            if budget - store.traced < 3 * three.shape[0]:
+                deposit(three, shares=True)
+            else:
+                # three paths meet: split into four at the edges' midpoints and look again
+                e = np.concatenate([three[:, [0, 1]], three[:, [1, 2]], three[:, [2, 0]]])
+                pair, inv = np.unique(np.sort(e, axis=1), axis=0, return_inverse=True)
+                mid = 0.5 * (P.pts[pair[:, 0]] + P.pts[pair[:, 1]])
+                rows = P.add(mid, store.trace_params(mid[:, 0], mid[:, 1]))
+                m01, m12, m20 = np.split(rows[inv.reshape(-1)], 3)
+                a, b, c = three[:, 0], three[:, 1], three[:, 2]
+                nxt.append(
+                    np.concatenate(
+                        [
+                            np.stack([a, m01, m20], 1),
+                            np.stack([m01, b, m12], 1),
+                            np.stack([m20, m12, c], 1),
+                            np.stack([m01, m12, m20], 1),
+                        ]
+                    )
+                )
+        todo = np.concatenate(nxt) if nxt else np.zeros((0, 3), np.int64)
+        if todo.size == 0:
+            break
+    if todo.size:
+        tk = P.key[todo]
+        whole = (tk[:, 0] == tk[:, 1]) & (tk[:, 1] == tk[:, 2])
+        deposit(todo[whole])
+        deposit(todo[~whole], shares=True)
+    acc.rays += store.traced
+
+
+def bake_caustics(
+    scene: CausticScene, settings: BakeSettings, coverage: str = "exact", trace_rays=None
+) -> BakeResult:
+    """The CPU bake. See the module docstring.
 
     ``coverage``: ``'exact'`` (each triangle's exact texel overlap) or ``'supersample'`` (GPU
     style: density at ``settings.supersample``^2 points per texel, for measuring that choice).
+    ``trace_rays(o, d, channel) -> PathRecord`` replaces the CPU tracer (the same refinement and
+    deposit then run on another tracer's records).
     """
     t0 = time.perf_counter()
     if not scene.glasses:
@@ -585,113 +539,83 @@ def bake_caustics(scene: CausticScene, settings: BakeSettings, coverage: str = "
     size = int(settings.size)
     if n < 2 or size < 1:
         raise SceneError(f"Need at least 2x2 rays and 1x1 texels (got rays={n}, size={size}).")
+    if coverage not in ("exact", "supersample"):
+        raise ValueError(f"unknown coverage {coverage!r}")
+    _check_memory(size)
+    cap = int(getattr(settings, "cap", tp.DEFAULT_CAP))
+    tol = float(getattr(settings, "tolerance", 1e-3))
+    depth = int(getattr(settings, "depth", 4))
+    clip_iters = int(getattr(settings, "clip_iters", 8))
     sc = scene.localized()
     timings = {}
-    gl = _prepare_glass(sc.glasses)
-    rc = _prepare_receiver(sc.receiver)
-    frame = fit_light_frame(sc.light, sc.glasses, gl.tracer)
+    G = tp.prepare_glass(sc.glasses)
+    R = tp.prepare_receivers([sc.receiver])
+    frame = fit_light_frame(sc.light, sc.glasses, G.tracer)
+    light = sc.light
     timings["prepare"] = time.perf_counter() - t0
+    t_trace = [0.0]
+    if trace_rays is None:
+
+        def trace_rays(o, d, channel):
+            return tp.trace(G, R, o, d, channel, cap)
 
     dispersive = settings.dispersion and any(g.dispersive for g in sc.glasses)
     passes = [(0, [0]), (1, [1]), (2, [2])] if dispersive else [(1, [0, 1, 2])]
-    flux_img = np.zeros((size, size, 3))
-    emitted_tot = np.zeros(3)
-    dropped = np.zeros(3)
-    lost = np.zeros(3)
-    eq8 = None
-    n_dropped = 0
-    n_tris = 0
-    grid_tris = _grid_triangles(n)
-    s0, t0_ = _grid(frame, n)
-    o0, d0 = frame.rays(s0, t0_)
-    frustum_flux = _emitted(frame, sc.light, o0, d0, grid_tris).sum(axis=0)
-
-    # the silhouette first (it does not depend on the IOR): triangles on the glass's edge keep
-    # their part on the glass
-    def hits(s_, t_):
-        o_, d_ = frame.rays(s_, t_)
-        return gl.tracer.intersect(o_, d_)["hit"].astype(np.int64)
-
-    tt = time.perf_counter()
-    s1, t1, tris1, _ = _clip_by_class(hits, s0, t0_, grid_tris, hits(s0, t0_))
-    tris1 = tris1[hits(s1, t1)[tris1].all(axis=1)]
-    timings["silhouette"] = time.perf_counter() - tt
+    books = {name: np.zeros(3) for name in BOOK_LINES}
+    books["emitted"] = emitted_flux(frame, light)
+    acc = _Acc(flux=np.zeros((size, size, 3)), books=books, approx=np.zeros(3))
+    n0 = max(2, n // COARSE)
+    budget = n * n
+    tiles = _tiles(n0, budget)
+    flux_fn = _fan_flux(frame, light, max(float(books["emitted"].mean()), 1e-300))
+    cov = "exact" if coverage == "exact" else max(1, int(settings.supersample))
     t2 = time.perf_counter()
     for ior_ch, chans in passes:
-        trace = _Tracer(frame, gl, rc, ior_ch)
-        o, d, path = trace(s1, t1)
-        if eq8 is None:
-            eq8 = _eq8(frame, sc.light, o, d, path, n, settings.epsilon)
-        tt = time.perf_counter()
-
-        def classes(s_, t_, trace=trace):
-            return _class_key(trace(s_, t_)[2])
-
-        s, t, tris, unresolved = _clip_by_class(classes, s1, t1, tris1, _class_key(path))
-        if s.size > s1.size:
-            o2, d2, p2 = trace(s[s1.size :], t[s1.size :])
-            o = np.concatenate([o, o2])
-            d = np.concatenate([d, d2])
-            path = {k: np.concatenate([path[k], p2[k]]) for k in path}
-        timings["clip"] = timings.get("clip", 0) + time.perf_counter() - tt
-        st = path["status"][tris]
-        on_glass = ~(st == MISS_GLASS).all(axis=1)
-        tris, st, unresolved = tris[on_glass], st[on_glass], unresolved[on_glass]
-        valid = (st == OK).all(axis=1) & ~unresolved
-        for key in ("patch_in", "patch_out", "island"):
-            v = path[key][tris]
-            valid &= (v[:, 0] == v[:, 1]) & (v[:, 1] == v[:, 2])
         mask = np.zeros(3)
         mask[chans] = 1
-        em = _emitted(frame, sc.light, o, d, tris) * mask
-        # a triangle left whole where three classes meet may still have a corner off the glass:
-        # only its corners on the glass count toward the glass (a share each), and only they
-        # say what it carried
-        on = (st != MISS_GLASS)[..., None]
-        share = on.sum(axis=1) / 3.0
-        em = em * share
-        tr = path["trans"][tris].mean(axis=1)
-        ca = (path["carried"][tris] * on).sum(axis=1) / np.maximum(on.sum(axis=1), 1)
-        w = em[valid] * tr[valid]
-        emitted_tot += em.sum(axis=0)
-        lost += (em[valid] * (1 - tr[valid])).sum(axis=0) + (em[~valid] * (1 - ca[~valid])).sum(axis=0)
-        dropped += (em[~valid] * ca[~valid]).sum(axis=0)
-        n_dropped = max(n_dropped, int((~valid & (ca.sum(axis=1) > 0)).sum()))
-        n_tris = max(n_tris, int(tris.shape[0]))
-        uv = path["uv"][tris[valid]] * size
-        tt = time.perf_counter()
-        if coverage == "exact":
-            dep = splat_exact(uv, w, size, size)
-        elif coverage == "supersample":
-            dep = splat_supersampled(uv, w, size, size, max(1, int(settings.supersample)))
-        else:
-            raise ValueError(f"unknown coverage {coverage!r}")
-        timings["deposit"] = timings.get("deposit", 0) + time.perf_counter() - tt
-        flux_img += dep * mask
-    timings["trace_and_bake"] = time.perf_counter() - t2
+
+        def trace_st(s, t, ior_ch=ior_ch):
+            tt = time.perf_counter()
+            o, d = frame.rays(s, t)
+            rec = trace_rays(o, d, ior_ch)
+            t_trace[0] += time.perf_counter() - tt
+            return rec
+
+        budgets, pre = _tile_budgets(tiles, n0, depth, budget, trace_st, size, tol, flux_fn)
+        acc.rays += pre
+        for tile, b in zip(tiles, budgets, strict=True):
+            store = RayStore(Lattice(n0, depth, tile), trace_st)
+            _bake_tile(acc, store, frame, light, size, mask, tol, int(b), cov, flux_fn, clip_iters)
+    timings["trace"] = t_trace[0]
+    timings["refine_and_deposit"] = time.perf_counter() - t2 - t_trace[0]
 
     area = texel_world_area(sc.receiver, size)
     typical = area[area > 0].mean() if (area > 0).any() else 1.0
     on = area > 1e-9 * typical
-    if rc.affine is not None:
+    chart = R.affine[0]
+    flux_img = acc.flux
+    if chart is not None:
         # the affine chart extends the plane past the receiver's outline, so a texel on the
-        # outline holds the flux over its whole world area: divide by that, and count as
-        # received only the part over the receiver
-        j = rc.affine[:3].T  # d(uv)/d(world), (2, 3)
+        # outline holds the flux over its whole world area: divide by that; the part of it
+        # beyond the outline did not land on the receiver
+        j = chart[2][:3].T  # d(uv)/d(world), (2, 3)
         full = 1.0 / (np.sqrt(max(np.linalg.det(j @ j.T), 1e-300)) * size * size)
         image = np.where(on[..., None], flux_img / full, 0.0)
-        got = (image * area[..., None]).sum(axis=(0, 1))
+        books["off_outline"] += (flux_img * (1 - np.where(on, area / full, 0.0))[..., None]).sum(axis=(0, 1))
     else:
         image = np.where(on[..., None], flux_img / np.where(on, area, 1)[..., None], 0.0)
-        got = (flux_img * on[..., None]).sum(axis=(0, 1))
-    landed_total = emitted_tot - lost - dropped
-    dropped += landed_total - got  # landed off the texture or on texels with no receiver
-    received = got
-    em_tot = emitted_tot
-    result = BakeResult(
+        books["off_outline"] += (flux_img * ~on[..., None]).sum(axis=(0, 1))
+    books["received"] = (image * area[..., None]).sum(axis=(0, 1))
+    others = sum(books[k] for k in BOOK_LINES if k != "emitted")
+    em = books["emitted"]
+    imbalance = np.where(em > 0, (em - others) / np.where(em > 0, em, 1), 0.0)
+    reached = em - books["missed_glass"] - books["direct"]
+    dropped = sum(books[k] for k in DROPPED)
+    lost = sum(books[k] for k in LOST)
+    return BakeResult(
         image=image.astype(np.float32),
-        flux_emitted=float(em_tot.mean()),
-        flux_received=float(received.mean()),
+        flux_emitted=float(reached.mean()),
+        flux_received=float(books["received"].mean()),
         flux_dropped=float(dropped.mean()),
         seconds=time.perf_counter() - t0,
         rays=n,
@@ -699,16 +623,78 @@ def bake_caustics(scene: CausticScene, settings: BakeSettings, coverage: str = "
         backend="numpy",
         flux_lost=float(lost.mean()),
         extra={
-            "flux_rgb": {"emitted": em_tot, "received": received, "dropped": dropped, "lost": lost},
-            "flux_frustum": float(frustum_flux.mean()),
-            "triangles": n_tris,
-            "dropped_triangles": n_dropped,
-            "eq8_irradiance": eq8.astype(np.float32),
+            "books": books,
+            "imbalance": imbalance,
+            "flux_rgb": {"emitted": reached, "received": books["received"], "dropped": dropped, "lost": lost},
+            "flux_frustum": float(em.mean()),
+            "flux_approx": acc.approx,
+            "rays_traced": acc.rays,
+            "rays_budget": budget * len(passes),
+            "leaves": acc.leaves,
+            "triangles": acc.triangles,
+            "tiles": len(tiles),
             "texel_area": area,
             "timings": timings,
             "light_frame": frame,
             "origin": sc.origin,
             "coverage": coverage,
+            "cap": cap,
         },
     )
-    return result
+
+
+# ---------------------------------------------------------------------------------------------
+# the paper's per-ray irradiance (eqs. 8-10), on a uniform grid
+
+
+def per_ray_irradiance(scene: CausticScene, n: int, epsilon: float = 1e-6, channel: int = 1, cap=None):
+    """Eq. 8-10 irradiance [W/m^2] per ray of a uniform ``n x n`` grid over the light frame.
+
+    For each ray, its four neighbour triplets in a 2PP frame perpendicular to its exit ray give
+    A, B, C (eq. 7), the triplet's area at the receiver depth warped by the receiver's normal
+    (eq. 8) and E / (|area| + eps); the four are averaged (eq. 10). Only triplets whose three rays
+    landed count. Returns ``(E (n, n), frame, origin)``.
+    """
+    sc = scene.localized()
+    G = tp.prepare_glass(sc.glasses)
+    R = tp.prepare_receivers([sc.receiver])
+    frame = fit_light_frame(sc.light, sc.glasses, G.tracer)
+    s, t = _grid(frame, n)
+    o, d = frame.rays(s, t)
+    rec = tp.trace(G, R, o, d, channel, tp.DEFAULT_CAP if cap is None else cap)
+    N = n
+    S = rec.exit_o
+    D = rec.exit_d
+    okr = rec.fate == tp.LANDED
+    tr = rec.weight[:, channel]
+    frame_r = rayspace.frame_from_direction(D)
+    acc = np.zeros(N * N)
+    cnt = np.zeros(N * N)
+    ids = np.arange(N * N).reshape(N, N)
+    nb = [((0, 1), (1, 0)), ((1, 0), (0, -1)), ((0, -1), (-1, 0)), ((-1, 0), (0, 1))]
+    for (a0, a1), (b0, b1) in nb:
+        js = slice(max(0, -a0, -b0), N - max(0, a0, b0))
+        is_ = slice(max(0, -a1, -b1), N - max(0, a1, b1))
+        c = ids[js, is_]
+        jj, ii = np.unravel_index(c.reshape(-1), (N, N))
+        r0 = c.reshape(-1)
+        r1 = (jj + a0) * N + (ii + a1)
+        r2 = (jj + b0) * N + (ii + b1)
+        valid = okr[r0] & okr[r1] & okr[r2]
+        oo = np.stack([S[r] for r in (r0, r1, r2)], 1)
+        dd = np.stack([D[r] for r in (r0, r1, r2)], 1)
+        A, B, C = rayspace.triplet_coefficients_from_rays(oo, dd, frame=frame_r[r0], frame_origin=S[r0])
+        lam = rec.t_r[r0]
+        with np.errstate(invalid="ignore"):
+            area = 0.5 * np.abs(rayspace.area_at_depth(A, B, C, np.where(valid, lam, 0)))
+            cosr = np.abs(np.sum(D[r0] * rec.n_r[r0], axis=1))
+            area_r = area / np.maximum(cosr, 1e-300)
+        E = _emitted(frame, sc.light, o, d, np.stack([r0, r1, r2], 1))[:, channel]
+        E = E * (tr[r0] + tr[r1] + tr[r2]) / 3
+        eps = epsilon * 0.5 * np.abs(C) / np.maximum(cosr, 1e-300)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            val = E / (area_r + eps)
+        valid &= np.isfinite(val)
+        acc[r0[valid]] += val[valid]
+        cnt[r0[valid]] += 1
+    return np.where(cnt > 0, acc / np.maximum(cnt, 1), 0.0).reshape(N, N), frame, sc.origin
