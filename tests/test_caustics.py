@@ -374,3 +374,46 @@ def test_light_frame_encloses_the_glass():
     assert (np.abs(rel @ fr.x / z) <= fr.half).all() and (np.abs(rel @ fr.y / z) <= fr.half).all()
     c, rad = caustics.glass_bounds(sc.glasses)
     assert np.isclose(fr.half, rad / np.sqrt(np.sum((c - fr.origin) ** 2) - rad**2), rtol=1e-6)
+
+
+# ---------------------------------------------------------------------------------------------
+# books that count: a broken Fresnel transmission shows
+
+
+@pytest.fixture
+def broken_fresnel(monkeypatch):
+    """Fresnel transmission at 0.3x of the truth, reflection as it is (R + T != 1)."""
+    from caustic_addon.core import optics
+
+    real = optics.fresnel_dielectric
+
+    def broken(d, n, eta):
+        R, T, tir = real(d, n, eta)
+        return R, 0.3 * T, tir
+
+    monkeypatch.setattr(optics, "fresnel_dielectric", broken)
+
+
+def test_a_broken_fresnel_transmission_breaks_the_books(broken_fresnel):
+    sc = cs.sphere_scene("POINT", segments=48, rings=24)
+    r = bake_caustics(sc, BakeSettings(rays=64, size=32))
+    # received falls to ~0.09 of what it was, and nothing books the difference
+    assert books_balance(r) > 0.5
+    assert abs(r.extra["imbalance"][1]) > 0.3
+
+
+def test_water_touching_glass_transmits_the_product_of_its_interfaces():
+    # a glass slab with a water slab overlapping its lower half (the water's top inside the
+    # glass, as an artist models water in a glass): straight down, four interfaces, of which
+    # the glass's inner wall inside the water is passed straight (both sides water)
+    v, f, n = cs.box([-1.2, -1.2, 1.0], [1.2, 1.2, 1.4])
+    w_v, w_f, w_n = cs.box([-1.1, -1.1, 0.6], [1.1, 1.1, 1.2])
+    sc = CausticScene(
+        [Glass(v, f, n, ior=1.5, name="glass"), Glass(w_v, w_f, w_n, ior=1.33, name="water")],
+        Light("SUN", direction=(0, 0, -1.0), strength=2.0),
+        cs.plane_receiver(half=(1.0, 1.0)),
+    )
+    r = bake_caustics(sc, BakeSettings(rays=64, size=16))
+    truth = 2.0 * _fresnel_t(1.0, 1.0, 1.5) * _fresnel_t(1.0, 1.5, 1.33) * _fresnel_t(1.0, 1.33, 1.0)
+    assert np.abs(r.image[..., 1] / truth - 1).max() < 1e-9
+    assert abs(r.extra["imbalance"]).max() < 1e-12

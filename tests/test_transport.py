@@ -202,3 +202,65 @@ def test_a_broken_fresnel_transmission_breaks_each_rays_books(broken_fresnel):
     R = tp.prepare_receivers([floor()])
     rec = tp.trace(G, R, *down())
     assert abs((rec.weight + rec.books.sum(axis=1))[0, 1] - 1) > 0.5
+
+
+def _abcd(surfaces):
+    """Paraxial ray-transfer matrix of (gap before, radius, n1, n2) surfaces, in order."""
+    M = np.eye(2)
+    for gap, R, n1, n2 in surfaces:
+        M = np.array([[1.0, gap], [0.0, 1.0]]) @ M
+        M = np.array([[1.0, 0.0], [-(n2 - n1) / (R * n2), n1 / n2]]) @ M
+    return M
+
+
+def _axis_crossing(rec):
+    o, d = rec.exit_o, rec.exit_d
+    return o[:, 2] + d[:, 2] * (-o[:, 0] / d[:, 0])
+
+
+def _sun_rays(h):
+    h = np.asarray(h, float)
+    o = np.stack([h, np.zeros_like(h), np.full_like(h, 5.0)], 1)
+    return o, np.tile([0.0, 0.0, -1.0], (h.size, 1))
+
+
+def test_hollow_shell_focuses_where_the_thick_lens_formula_says():
+    # parallel light down the axis of a glass shell (outer 0.5 m, inner 0.4 m, n = 1.5, centre
+    # at z = 1): four spherical surfaces; the paraxial focus from the ray-transfer matrices
+    n, R1, R2, zc = 1.5, 0.5, 0.4, 1.0
+    vo, fo, no = cs.uv_sphere(R1, 256, 128, center=(0, 0, zc))
+    vi, fi, ni = cs.uv_sphere(R2, 256, 128, center=(0, 0, zc))
+    g = Glass(
+        np.concatenate([vo, vi]), np.concatenate([fo, fi[:, ::-1] + len(vo)]), np.concatenate([no, -ni])
+    )
+    M = _abcd([(0, R1, 1, n), (R1 - R2, R2, n, 1), (2 * R2, -R2, 1, n), (R1 - R2, -R1, n, 1)])
+    z_focus = (zc - R1) + M[0, 0] / M[1, 0]  # -A/C past the last surface, going down
+    h = np.array([0.004, 0.006, 0.008])
+    rec = run([g], *_sun_rays(h))
+    assert all(kinds(rec, i) == [tp.ENTER, tp.LEAVE, tp.ENTER, tp.LEAVE] for i in range(3))
+    z = _axis_crossing(rec)
+    # spherical aberration moves the crossing by O(h^2): extrapolate to h = 0 from three heights
+    z0 = np.polyval(np.polyfit(h**2, z, 1), 0.0)
+    assert abs(z0 - z_focus) < 1e-3 * abs(M[0, 0] / M[1, 0]), (z0, z_focus)
+    # the thin shell diverges light a little (a virtual crossing 3.5 m up); a transport that
+    # stopped after two surfaces (a solid ball of the outer radius) would focus 0.25 m below it
+    solid = _abcd([(0, R1, 1, n), (2 * R1, -R1, n, 1)])
+    assert M[0, 0] / M[1, 0] > 3.0 and abs(M[0, 0] / M[1, 0] - solid[0, 0] / solid[1, 0]) > 3.0
+
+
+def test_two_balls_stacked_focus_where_the_matrices_say():
+    n, R, top, bot = 1.5, 0.3, 1.8, 1.2
+    va, fa, na = cs.uv_sphere(R, 256, 128, center=(0, 0, top))
+    vb, fb, nb = cs.uv_sphere(R, 256, 128, center=(0, 0, bot))
+    gap = (top - R) - (bot + R)
+    M = _abcd([(0, R, 1, n), (2 * R, -R, n, 1), (gap, R, 1, n), (2 * R, -R, n, 1)])
+    z_focus = (bot - R) + M[0, 0] / M[1, 0]
+    h = np.array([0.002, 0.003, 0.004])
+    rec = run([Glass(va, fa, na, ior=n), Glass(vb, fb, nb, ior=n)], *_sun_rays(h))
+    z = _axis_crossing(rec)
+    z0 = np.polyval(np.polyfit(h**2, z, 1), 0.0)
+    assert abs(z0 - z_focus) < 1e-3 * abs(M[0, 0] / M[1, 0]), (z0, z_focus)
+    # the upper ball focuses 0.15 m below its bottom, inside the lower ball, and the pair's
+    # crossing is inside the lower ball (0.525 m up from its bottom): not the upper ball's alone
+    one = _abcd([(0, R, 1, n), (2 * R, -R, n, 1)])
+    assert abs(-one[0, 0] / one[1, 0] - 0.15) < 1e-9 and abs(M[0, 0] / M[1, 0] - 0.525) < 1e-9
