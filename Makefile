@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 VENV42 ?= .venv42
 PY42 := $(VENV42)/bin/python
 
-.PHONY: setup setup42 demo test test42 test-all lint bench validate extension samples
+.PHONY: setup setup42 demo test test42 test-all lint bench validate extension samples flamenco
 
 setup:
 	@bash tools/setup.sh
@@ -37,7 +37,11 @@ bench: setup
 	$(PY) -m caustic_addon bench all
 
 validate: setup
-	$(PY) $$($(PY) -c 'import bpy, os; print(os.path.join(os.path.dirname(bpy.__file__), "5.0", "scripts", "addons_core", "bl_pkg", "cli", "blender_ext.py"))') validate .
+	$(PY) $$($(PY) -c 'import bpy, os; print(os.path.join(bpy.utils.system_resource("SCRIPTS"), "addons_core", "bl_pkg", "cli", "blender_ext.py"))' 2>/dev/null) validate .
 
 extension: setup
 	$(PY) tools/build_extension.py
+
+# Flamenco's Manager and Worker (render farm), built with Go into build/flamenco/ (reused when built).
+flamenco: setup
+	$(PY) tools/flamenco.py build
