@@ -6,7 +6,6 @@ must stay under a third of the 1% target).
 """
 
 import numpy as np
-import pytest
 from test_caustics_reference import TARGET, check_books, compare
 
 from caustic_addon.core import caustic_scenes as cs
@@ -24,11 +23,6 @@ def test_receiver_cutting_the_fold_ring_before_the_focus():
     check_books(r, books)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="two-surface transport (issue 11, branch paths11): the bake drops the light that total "
-    "internal reflection keeps in the prism, the reference follows it to the floor (17% L1)",
-)
 def test_total_internal_reflection_in_a_prism_is_followed():
     v, f, n = cs.prism(length=1.2, side=0.5, center=(0, 0, 0.8))
     light = Light("SUN", direction=(0, 0.5, -1.0), strength=1.0)

@@ -6,19 +6,12 @@ the 1% target.
 """
 
 import numpy as np
-import pytest
 from test_caustics_reference import TARGET, check_books, compare
 
 from caustic_addon.core import caustic_scenes as cs
 from caustic_addon.core.scene import CausticScene, Light
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="two-surface transport (issue 11, branch paths11): light meeting the bubble beyond its "
-    "critical angle is totally reflected at entry; the bake drops it (books it as lost), the "
-    "reference follows it and 1.1 W of 7 W lands on the floor (25% L1)",
-)
 def test_ior_below_one_a_bubble():
     sc = cs.sphere_scene("POINT", segments=96, rings=48, ior=0.75, half=2.0)
     r, err, noise, books = compare(sc, size=32, photons=1448)

@@ -9,7 +9,6 @@ third of the 1% target, every channel compared, and the landed flux per channel 
 """
 
 import numpy as np
-import pytest
 from caustic_reference import Reference, rel_l1
 
 from caustic_addon.bake import bake_caustics
@@ -84,13 +83,6 @@ def ball(**glass):
     return Glass(v, f, n, **glass)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="two-surface transport (issue 11, branch paths11): after one reflection the bake goes "
-    "straight to the floor, through the band where light grazing the side walls meets it again; "
-    "the reference reflects it again (5.7% L1; against a reference that also stops after one "
-    "reflection and goes straight on, the bake is at 0.95% with that reference's noise 0.77%)",
-)
 def test_mirror_ring_cardioid():
     r, errs, noise, books = compare_rgb(ring_scene(), photons=2048)
     check(r, errs, noise, books)
