@@ -417,3 +417,48 @@ def test_water_touching_glass_transmits_the_product_of_its_interfaces():
     truth = 2.0 * _fresnel_t(1.0, 1.0, 1.5) * _fresnel_t(1.0, 1.5, 1.33) * _fresnel_t(1.0, 1.33, 1.0)
     assert np.abs(r.image[..., 1] / truth - 1).max() < 1e-9
     assert abs(r.extra["imbalance"]).max() < 1e-12
+
+
+# ---------------------------------------------------------------------------------------------
+# glass as artists model it
+
+
+def _closed_outward(g):
+    f = g.faces
+    e = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
+    _, counts = np.unique(e, axis=0, return_counts=True)
+    p = g.vertices[f]
+    volume = np.einsum("ij,ij->i", p[:, 0], np.cross(p[:, 1], p[:, 2])).sum() / 6
+    return bool((counts == 2).all()), volume
+
+
+def test_wine_glass_is_a_closed_thin_shell_and_light_crosses_four_surfaces_and_more():
+    from caustic_addon.core import transport as tp
+
+    g = cs.wine_glass()
+    closed, volume = _closed_outward(g)
+    assert closed and volume > 0
+    # a 2 mm shell: its glass volume is far below the volume it encloses (bowl, stem, foot)
+    assert volume < 0.15 * np.pi * 0.045**2 * 0.2
+    sc = cs.wine_glass_scene()
+    G = tp.prepare_glass(sc.glasses)
+    R = tp.prepare_receivers([sc.receiver])
+    fr = caustics.fit_light_frame(sc.light, sc.glasses)
+    s, t = np.meshgrid(np.linspace(-1, 1, 64), np.linspace(-1, 1, 64))
+    rec = tp.trace(G, R, *fr.rays(s.ravel(), t.ravel()), 1)
+    landed = rec.fate == tp.LANDED
+    # through the near and the far wall (measured 43% of what lands; the rest comes in over the
+    # rim and leaves through one wall, or through the stem and foot)
+    assert (rec.n_events[landed] >= 4).mean() > 0.3
+    assert (rec.events % 8 == tp.TIR).any()  # and light guided by TIR
+    r = bake_caustics(sc, BakeSettings(rays=96, size=32))
+    assert abs(r.extra["imbalance"]).max() < 1e-12 and r.flux_received > 0
+
+
+def test_glass_of_water_overlaps_the_glass_wall():
+    sc = cs.water_glass_scene()
+    glass, water = sc.glasses
+    assert np.allclose(glass.ior, 1.5) and np.allclose(water.ior, 1.33)
+    r_glass_inner = 0.035 - 0.0025
+    r_water = np.sqrt((water.vertices[:, :2] ** 2).sum(axis=1)).max()
+    assert r_glass_inner < r_water < 0.035  # the water's outer surface lies inside the wall

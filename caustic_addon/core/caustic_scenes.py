@@ -10,7 +10,22 @@ import numpy as np
 
 from .scene import CausticScene, Glass, Light, Receiver
 
-__all__ = ["uv_sphere", "box", "plane_receiver", "sphere_scene", "slab_scene", "prism", "bumpy_sphere_scene"]
+__all__ = [
+    "uv_sphere",
+    "box",
+    "plane_receiver",
+    "sphere_scene",
+    "slab_scene",
+    "prism",
+    "bumpy_sphere_scene",
+    "lathe",
+    "solidify_profile",
+    "wine_glass_profile",
+    "wine_glass",
+    "wine_glass_scene",
+    "tumbler",
+    "water_glass_scene",
+]
 
 
 def uv_sphere(radius=1.0, segments=96, rings=48, center=(0.0, 0.0, 0.0)):
@@ -185,3 +200,171 @@ def bumpy_sphere_scene(
     v = c + u * (radius * (1 + amplitude * np.sin(lobes * th) * np.cos(lobes * ph)))[:, None]
     sc.glasses = [Glass(v, g.faces, vertex_normals(v, g.faces), ior=ior)]
     return sc
+
+
+# ---------------------------------------------------------------------------------------------
+# glass as artists model it: lathe profiles, Solidify, water in a glass
+
+
+def lathe(profile, segments=96, center=(0.0, 0.0, 0.0)):
+    """Surface of revolution about z of a closed (r, z) profile polygon, counter-clockwise in
+    the (r, z) half plane (outward normals). Profile points with r = 0 become single vertices
+    (poles). Returns (vertices, faces, smooth angle-weighted vertex normals)."""
+    from .tracing import vertex_normals
+
+    prof = np.asarray(profile, float)
+    m = prof.shape[0]
+    ph = np.linspace(0, 2 * np.pi, segments, endpoint=False)
+    verts, index = [], []
+    for r, z in prof:
+        if r <= 1e-12:
+            index.append([len(verts)] * segments)
+            verts.append([0.0, 0.0, z])
+        else:
+            index.append(list(range(len(verts), len(verts) + segments)))
+            verts.extend(np.stack([r * np.cos(ph), r * np.sin(ph), np.full(segments, z)], 1).tolist())
+    idx = np.array(index)
+    faces = []
+    for k in range(m):
+        a, b = idx[k], idx[(k + 1) % m]
+        for j in range(segments):
+            j2 = (j + 1) % segments
+            # profile step a -> b, around from j to j2; skip the degenerate halves at poles
+            q = [a[j], a[j2], b[j2], b[j]]
+            tri1, tri2 = (q[0], q[1], q[2]), (q[0], q[2], q[3])
+            for t in (tri1, tri2):
+                if len(set(t)) == 3:
+                    faces.append(t)
+    v = np.asarray(verts) + np.asarray(center, float)
+    f = np.array(faces, dtype=np.int64)
+    # orient outward: the profile walks counter-clockwise in (r, z), so (around, along) faces
+    # point inward; flip if the signed volume says so
+    p = v[f]
+    vol = np.einsum("ij,ij->i", p[:, 0] - v.mean(0), np.cross(p[:, 1] - v.mean(0), p[:, 2] - v.mean(0))).sum()
+    if vol < 0:
+        f = f[:, ::-1]
+    return v, f, vertex_normals(v, f)
+
+
+def solidify_profile(outer, thickness):
+    """The closed (r, z) profile that Blender's Solidify (offset -1, even thickness, rim filled)
+    makes of a lathe line ``outer`` (from the axis at the bottom to the rim), walking
+    counter-clockwise: the line, then its copy ``thickness`` inside (along the line's normals,
+    mitred at the corners, ending on the axis), back to the start."""
+    P = np.asarray(outer, float)
+    t = np.gradient(P, axis=0)
+    t /= np.linalg.norm(t, axis=1, keepdims=True)
+    n = np.stack([t[:, 1], -t[:, 0]], 1)  # right of the walking direction: out of the glass
+    inner = P - thickness * n
+    inner[:, 0] = np.maximum(inner[:, 0], 0.0)
+    inner[0, 0] = 0.0
+    return np.concatenate([P, inner[::-1]])
+
+
+def wine_glass_profile(height=0.2, bowl_radius=0.045, stem_radius=0.005, foot_radius=0.035, foot=0.008):
+    """The outer line of a goblet as artists draw it for a lathe (Screw) and Solidify, from the
+    foot's centre underneath to the rim: the foot's underside and edge, its top back in to the
+    stem, the stem, a bowl that widens and closes in a little toward the rim. Solidified, the
+    foot and the stem are hollow (a thin shell all round), as Solidify makes them."""
+    H = height
+    stem_top = 0.42 * H
+    pts = [(0.0, 0.0)]
+    pts += [(r, 0.0) for r in np.linspace(0.25, 1.0, 4) * foot_radius]
+    pts += [(foot_radius, foot)]
+    pts += [(r, foot) for r in np.linspace(0.8, 0.3, 4) * foot_radius]
+    pts += [(stem_radius * 1.5, foot + 0.01 * H), (stem_radius, foot + 0.03 * H)]
+    pts += [(stem_radius, z) for z in np.linspace(0.12 * H, stem_top - 0.05 * H, 5)]
+    pts += [(stem_radius * 1.4, stem_top - 0.02 * H)]
+    # the bowl: r(z) from the stem's top to the rim, a widening cup that closes in near the rim
+    zb = np.linspace(stem_top, H, 48)
+    u = (zb - stem_top) / (H - stem_top)
+    r = bowl_radius * np.sin(np.pi * 0.5 * np.minimum(u / 0.7, 1.0)) ** 0.7
+    r *= 1 - 0.1 * np.maximum(u - 0.7, 0) / 0.3
+    r = np.maximum(r, stem_radius * 2.0)
+    pts += list(zip(r, zb, strict=True))
+    return np.array(pts)
+
+
+def wine_glass(segments=128, height=0.2, wall=0.002, ior=1.5, z0=0.001, name="Wine glass"):
+    """A thin-walled goblet: :func:`wine_glass_profile` solidified by ``wall`` and lathed, its foot
+    ``z0`` above the floor (standing exactly on it, its foot would be coplanar with the floor)."""
+    prof = solidify_profile(wine_glass_profile(height=height), wall)
+    v, f, n = lathe(prof, segments, center=(0.0, 0.0, z0))
+    return Glass(v, f, n, ior=ior, name=name)
+
+
+def wine_glass_scene(segments=128, kind="POINT", light=(0.25, -0.15, 0.75), half=0.25, ior=1.5):
+    """The goblet (20 cm tall) on a 50 cm square floor, a point light up to one side."""
+    g = wine_glass(segments=segments, ior=ior)
+    if kind == "SUN":
+        lt = Light("SUN", direction=-np.asarray(light, float), strength=1.0)
+    else:
+        lt = Light("POINT", position=light, power=100.0)
+    return CausticScene([g], lt, plane_receiver(half=(half, half)))
+
+
+def tumbler(radius=0.035, height=0.1, wall=0.0025, bottom=0.008, segments=96, ior=1.5, z0=0.0, name="Glass"):
+    """A straight glass: outer wall, a thick flat bottom, open at the top (lathed closed profile)."""
+    prof = [
+        (0.0, 0.0),
+        (radius, 0.0),
+        (radius, height),
+        (radius - wall, height),
+        (radius - wall, bottom),
+        (0.0, bottom),
+    ]
+    # more rings along the walls so smooth normals stay flat there
+    fine = []
+    for a, b in zip(prof, prof[1:] + prof[:1], strict=True):
+        k = 8 if abs(a[1] - b[1]) > 0.02 else 1
+        for s in np.linspace(0, 1, k, endpoint=False):
+            fine.append((a[0] + s * (b[0] - a[0]), a[1] + s * (b[1] - a[1])))
+    v, f, _ = lathe(fine, segments, center=(0.0, 0.0, z0))
+    # flat-shaded caps and walls: split normals per face direction like Blender's auto smooth
+    return _split_sharp(v, f, ior=ior, name=name)
+
+
+def _split_sharp(v, f, angle_deg=30.0, **kw):
+    """A Glass whose faces meeting at more than ``angle_deg`` get their own vertices (Blender's
+    sharp edges / auto smooth): smooth normals within each patch."""
+    from .tracing import vertex_normals
+
+    p = v[f]
+    fn = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+    fn /= np.linalg.norm(fn, axis=1, keepdims=True)
+    # cluster faces by normal direction class: walls (horizontal normal) vs caps (vertical)
+    cls = np.where(np.abs(fn[:, 2]) > np.cos(np.radians(angle_deg)), np.sign(fn[:, 2]).astype(int), 0)
+    nv, nf = [], []
+    off = 0
+    for c in np.unique(cls):
+        sel = f[cls == c]
+        used, inv = np.unique(sel, return_inverse=True)
+        nv.append(v[used])
+        nf.append(inv.reshape(-1, 3) + off)
+        off += used.size
+    V = np.concatenate(nv)
+    F = np.concatenate(nf)
+    return Glass(V, F, vertex_normals(V, F), **kw)
+
+
+def water_glass_scene(fill=0.07, overlap=0.0005, kind="POINT", light=(0.2, -0.1, 0.5), half=0.2, lift=0.001):
+    """A glass of water: the tumbler and a water cylinder filling it to ``fill`` m, the water's
+    outer surface pushed ``overlap`` into the glass's wall and bottom (as Cycles tutorials
+    model it), each its own object with its own IOR (1.5, 1.33). The glass stands ``lift`` above
+    the floor: a glass exactly on it is coplanar with it (Cycles z-fights there)."""
+    glass = tumbler(z0=lift)
+    r_in = 0.035 - 0.0025
+    bottom = 0.008
+    prof = [(0.0, bottom - overlap), (r_in + overlap, bottom - overlap), (r_in + overlap, fill), (0.0, fill)]
+    fine = []
+    for a, b in zip(prof, prof[1:] + prof[:1], strict=True):
+        k = 8 if abs(a[1] - b[1]) > 0.02 else 1
+        for s in np.linspace(0, 1, k, endpoint=False):
+            fine.append((a[0] + s * (b[0] - a[0]), a[1] + s * (b[1] - a[1])))
+    v, f, _ = lathe(fine, 96, center=(0.0, 0.0, lift))
+    water = _split_sharp(v, f, ior=1.33, name="Water")
+    if kind == "SUN":
+        lt = Light("SUN", direction=-np.asarray(light, float), strength=1.0)
+    else:
+        lt = Light("POINT", position=light, power=100.0)
+    return CausticScene([glass, water], lt, plane_receiver(half=(half, half)))

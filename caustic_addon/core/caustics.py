@@ -102,6 +102,8 @@ ROUNDS = 4
 #: rays the refinement leaves for the clip per leaf whose rays disagree (measured: about 50 on
 #: a glass ball's silhouette, where thin bands of grazing paths lie between the main ones)
 CLIP_RESERVE = 40
+#: bisections of an edge that crosses a boundary between paths (a bracket of 1/256 of the edge)
+CLIP_ITERS = 8
 #: fewest bisections of a crossing edge (a bracket of 1/8 of the edge)
 MIN_ITERS = 3
 #: at most this share of the emitted flux goes to corner shares because it is too little to cut
@@ -542,10 +544,10 @@ def bake_caustics(
     if coverage not in ("exact", "supersample"):
         raise ValueError(f"unknown coverage {coverage!r}")
     _check_memory(size)
-    cap = int(getattr(settings, "cap", tp.DEFAULT_CAP))
-    tol = float(getattr(settings, "tolerance", 1e-3))
-    depth = int(getattr(settings, "depth", 4))
-    clip_iters = int(getattr(settings, "clip_iters", 8))
+    cap = int(settings.cap)
+    tol = float(settings.tolerance)
+    depth = int(settings.depth)
+    clip_iters = CLIP_ITERS
     sc = scene.localized()
     timings = {}
     G = tp.prepare_glass(sc.glasses)

@@ -302,18 +302,24 @@ class BakeSettings:
     supersample: int = 4  #: texel coverage samples per axis where the bake rasterises
     margin: int = 0  #: pixels to dilate the baked image by (islands' borders)
     light_samples: int = 0  #: light samples per axis for a light with extent; 0: as the blur needs
+    cap: int = 16  #: glass events per path before it ends (counted in the books as "cap")
+    #: refine a ray cell while it would put more than this share of its flux in wrong texels
+    tolerance: float = 1e-3
+    depth: int = 4  #: quadtree levels of refinement below the coarse grid (rays / 4 per axis)
 
 
 @dataclass
 class BakeResult:
     image: np.ndarray  #: (size, size, 3) float32 irradiance [W/m^2]; row 0 is v = 0
-    flux_emitted: float  #: W that left the light toward the glass
+    flux_emitted: float  #: W that left the light and reached the glass
     flux_received: float  #: W that reached the receiver through the glass
-    flux_dropped: float  #: W of ray cells dropped (split across faces, missed, TIR)
+    #: W that reached the glass and then missed the receiver or the texture, hit the cap, grazed
+    flux_dropped: float
     seconds: float = 0.0
     rays: int = 0
     size: int = 0
     backend: str = "numpy"
     extra: dict = field(default_factory=dict)
-    #: W reflected away (Fresnel) or absorbed inside: received + dropped + lost = emitted
+    #: W reflected away (Fresnel) or absorbed (Beer-Lambert, colour): received + dropped + lost =
+    #: emitted, each counted on its own (the numpy bake's ``extra['books']`` has every cause)
     flux_lost: float = 0.0
