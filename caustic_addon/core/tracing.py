@@ -52,7 +52,12 @@ def face_components(faces, same=None) -> np.ndarray:
 
     ``same(f1, f2, edge)`` may veto an adjacency (vectorised: arrays of face ids and the edge's
     two vertex ids, returns a boolean mask), e.g. for UV seams. Labels are 0..k-1.
+    Without ``same`` the faces are joined through shared vertices (the smoothing patches of a
+    glass: a sharp edge in Blender splits the vertices), found by a breadth-first walk whose cost
+    is linear in the faces (:func:`_vertex_components`).
     """
+    if same is None:
+        return _vertex_components(faces)
     f = np.asarray(faces, dtype=np.int64)
     m = f.shape[0]
     e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
@@ -83,6 +88,53 @@ def face_components(faces, same=None) -> np.ndarray:
         parent = new
     _, labels = np.unique(parent, return_inverse=True)
     return labels
+
+
+def _vertex_components(faces) -> np.ndarray:
+    """Faces labelled by connected component through shared vertices, 0..k-1 in order of each
+    component's first face: a breadth-first walk, one vectorised step per ring of faces."""
+    f = np.asarray(faces, dtype=np.int64)
+    m = f.shape[0]
+    if m == 0:
+        return np.zeros(0, np.int64)
+    fv = f.reshape(-1)
+    nv = int(fv.max()) + 1
+    order = np.argsort(fv, kind="stable")
+    vf = order // 3  # faces around each vertex, grouped by vertex
+    start = np.searchsorted(fv[order], np.arange(nv + 1))
+    label = np.full(m, -1, np.int64)
+    stamp_v = np.zeros(nv, np.int64)
+    stamp_f = np.zeros(m, np.int64)
+
+    def distinct(x, stamp):  # each value once, without sorting
+        k = np.arange(x.size)
+        stamp[x] = k
+        return x[stamp[x] == k]
+
+    comp = 0
+    seed = 0
+    while True:
+        while seed < m and label[seed] >= 0:
+            seed += 1
+        if seed >= m:
+            break
+        label[seed] = comp
+        front = np.array([seed])
+        seen_v = np.zeros(nv, bool)
+        while front.size:
+            verts = f[front].reshape(-1)
+            verts = distinct(verts[~seen_v[verts]], stamp_v)
+            seen_v[verts] = True
+            cnt = start[verts + 1] - start[verts]
+            if cnt.sum() == 0:
+                break
+            base = np.repeat(start[verts] - (np.cumsum(cnt) - cnt), cnt)
+            nb = vf[base + np.arange(int(cnt.sum()))]
+            nb = distinct(nb[label[nb] < 0], stamp_f)
+            label[nb] = comp
+            front = nb
+        comp += 1
+    return label
 
 
 def _cross(a, b):
