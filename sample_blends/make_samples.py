@@ -47,6 +47,8 @@ def main():
         sample_scenes.RING_FILE: sample_scenes.build_ring_scene,
         sample_scenes.DISPERSION_FILE: sample_scenes.build_dispersion_scene,
         sample_scenes.DRAGON_FILE: sample_scenes.build_dragon_scene,
+        sample_scenes.WINE_GLASS_FILE: sample_scenes.build_wine_glass_scene,
+        sample_scenes.GLASS_OF_WATER_FILE: sample_scenes.build_glass_of_water_scene,
     }
     wanted = [a for a in sys.argv[1:] if not a.startswith("--")] or list(builds)
     unknown = [w for w in wanted if w not in builds]

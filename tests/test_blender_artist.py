@@ -502,6 +502,8 @@ CAUSTIC_SAMPLES = {
     "caustics_water.blend": "PoolFloor",
     "caustics_ring.blend": "Table",
     "caustics_dispersion.blend": "Floor",
+    "caustics_wine_glass.blend": "Table",
+    "caustics_glass_of_water.blend": "Table",
 }
 
 
@@ -524,6 +526,9 @@ def test_each_caustic_sample_opens_and_bakes_through_the_operators(filename):
         if filename == "caustics_dispersion.blend":
             assert s.dispersion and len(s.glass["caustic_ior"]) == 3
             assert not np.allclose(px[..., 0], px[..., 2])  # red and blue focus apart
+        if filename == "caustics_glass_of_water.blend":
+            names = sorted(o.name for o in s.glass_collection.objects)
+            assert names == ["Glass", "Water"]
         if filename == "caustics_ring.blend":
             from caustic_addon.blender import extract
 

@@ -139,7 +139,9 @@ def _lower_first(text: str) -> str:
 def _mesh_problem(obj, what: str) -> str | None:
     if obj.type != "MESH":
         return f"The {what} '{obj.name}' is a {obj.type.lower()} object, not a mesh."
-    if len(obj.data.polygons) == 0:
+    # a lathe line with Screw (and Solidify) has its faces from the modifiers only: the bake reads
+    # the evaluated mesh and says so there if it comes out empty
+    if len(obj.data.polygons) == 0 and not any(m.show_render for m in obj.modifiers):
         return f"The {what} '{obj.name}' has no faces."
     return None
 

@@ -19,6 +19,8 @@ WATER_FILE = "caustics_water.blend"
 RING_FILE = "caustics_ring.blend"
 DISPERSION_FILE = "caustics_dispersion.blend"
 DRAGON_FILE = "curvature_dragon.blend"
+WINE_GLASS_FILE = "caustics_wine_glass.blend"
+GLASS_OF_WATER_FILE = "caustics_glass_of_water.blend"
 
 #: The Stanford dragon as shipped next to the repository (../shared/models, see its SOURCES.md).
 DRAGON_SOURCES = ("dragon.ply", "dragon_vrip_res2.ply.gz")
@@ -237,6 +239,130 @@ def build_dispersion_scene(scene=None):
         settings.dispersion = True
         settings.abbe_number = 20.0
     return _roles(scene, objs["glass"], objs["light"], objs["receiver"])
+
+
+# --- glass as artists model it: a lathe line with Screw and Solidify ---------------------------------
+
+
+def _lathe(scene, name, profile, steps=128, z0=0.0, solidify=None):
+    """A mesh object from an (r, z) line in the XZ plane turned about Z by a Screw modifier
+    (merged on the axis, smooth), optionally with a Solidify modifier of ``solidify`` m (even
+    thickness, inward, rim filled): the way artists model a glass."""
+    import bpy
+
+    prof = np.asarray(profile, float)
+    verts = [(float(r), 0.0, float(z) + z0) for r, z in prof]
+    edges = [(k, k + 1) for k in range(len(verts) - 1)]
+    me = bpy.data.meshes.new(name)
+    me.from_pydata(verts, edges, [])
+    obj = _link(scene, bpy.data.objects.new(name, me))
+    screw = obj.modifiers.new("Screw", "SCREW")
+    screw.axis = "Z"
+    screw.steps = screw.render_steps = steps
+    screw.use_merge_vertices = True
+    screw.merge_threshold = 1e-5
+    screw.use_smooth_shade = True
+    screw.use_normal_calculate = True
+    if solidify is not None:
+        sol = obj.modifiers.new("Solidify", "SOLIDIFY")
+        sol.thickness = solidify
+        sol.offset = -1.0
+        sol.use_even_offset = True
+        sol.use_rim = True
+    return obj
+
+
+def _outward(obj):
+    """Flip the Screw's normals if the finished (evaluated) mesh points them inward."""
+    import bpy
+
+    from . import extract
+
+    g = extract.read_glass(obj)
+    p = g.vertices[g.faces]
+    c = g.vertices.mean(axis=0)
+    vol = np.einsum("ij,ij->i", p[:, 0] - c, np.cross(p[:, 1] - c, p[:, 2] - c)).sum()
+    if vol < 0:
+        obj.modifiers["Screw"].use_normal_flip = True
+        bpy.context.view_layer.update()
+
+
+def _water_cylinder(scene, radius, z0, z1, segments, rings=8):
+    """A closed cylinder of water: smooth sides, flat top and bottom (sharp at the rims)."""
+    import bpy
+
+    t = np.linspace(0.0, 2.0 * np.pi, segments, endpoint=False)
+    zs = np.linspace(z0, z1, rings + 1)
+    ring = np.column_stack([radius * np.cos(t), radius * np.sin(t)])
+    verts = np.concatenate([np.column_stack([ring, np.full(segments, z)]) for z in zs])
+    j = np.arange(segments)
+    sides = []
+    for k in range(rings):
+        a, b = k * segments + j, k * segments + (j + 1) % segments
+        sides += np.column_stack([a, b, b + segments, a + segments]).tolist()
+    bottom = list(j[::-1])
+    top = list(rings * segments + j)
+    me = bpy.data.meshes.new("Water")
+    me.from_pydata(verts.tolist(), [], sides + [bottom, top])
+    me.polygons.foreach_set("use_smooth", [True] * len(sides) + [False, False])
+    me.update()
+    return _link(scene, bpy.data.objects.new("Water", me))
+
+
+def build_wine_glass_scene(scene=None, steps: int = 128):
+    """A thin-walled wine glass as artists model it: the goblet's outer line (foot, stem, bowl;
+    ``core.caustic_scenes.wine_glass_profile``) turned by a Screw modifier and given a 2 mm wall by
+    Solidify (hollow foot and stem, as Solidify makes them), 1 mm above a table, glass IOR 1.5,
+    under a small point light up to one side: light crosses the near and the far wall (four
+    surfaces) and runs along the stem by total internal reflection."""
+    import bpy
+
+    from ..core.caustic_scenes import wine_glass_profile
+
+    scene = scene or bpy.context.scene
+    glass = _lathe(scene, "Wine Glass", wine_glass_profile(), steps, z0=0.001, solidify=0.002)
+    glass.data.materials.append(samples.glass_material("Glass", ior=1.5))
+    bpy.context.view_layer.update()
+    _outward(glass)
+    table = _floor(scene, "Table", 0.5, color=(0.8, 0.8, 0.8, 1.0))
+    light = _light(scene, "POINT", 100.0, (0.25, -0.15, 0.75))
+    _camera(scene, (0.42, -0.42, 0.36), (62.0, 0.0, 45.0))
+    return _roles(scene, glass, light, table)
+
+
+def build_glass_of_water_scene(scene=None, steps: int = 96, fill: float = 0.07, overlap: float = 0.0005):
+    """A glass of water: a straight glass (a lathe line of bottom and wall, Screw + Solidify 2.5
+    mm) and the water as its own object (IOR 1.33) whose outer surface is pushed ``overlap``
+    into the glass's wall and bottom, as Cycles tutorials model it
+    (``core.caustic_scenes.water_glass_scene`` as arrays). Both are in the collection "Glass of
+    Water", the bake's Glass Collection; the glass stands 1 mm above the table."""
+    import bpy
+
+    scene = scene or bpy.context.scene
+    coll = bpy.data.collections.new("Glass of Water")
+    scene.collection.children.link(coll)
+    r, h, wall = 0.035, 0.1, 0.0025
+    # the outer line: out along the underside from the axis, up the wall to the rim
+    line = [(0.0, 0.0), (r, 0.0)] + [(r, z) for z in np.linspace(0.0, h, 12)[1:]]
+    glass = _lathe(scene, "Glass", line, steps, z0=0.001, solidify=wall)
+    glass.data.materials.append(samples.glass_material("Glass", ior=1.5))
+    water = _water_cylinder(scene, r - wall + overlap, wall - overlap + 0.001, fill + 0.001, steps)
+    water.data.materials.append(samples.glass_material("Water", ior=1.33))
+    bpy.context.view_layer.update()
+    for o in (glass, water):
+        scene.collection.objects.unlink(o)
+        coll.objects.link(o)
+    _outward(glass)
+    table = _floor(scene, "Table", 0.4, color=(0.8, 0.8, 0.8, 1.0))
+    light = _light(scene, "POINT", 100.0, (0.2, -0.1, 0.5))
+    _camera(scene, (0.3, -0.3, 0.25), (65.0, 0.0, 45.0))
+    out = _roles(scene, water, light, table)
+    glass.select_set(True)
+    settings = getattr(scene, "caustic", None)
+    if settings is not None:
+        settings.glass_collection = coll
+    out["glass_collection"] = coll
+    return out
 
 
 # --- the dragon ----------------------------------------------------------------------------------------

@@ -354,7 +354,7 @@ def water_glass_scene(fill=0.07, overlap=0.0005, kind="POINT", light=(0.2, -0.1,
     the floor: a glass exactly on it is coplanar with it (Cycles z-fights there)."""
     glass = tumbler(z0=lift)
     r_in = 0.035 - 0.0025
-    bottom = 0.008
+    bottom = 0.0025
     prof = [(0.0, bottom - overlap), (r_in + overlap, bottom - overlap), (r_in + overlap, fill), (0.0, fill)]
     fine = []
     for a, b in zip(prof, prof[1:] + prof[:1], strict=True):
