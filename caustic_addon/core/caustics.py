@@ -104,6 +104,8 @@ ROUNDS = 4
 CLIP_RESERVE = 40
 #: bisections of an edge that crosses a boundary between paths (a bracket of 1/256 of the edge)
 CLIP_ITERS = 8
+#: a boundary's bisection stops once its bracket lands within this many texels on each side
+CLIP_TEXELS = 0.1
 #: fewest bisections of a crossing edge (a bracket of 1/8 of the edge)
 MIN_ITERS = 3
 #: at most this share of the emitted flux goes to corner shares because it is too little to cut
@@ -489,6 +491,8 @@ def _bake_tile(acc, store, frame, light, size, mask, tol, budget, coverage, flux
                 clip_iters if round_ == 0 else max(MIN_ITERS, clip_iters - 2),
                 max_rays=budget - store.traced,
                 min_iters=MIN_ITERS,
+                texels=size,
+                stop=CLIP_TEXELS,
             )
             P.add(new_pts, new_rec)
             nxt.append(pieces)

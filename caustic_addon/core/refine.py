@@ -293,16 +293,20 @@ def _mix_records(rec_a: tp.PathRecord, rows_a, rec_b: tp.PathRecord, rows_b, fro
     return out
 
 
-def clip_mixed(key_of, rec_of, pts, tris, trace_params, iters: int = 10, max_rays=None, min_iters=4):
+def clip_mixed(
+    key_of, rec_of, pts, tris, trace_params, iters: int = 10, max_rays=None, min_iters=4, texels=1, stop=0.0
+):
     """Cut triangles whose corners took two different paths along the boundary between them.
 
     ``pts`` (P, 2): the (s, t) of every ray, ``key_of`` (P,) their path keys, ``rec_of`` their
     records; ``tris`` (k, 3) rows with exactly two distinct keys among their corners.
-    ``trace_params(s, t) -> PathRecord``. Each crossing edge is bisected ``iters`` times (fewer,
-    down to ``min_iters``, where that would trace more than ``max_rays``) for the boundary between its
-    lower row's path and any other. The bracket's midpoint becomes two new points, one with the
-    record of the bracket's ray on each side: a piece's flux comes from its (s, t) corners, so
-    the pieces tile the triangle exactly, and its landing from the records of rays on its side.
+    ``trace_params(s, t) -> PathRecord``. Each crossing edge is bisected up to ``iters`` times
+    (fewer, down to ``min_iters``, where that would trace more than ``max_rays``) for the
+    boundary between its lower row's path and any other; an edge stops early once its bracket
+    maps to less than ``stop`` texels (``texels`` per unit of UV) on each side that lands. The
+    bracket's midpoint becomes two new points, one with the record of the bracket's ray on each
+    side: a piece's flux comes from its (s, t) corners, so the pieces tile the triangle exactly,
+    and its landing from the records of rays on its side.
 
     Returns ``(new_pts (2E, 2), new_rec (2E), pieces (3k, 3))``: new row ``P + e`` is edge e's
     point on its lower row's side, ``P + E + e`` on the other side. A piece may still have two
@@ -328,18 +332,38 @@ def clip_mixed(key_of, rec_of, pts, tris, trace_params, iters: int = 10, max_ray
     hi_row = np.full(E, -1)
     recs = []
     n_rec = 0
+    # landings (texels) of the edges' ends and of the bracket's rays, for stopping early
+    uv_a = rec_of.field("uv", pa) * texels
+    uv_b = rec_of.field("uv", pb) * texels
+    land_a = rec_of.field("fate", pa) == tp.LANDED
+    land_b = rec_of.field("fate", pb) == tp.LANDED
+    uv_lo, uv_hi = uv_a.copy(), uv_b.copy()
+    act = np.arange(E)
     for _ in range(iters):
-        mid = 0.5 * (lo + hi)
-        q = pts[pa] + mid[:, None] * (pts[pb] - pts[pa])
+        if act.size == 0:
+            break
+        mid = 0.5 * (lo[act] + hi[act])
+        q = pts[pa[act]] + mid[:, None] * (pts[pb[act]] - pts[pa[act]])
         rec = trace_params(q[:, 0], q[:, 1])
         recs.append(rec)
-        rows = n_rec + np.arange(E)
-        n_rec += E
-        on_a = rec.key() == ka
-        lo = np.where(on_a, mid, lo)
-        hi = np.where(on_a, hi, mid)
-        lo_row = np.where(on_a, rows, lo_row)
-        hi_row = np.where(on_a, hi_row, rows)
+        rows = n_rec + np.arange(act.size)
+        n_rec += act.size
+        on_a = rec.key() == ka[act]
+        lo[act] = np.where(on_a, mid, lo[act])
+        hi[act] = np.where(on_a, hi[act], mid)
+        lo_row[act] = np.where(on_a, rows, lo_row[act])
+        hi_row[act] = np.where(on_a, hi_row[act], rows)
+        uv_lo[act] = np.where(on_a[:, None], rec.uv * texels, uv_lo[act])
+        uv_hi[act] = np.where(on_a[:, None], uv_hi[act], rec.uv * texels)
+        # where the boundary lies is known well enough once the bracket maps to less than
+        # ``stop`` texels on each side that lands (its landing's slope from the edge's end)
+        gap = hi[act] - lo[act]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ea = np.linalg.norm(uv_lo[act] - uv_a[act], axis=1) / lo[act] * gap
+            eb = np.linalg.norm(uv_hi[act] - uv_b[act], axis=1) / (1 - hi[act]) * gap
+        ea = np.where(land_a[act], np.where(lo[act] > 0, ea, np.inf), 0.0)
+        eb = np.where(land_b[act], np.where(hi[act] < 1, eb, np.inf), 0.0)
+        act = act[np.maximum(ea, eb) > stop]
     bis = tp.PathRecord.concat(recs) if recs else tp.PathRecord.empty(0)
     rec_lo = _mix_records(rec_of, pa, bis, lo_row, lo_row >= 0)
     rec_hi = _mix_records(rec_of, pb, bis, hi_row, hi_row >= 0)
