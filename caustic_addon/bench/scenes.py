@@ -1,7 +1,6 @@
 """The benchmark report's caustic scenes, as plain arrays (no bpy), and mesh growth helpers.
 
-Three scenes (issue 6), each a glass over a 2 m x 2 m floor whose UV square is the comparison
-texture:
+The scenes (issues 6, 11), each a glass over a floor whose UV square is the comparison texture:
 
 * ``sphere-point``: a glass UV sphere (radius 0.5 m, 96 x 48, IOR 1.5) 1 m above the floor, a
   1000 W point light 4 m above the floor: the ball focuses the light onto the floor itself.
@@ -10,6 +9,14 @@ texture:
 * ``bunny``: the Stanford bunny of the paper's Figure 1 (69,451 triangles, Stanford 3D Scanning
   Repository, via alecjacobson/common-3d-test-models), turned z-up, scaled to a 1 m tall glass
   at 0.25 m above the floor, smooth area-weighted vertex normals, under the point light.
+* ``wineglass``: a 20 cm goblet as artists model it (a lathe line solidified by 2 mm: hollow
+  foot and stem, 33k triangles, IOR 1.5) 1 mm above a 50 cm floor, a 100 W point light up to one
+  side (``core.caustic_scenes.wine_glass_scene``): four surfaces and more, TIR in the stem.
+* ``water-glass``: a straight glass (2.5 mm wall) with water (IOR 1.33) overlapping its wall,
+  two objects (``core.caustic_scenes.water_glass_scene``).
+
+``EXTRA_SCENES`` (``bench caustics --scenes``): two glass balls stacked under the point light,
+and a water-like ball (IOR 1.33) under the 30 degree sun.
 
 ``subdivide`` (midpoint, 4 triangles per triangle, vertices shared along edges) grows the bunny
 for the triangle-count growth curve.
@@ -27,7 +34,9 @@ from ..core.scene import CausticScene, Glass, Light
 
 __all__ = ["SCENES", "make_scene", "bunny_mesh", "vertex_normals", "subdivide", "rotate_glass", "models_dir"]
 
-SCENES = ("sphere-point", "sphere-sun30", "bunny")
+SCENES = ("sphere-point", "sphere-sun30", "bunny", "wineglass", "water-glass")
+#: more scenes for ``bench caustics`` (not in the report's default set)
+EXTRA_SCENES = ("balls-stacked", "water-ball-sun")
 BUNNY_CREDIT = (
     "Stanford bunny: Stanford 3D Scanning Repository (Turk and Levoy), file from "
     "alecjacobson/common-3d-test-models, data/stanford-bunny.obj"
@@ -85,7 +94,23 @@ def make_scene(name: str, ior: float = 1.5) -> CausticScene:
         v, f, n = bunny_mesh()
         light = Light("POINT", position=(0.0, 0.0, 4.0), direction=(0, 0, -1.0), power=1000.0)
         return CausticScene([Glass(v, f, n, ior=ior)], light, cs.plane_receiver(half=(1.0, 1.0)))
-    raise ValueError(f"unknown scene {name!r} (known: {', '.join(SCENES)})")
+    if name == "wineglass":
+        return cs.wine_glass_scene(segments=128, ior=ior)
+    if name == "water-glass":
+        return cs.water_glass_scene()
+    if name == "balls-stacked":
+        va, fa, na = cs.uv_sphere(0.3, 96, 48, center=(0, 0, 1.9))
+        vb, fb, nb = cs.uv_sphere(0.3, 96, 48, center=(0, 0, 1.2))
+        light = Light("POINT", position=(0.0, 0.0, 4.0), power=1000.0)
+        glass = [Glass(va, fa, na, ior=ior, name="upper"), Glass(vb, fb, nb, ior=ior, name="lower")]
+        return CausticScene(glass, light, cs.plane_receiver(half=(1.0, 1.0)))
+    if name == "water-ball-sun":
+        th = np.radians(30.0)
+        v, f, n = cs.uv_sphere(0.5, 96, 48, center=(0.0, 0.0, 1.0))
+        light = Light("SUN", direction=(0.0, np.sin(th), -np.cos(th)), strength=1.0)
+        rec = cs.plane_receiver(center=(0.0, np.tan(th), 0.0), half=(1.0, 1.0))
+        return CausticScene([Glass(v, f, n, ior=1.33)], light, rec)
+    raise ValueError(f"unknown scene {name!r} (known: {', '.join(SCENES + EXTRA_SCENES)})")
 
 
 def rotate_glass(scene: CausticScene, angle: float) -> CausticScene:
