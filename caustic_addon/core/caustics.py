@@ -53,7 +53,7 @@ import numpy as np
 from . import rayspace
 from . import transport as tp
 from .raster import inside_fraction, splat_exact, splat_points, splat_supersampled
-from .refine import Lattice, RayStore, _mix_records, clip_mixed, leaf_fans, refine
+from .refine import Lattice, RayStore, _mix_records, clip_mixed, compact, leaf_fans, refine
 from .scene import BakeResult, BakeSettings, CausticScene, SceneError
 from .tracing import MeshTracer
 
@@ -99,9 +99,17 @@ COARSE = 4
 #: rounds of cutting triangles with two paths and splitting those with three (then a third
 #: of the flux of what is left per corner)
 ROUNDS = 4
-#: rays the refinement leaves for the clip per leaf whose rays disagree (measured: about 50 on
-#: a glass ball's silhouette, where thin bands of grazing paths lie between the main ones)
-CLIP_RESERVE = 40
+#: share of a tile's ray budget the refinement leaves to cutting the triangles where paths
+#: meet (what the refinement does not spend goes there too); the cut takes the triangles that
+#: carry most first, and gives the rest a third of their flux per corner
+CLIP_SHARE = 0.3
+#: ... estimated at this many rays per cell whose rays disagree (measured: about 50 on a glass
+#: ball's silhouette, where thin bands of grazing paths lie between the main ones)
+CLIP_RESERVE = 30
+#: where paths still meet after the cut: landings within this many texels on one receiver
+#: island are deposited as one triangle (its corners' mean weight), farther apart a third of the
+#: flux per corner; both count in extra['flux_approx']
+FALLBACK_TEXELS = 2.0
 #: bisections of an edge that crosses a boundary between paths (a bracket of 1/256 of the edge)
 CLIP_ITERS = 8
 #: a boundary's bisection stops once its bracket lands within this many texels on each side
@@ -377,11 +385,25 @@ def _splat(acc, uv, w, size, coverage, chunk=200_000):
 
 
 def _corner_shares(acc, frame, light, size, mask, P, tris, coverage):
-    """Triangles where several paths meet and that are left: a third of the flux per corner,
-    landed at the corner's landing point (a one-texel tent, :func:`splat_points`) or into that
-    corner's books (``extra['flux_approx']`` counts what was landed this way)."""
+    """Triangles where several paths meet and that are left: deposited whole where their corners
+    all landed on one receiver island within ``FALLBACK_TEXELS``, else a third of the flux per
+    corner, landed at the corner's landing point (a one-texel tent, :func:`splat_points`) or
+    into that corner's books (``extra['flux_approx']`` counts what was landed either way)."""
     if tris.shape[0] == 0:
         return
+    uv = P.field("uv", tris) * size
+    f = P.field("fate", tris)
+    near = (f == tp.LANDED).all(axis=1)
+    near &= (P.field("island", tris) == P.field("island", tris)[:, :1]).all(axis=1)
+    near &= (P.field("receiver", tris) == P.field("receiver", tris)[:, :1]).all(axis=1)
+    near &= np.linalg.norm(uv.max(axis=1) - uv.min(axis=1), axis=1) <= FALLBACK_TEXELS
+    if near.any():
+        before = acc.flux.sum(axis=(0, 1)) + acc.books["off_texture"]
+        _deposit(acc, frame, light, size, mask, P, tris[near], coverage)
+        acc.approx += acc.flux.sum(axis=(0, 1)) + acc.books["off_texture"] - before
+        tris = tris[~near]
+        if tris.shape[0] == 0:
+            return
     F = _tri_flux(frame, light, P.pts[tris])[:, None] * (light.color * mask)[None] / 3.0
     rows = tris.reshape(-1)
     Fr = np.repeat(F, 3, axis=0)
@@ -393,6 +415,16 @@ def _corner_shares(acc, frame, light, size, mask, P, tris, coverage):
         acc.flux += img
         acc.books["off_texture"] += off
         acc.approx += w.sum(axis=0)
+
+
+def _whole(P, tris, size):
+    """Triangles to deposit as they are: one path at all three corners, or landings within
+    ``refine.COMPACT`` texels on one receiver island (:func:`caustic_addon.core.refine.compact`)."""
+    tk = P.key[tris]
+    one = (tk[:, 0] == tk[:, 1]) & (tk[:, 1] == tk[:, 2])
+    f = P.field("fate", tris)
+    near = compact(f, P.field("receiver", tris), P.field("island", tris), P.field("uv", tris) * size)
+    return one | near
 
 
 def _n_keys(k):
@@ -443,7 +475,9 @@ class _Points:
 
 
 def _bake_tile(acc, store, frame, light, size, mask, tol, budget, coverage, flux_fn, clip_iters):
-    lev, ci, cj = refine(store, size, tol, budget, flux_fn, clip_cost=CLIP_RESERVE)
+    lev, ci, cj = refine(
+        store, size, tol, budget, flux_fn, clip_cost=CLIP_RESERVE, clip_cap=CLIP_SHARE * budget
+    )
     acc.leaves += lev.size
     todo = leaf_fans(store, lev, ci, cj)
     i, j = store.lat.ij(store.ids)
@@ -455,9 +489,8 @@ def _bake_tile(acc, store, frame, light, size, mask, tol, budget, coverage, flux
 
     slack = APPROX * float(acc.books["emitted"].mean()) / ROUNDS
     for round_ in range(ROUNDS):
-        tk = P.key[todo]
-        whole = (tk[:, 0] == tk[:, 1]) & (tk[:, 1] == tk[:, 2])
-        deposit(todo[whole])  # one path (landed: deposited; else its books)
+        whole = _whole(P, todo, size)
+        deposit(todo[whole])  # one path (landed: deposited; else its books), or compact
         mixed = todo[~whole]
         # the mixed triangles that carry least, up to ``slack`` W in all, are not worth rays: a
         # third of their flux per corner (to the image or to the books)
@@ -521,8 +554,7 @@ def _bake_tile(acc, store, frame, light, size, mask, tol, budget, coverage, flux
         if todo.size == 0:
             break
     if todo.size:
-        tk = P.key[todo]
-        whole = (tk[:, 0] == tk[:, 1]) & (tk[:, 1] == tk[:, 2])
+        whole = _whole(P, todo, size)
         deposit(todo[whole])
         deposit(todo[~whole], shares=True)
     acc.rays += store.traced

@@ -33,7 +33,22 @@ import numpy as np
 
 from . import transport as tp
 
-__all__ = ["Lattice", "RayStore", "refine", "leaf_fans", "clip_mixed", "coarse_demand"]
+__all__ = ["Lattice", "RayStore", "refine", "leaf_fans", "clip_mixed", "coarse_demand", "COMPACT", "compact"]
+
+#: texels within which the landings of rays on different paths count as one landing (see
+#: :func:`compact`)
+COMPACT = 0.5
+
+
+def compact(fate, receiver, island, uv_texels):
+    """Triangles (or cells) whose corners all landed on one receiver island within ``COMPACT``
+    texels of each other: ``fate`` etc. are (m, k) per corner. Such a triangle is deposited whole
+    even where its corners took different paths: its flux lands within that distance of where a
+    cut along the boundary would put it."""
+    landed = (fate == tp.LANDED).all(axis=1)
+    same = (receiver == receiver[:, :1]).all(axis=1) & (island == island[:, :1]).all(axis=1)
+    ext = uv_texels.max(axis=1) - uv_texels.min(axis=1)
+    return landed & same & (np.linalg.norm(ext, axis=1) <= COMPACT)
 
 
 @dataclass(frozen=True)
@@ -161,7 +176,13 @@ def _priority(store: RayStore, lat, lev, ci, cj, size, tol, flux_fn):
     lo = np.where(landed[..., None], uv, np.inf).min(axis=1)
     hi = np.where(landed[..., None], uv, -np.inf).max(axis=1)
     foot = np.where(any_landed, np.linalg.norm(np.maximum(hi - lo, 0), axis=1), 0.0)
-    mixed = any_landed & ~same
+    # rays that took different paths but all land within COMPACT texels on one receiver island
+    # (a scanned mesh's bumps change the path, not where it lands) are treated as one path
+    isl = rec.island[rows]
+    rcv = rec.receiver[rows]
+    compact = landed.all(axis=1) & (isl == isl[:, :1]).all(axis=1) & (rcv == rcv[:, :1]).all(axis=1)
+    compact &= foot <= COMPACT
+    mixed = any_landed & ~same & ~compact
     # the share of the cell's flux that one uniform, linear landing puts in the wrong texels:
     # its fan triangles' densities (landed flux over landing area) differ where the emission,
     # the transmission or the landing map vary across it (a quarter of the spread, once the
@@ -197,9 +218,10 @@ def _pick(idx, prio, left):
     return idx[order[: fit[-1]]]
 
 
-def refine(store: RayStore, size: int, tol: float, budget: int, flux_fn, clip_cost: int = 16):
+def refine(store: RayStore, size: int, tol: float, budget: int, flux_fn, clip_cost: int = 16, clip_cap=None):
     """Refine the quadtree of ``store``'s tile within ``budget`` rays (the clip's estimate of
-    ``clip_cost`` rays per mixed leaf included). Returns the leaves ``(level, ci, cj)``."""
+    ``clip_cost`` rays per mixed leaf included, at most ``clip_cap`` in all). Returns the leaves
+    ``(level, ci, cj)``."""
     lat = store.lat
     ci0, ci1, cj0, cj1 = lat.tile
     cj, ci = np.meshgrid(np.arange(cj0, cj1), np.arange(ci0, ci1), indexing="ij")
@@ -210,7 +232,10 @@ def refine(store: RayStore, size: int, tol: float, budget: int, flux_fn, clip_co
     done_l, done_i, done_j = [], [], []
     while True:
         can = (prio > 0) & (lev < lat.depth)
-        left = budget - store.traced - clip_cost * int(mixed.sum())
+        reserve = clip_cost * int(mixed.sum())
+        if clip_cap is not None:
+            reserve = min(reserve, int(clip_cap))
+        left = budget - store.traced - reserve
         store.mixed_leaves = int(mixed.sum())
         if not can.any() or left < 8:
             break
