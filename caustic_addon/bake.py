@@ -6,9 +6,11 @@ passes (``caustic_addon.gpu.passes.caustics``): ``'auto'`` runs them on the host
 :func:`caustic_addon.gpu.host.get_host` finds (Blender's gpu inside Blender, else moderngl) and the
 numpy bake where no host can draw; a scene the GPU passes do not handle (a receiver that is not a
 plane with an affine UV map) is baked with numpy, with a note in ``BakeResult.extra['note']``.
-So is, under ``'auto'``, a glass the GPU passes cannot follow exactly (a ray from the light crosses
-it more than twice, measured on the GPU); an explicit GPU backend bakes it anyway and says so in
-``extra['note']`` and ``extra['warning']`` (shown in the Blender report).
+So is, under ``'auto'``, a glass the GPU passes cannot follow exactly: a ray from the light
+crosses it more than twice (measured on the GPU), a mirror (light may meet it again), or total
+internal reflection on any ray (the GPU passes drop that light, the numpy bake follows it); the
+note says which. An explicit GPU backend bakes it anyway and says so in ``extra['note']`` and
+``extra['warning']`` (shown in the Blender report).
 Hosts are made once per process and kept.
 
 A light with extent (a radius, a sun's angle, an area light) is baked as light samples, each an
@@ -44,12 +46,56 @@ def _bake_one(scene: CausticScene, settings: BakeSettings, backend: str) -> Bake
         if host is not None:
             from .gpu.passes.caustics import bake_caustics_gpu
 
-            return bake_caustics_gpu(scene, settings, host, fallback=backend == "auto")
+            why = _gpu_wrong_before(scene) if backend == "auto" else None
+            if why is None:
+                return bake_caustics_gpu(scene, settings, host, fallback=backend == "auto")
+            from .core import caustics
+
+            result = caustics.bake_caustics(scene, settings)
+            result.backend = "numpy"
+            result.extra["note"] = f"GPU passes skipped ({why}); baked with numpy instead"
+            return result
     from .core import caustics
 
     result = caustics.bake_caustics(scene, settings)
     result.backend = "numpy"
     return result
+
+
+def _gpu_wrong_before(scene: CausticScene, probe: int = 48) -> str | None:
+    """Why today's GPU passes (in, through, out; one reflection; TIR dropped) would be wrong for
+    ``scene``; None where they may be right. A mirror says so at once; otherwise ``probe`` x
+    ``probe`` rays of TRANSPORT.md (the numpy tracer) look for paths of more than two surfaces
+    or with total internal reflection."""
+    if any(g.model == "MIRROR" for g in scene.glasses):
+        return (
+            "a mirror: reflected light may meet the mirror or glass again, the GPU passes stop "
+            "after one reflection"
+        )
+    import numpy as np
+
+    from .core import caustics as cc
+    from .core import transport as tp
+
+    sc = scene.localized()
+    G = tp.prepare_glass(sc.glasses)
+    R = tp.prepare_receivers([sc.receiver])
+    frame = cc.fit_light_frame(sc.light, sc.glasses, G.tracer)
+    g = np.linspace(-1.0, 1.0, probe)
+    s, t = np.meshgrid(g, g)
+    rec = tp.trace(G, R, *frame.rays(s.ravel(), t.ravel()), 1)
+    solid = np.array([g.model == "SOLID" for g in sc.glasses] + [False])
+    longest = int(rec.n_events.max()) if len(rec) else 0
+    kinds = rec.events % 8
+    n_tir = int(((kinds == tp.TIR) & (rec.events >= 0)).any(axis=1).sum())
+    if n_tir:
+        return (
+            f"total internal reflection on {n_tir} of {probe}x{probe} probe rays: the numpy bake "
+            "follows it, the GPU passes drop it"
+        )
+    if longest > 2 and solid.any():
+        return f"light crosses up to {longest} surfaces, more than the GPU passes follow"
+    return None
 
 
 _HOSTS: dict = {}
