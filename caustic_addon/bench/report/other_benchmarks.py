@@ -8,6 +8,7 @@ from .running import _capture
 #: arguments for the other benchmarks of ``bench`` per mode (None: not run in that mode)
 OTHER_ARGS = {
     "preview": {"full": (), "quick": ("--rays", "64,128", "--repeat", "5"), "tiny": None},
+    "soft": {"full": (), "quick": ("--quick",), "tiny": None},
 }
 
 
