@@ -427,6 +427,42 @@ def _whole(P, tris, size):
     return one | near
 
 
+def _groups_by_size(x, descending):
+    """Order of ``x`` by its value quantised to steps of 2^(1/4) and the end of each group of
+    equal steps: triangles that a symmetry makes equal stay together, so rounding cannot pick a
+    different few of them."""
+    q = np.floor(4 * np.log2(np.maximum(x, 1e-300))).astype(np.int64)
+    order = np.argsort(-q if descending else q, kind="stable")
+    qs = q[order]
+    ends = np.r_[np.nonzero(qs[1:] != qs[:-1])[0] + 1, qs.size]
+    return order, ends
+
+
+def _least_in_groups(f, slack):
+    """Mask of the smallest ``f`` (whole groups) whose sum stays within ``slack``."""
+    out = np.zeros(f.size, bool)
+    if f.size == 0:
+        return out
+    order, ends = _groups_by_size(f, descending=False)
+    csum = np.cumsum(f[order])
+    ok = ends[csum[ends - 1] <= slack]
+    if ok.size:
+        out[order[: ok[-1]]] = True
+    return out
+
+
+def _most_in_groups(f, count):
+    """Mask of the largest ``f`` (whole groups), at most ``count`` of them."""
+    out = np.zeros(f.size, bool)
+    if f.size == 0 or count <= 0:
+        return out
+    order, ends = _groups_by_size(f, descending=True)
+    ok = ends[ends <= count]
+    if ok.size:
+        out[order[: ok[-1]]] = True
+    return out
+
+
 def _n_keys(k):
     return 1 + (k[:, 0] != k[:, 1]) + ((k[:, 2] != k[:, 0]) & (k[:, 2] != k[:, 1]))
 
@@ -487,17 +523,16 @@ def _bake_tile(acc, store, frame, light, size, mask, tol, budget, coverage, flux
         fn = _corner_shares if shares else _deposit
         fn(acc, frame, light, size, mask, P, tris, coverage)
 
-    slack = APPROX * float(acc.books["emitted"].mean()) / ROUNDS
+    total = max(float(acc.books["emitted"].mean()), 1e-300)
+    slack = APPROX / ROUNDS  # of the emitted flux (relative: the same at any scale or power)
     for round_ in range(ROUNDS):
         whole = _whole(P, todo, size)
         deposit(todo[whole])  # one path (landed: deposited; else its books), or compact
         mixed = todo[~whole]
         # the mixed triangles that carry least, up to ``slack`` W in all, are not worth rays: a
         # third of their flux per corner (to the image or to the books)
-        f = _tri_flux(frame, light, P.pts[mixed])
-        order = np.argsort(f, kind="stable")
-        cheap = np.zeros(mixed.shape[0], bool)
-        cheap[order[np.cumsum(f[order]) <= slack]] = True
+        f = _tri_flux(frame, light, P.pts[mixed]) / total
+        cheap = _least_in_groups(f, slack)
         deposit(mixed[cheap], shares=True)
         mixed = mixed[~cheap]
         f = f[~cheap]
@@ -510,8 +545,7 @@ def _bake_tile(acc, store, frame, light, size, mask, tol, budget, coverage, flux
             # edges per triangle); the triangles that carry least go to corner shares first
             fit = max(0, (budget - store.traced) // (2 * MIN_ITERS))
             if fit < two.shape[0]:
-                keep = np.zeros(two.shape[0], bool)
-                keep[np.argsort(-f2, kind="stable")[:fit]] = True
+                keep = _most_in_groups(f2, fit)
                 deposit(two[~keep], shares=True)
                 two = two[keep]
         if two.size:
