@@ -8,9 +8,9 @@ numpy bake where no host can draw; a scene the GPU passes do not handle (a recei
 plane with an affine UV map) is baked with numpy, with a note in ``BakeResult.extra['note']``.
 So is, under ``'auto'``, a glass the GPU passes cannot follow exactly: a ray from the light
 crosses it more than twice (measured on the GPU), a mirror (light may meet it again), or total
-internal reflection on any ray (the GPU passes drop that light, the numpy bake follows it); the
-note says which. An explicit GPU backend bakes it anyway and says so in ``extra['note']`` and
-``extra['warning']`` (shown in the Blender report).
+internal reflection carrying more than 1% of the landed light on 48^2 probe rays (the GPU passes
+drop it, the numpy bake follows it); the note says which. An explicit GPU backend bakes it
+anyway and says so in ``extra['note']`` and ``extra['warning']`` (shown in the Blender report).
 Hosts are made once per process and kept.
 
 A light with extent (a radius, a sun's angle, an area light) is baked as light samples, each an
@@ -46,9 +46,14 @@ def _bake_one(scene: CausticScene, settings: BakeSettings, backend: str) -> Bake
         if host is not None:
             from .gpu.passes.caustics import bake_caustics_gpu
 
-            why = _gpu_wrong_before(scene) if backend == "auto" else None
+            auto = backend == "auto"
+            why = _mirror(scene) if auto else None
             if why is None:
-                return bake_caustics_gpu(scene, settings, host, fallback=backend == "auto")
+                # the GPU passes' own check first (light-view depth complexity: concave glass)
+                r = bake_caustics_gpu(scene, settings, host, fallback=auto)
+                why = _gpu_drops_tir(scene) if auto and r.backend != "numpy" else None
+                if why is None:
+                    return r
             from .core import caustics
 
             result = caustics.bake_caustics(scene, settings)
@@ -62,16 +67,26 @@ def _bake_one(scene: CausticScene, settings: BakeSettings, backend: str) -> Bake
     return result
 
 
-def _gpu_wrong_before(scene: CausticScene, probe: int = 48) -> str | None:
-    """Why today's GPU passes (in, through, out; one reflection; TIR dropped) would be wrong for
-    ``scene``; None where they may be right. A mirror says so at once; otherwise ``probe`` x
-    ``probe`` rays of TRANSPORT.md (the numpy tracer) look for paths of more than two surfaces
-    or with total internal reflection."""
+#: share of the landed light (on the probe rays) on TIR paths, which the GPU passes drop, above
+#: which 'auto' bakes with numpy
+GPU_WRONG_SHARE = 0.01
+
+
+def _mirror(scene: CausticScene) -> str | None:
+    """A mirror: today's GPU passes stop after one reflection, light may meet it again."""
     if any(g.model == "MIRROR" for g in scene.glasses):
         return (
             "a mirror: reflected light may meet the mirror or glass again, the GPU passes stop "
             "after one reflection"
         )
+    return None
+
+
+def _gpu_drops_tir(scene: CausticScene, probe: int = 48) -> str | None:
+    """Total internal reflection that the GPU passes drop (their depth check does not see it: a
+    prism guiding light by TIR has depth 2): ``probe`` x ``probe`` rays of TRANSPORT.md (the
+    numpy tracer); None unless the paths with TIR carry more than ``GPU_WRONG_SHARE`` of the
+    light that lands (a ray grazing a ball's silhouette may meet TIR: that changes nothing)."""
     import numpy as np
 
     from .core import caustics as cc
@@ -84,17 +99,14 @@ def _gpu_wrong_before(scene: CausticScene, probe: int = 48) -> str | None:
     g = np.linspace(-1.0, 1.0, probe)
     s, t = np.meshgrid(g, g)
     rec = tp.trace(G, R, *frame.rays(s.ravel(), t.ravel()), 1)
-    solid = np.array([g.model == "SOLID" for g in sc.glasses] + [False])
-    longest = int(rec.n_events.max()) if len(rec) else 0
-    kinds = rec.events % 8
-    n_tir = int(((kinds == tp.TIR) & (rec.events >= 0)).any(axis=1).sum())
-    if n_tir:
+    landed = rec.weight[:, 1]
+    tir = ((rec.events % 8 == tp.TIR) & (rec.events >= 0)).any(axis=1)
+    share = float(landed[tir].sum()) / max(float(landed.sum()), 1e-300)
+    if share > GPU_WRONG_SHARE:
         return (
-            f"total internal reflection on {n_tir} of {probe}x{probe} probe rays: the numpy bake "
-            "follows it, the GPU passes drop it"
+            f"total internal reflection carries {100 * share:.0f}% of the light that lands: the numpy "
+            "bake follows it, the GPU passes drop it"
         )
-    if longest > 2 and solid.any():
-        return f"light crosses up to {longest} surfaces, more than the GPU passes follow"
     return None
 
 

@@ -480,7 +480,11 @@ def test_auto_bakes_with_numpy_where_the_gpu_passes_would_be_wrong():
     ring_v, ring_f, ring_n = cs.box([-0.5, -0.5, 0.2], [0.5, 0.5, 0.3])
     mirror = CausticScene([Glass(ring_v, ring_f, ring_n, model="MIRROR")], Light("SUN"), cs.plane_receiver())
     st = BakeSettings(rays=32, size=16)
-    for sc, why in ((prism, "total internal reflection"), (mirror, "a mirror"), (cs.wine_glass_scene(), "")):
+    for sc, why in (
+        (prism, "total internal reflection"),
+        (mirror, "a mirror"),
+        (cs.wine_glass_scene(), "concave"),
+    ):
         r = bake_caustics(sc, st, backend="auto")
         assert r.backend == "numpy" and why in r.extra["note"] and "baked with numpy" in r.extra["note"]
-    assert bake_caustics(cs.sphere_scene(segments=32, rings=16), st, backend="auto").backend == "moderngl"
+    assert bake_caustics(cs.sphere_scene(segments=32, rings=16), st, backend="auto").backend != "numpy"

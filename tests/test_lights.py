@@ -158,7 +158,10 @@ def test_soft_light_bake_keeps_the_flux_and_blurs():
     ideal = _ball(Light("POINT", position=(0.0, 0.0, 4.0), power=1000.0))
     soft = replace(ideal, light=replace(ideal.light, radius=0.15, soft_falloff=False))
     st = BakeSettings(rays=96, size=64)
-    a = bake_caustics(ideal, st)
+    # the ideal light at 256^2 rays: its flux into the glass is within 0.03% of a 512^2 bake,
+    # where at 96^2 the numpy bake's silhouette is 0.26% off (the soft light's 16 samples at 48^2
+    # each land within 0.03%)
+    a = bake_caustics(ideal, replace(st, rays=256))
     b = bake_caustics(soft, st)
     assert b.extra["light_samples"] > 1
     # the same flux into the glass (a sphere light sends I / d^2 like the point) ...

@@ -543,9 +543,15 @@ def _bake_tile(acc, store, frame, light, size, mask, tol, budget, coverage, flux
         if two.size:
             # what the budget allows, at least MIN_ITERS bisections per crossing edge (about two
             # edges per triangle); the triangles that carry least go to corner shares first
-            fit = max(0, (budget - store.traced) // (2 * MIN_ITERS))
-            if fit < two.shape[0]:
-                keep = _most_in_groups(f2, fit)
+            left = max(0, budget - store.traced)
+            min_it = MIN_ITERS
+            if left // (2 * MIN_ITERS) < two.shape[0]:
+                keep = _most_in_groups(f2, left // (2 * MIN_ITERS))
+                if not keep.any():
+                    # the largest group does not fit at MIN_ITERS bisections: cut it more coarsely
+                    # (one bisection is far nearer than a third of the flux per corner)
+                    min_it = 1
+                    keep = _most_in_groups(f2, left // 2)
                 deposit(two[~keep], shares=True)
                 two = two[keep]
         if two.size:
@@ -555,9 +561,9 @@ def _bake_tile(acc, store, frame, light, size, mask, tol, budget, coverage, flux
                 P.pts,
                 two,
                 store.trace_params,
-                clip_iters if round_ == 0 else max(MIN_ITERS, clip_iters - 2),
+                clip_iters if round_ == 0 else max(min_it, clip_iters - 2),
                 max_rays=budget - store.traced,
-                min_iters=MIN_ITERS,
+                min_iters=min_it,
                 texels=size,
                 stop=CLIP_TEXELS,
             )
