@@ -138,14 +138,12 @@ def test_ior_one_tilted_sun_is_s_cos_theta():
 
 def test_eq8_per_ray_irradiance_matches_the_direct_light_at_ior_one():
     sc = cs.sphere_scene("POINT", radius=0.5, height=3.0, light_height=4.0, ior=1.0, segments=48, rings=24)
-    r = bake_caustics(sc, BakeSettings(rays=64, size=16))
-    e8 = r.extra["eq8_irradiance"]
-    fr = r.extra["light_frame"]
+    e8, fr, origin = caustics.per_ray_irradiance(sc, 64)
     # the receiver hit of each grid ray, from the frame (straight rays at IOR 1)
     g = np.linspace(-1, 1, 64)
     s, t = np.meshgrid(g, g)
     o, d = fr.rays(s.reshape(-1), t.reshape(-1))
-    o = o + r.extra["origin"]
+    o = o + origin
     lam = -o[:, 2] / d[:, 2]
     p = o + lam[:, None] * d
     inside = (np.abs(p[:, 0]) < 1) & (np.abs(p[:, 1]) < 1) & (e8.reshape(-1) > 0)
@@ -308,11 +306,19 @@ def test_far_from_origin_and_scaled_scenes_give_the_same_image(kind):
 # flux books, dispersion, spot, backends
 
 
+# The ray setting is a budget of rays traced, the silhouette's clip included (the uniform grid
+# this replaced traced ~4.6k rays at "32^2", 36 bisections per silhouette edge): from 64^2 up
+# the books' shares are within the bounds below; at a 32^2 budget Fresnel at the silhouette is
+# still coarse (received 0.74 of what reached the glass), so the balance alone is checked there.
 @pytest.mark.parametrize("rays", [32, 64, 128])
 def test_flux_books_balance_at_every_resolution(rays):
     sc = cs.sphere_scene("POINT", segments=48, rings=24)
     r = bake_caustics(sc, BakeSettings(rays=rays, size=32))
-    assert books_balance(r) < 1e-9  # books: paths11 makes these count
+    assert books_balance(r) < 1e-9
+    assert abs(r.extra["imbalance"]).max() < 1e-12  # the full books, missed glass and direct too
+    assert r.extra["rays_traced"] <= rays * rays
+    if rays == 32:
+        return
     assert r.flux_received > 0.75 * r.flux_emitted
     # the image holds exactly the received flux: irradiance x texel world area
     # books: paths11 makes these count (flux_received is summed from the image today)
@@ -372,3 +378,117 @@ def test_light_frame_encloses_the_glass():
     assert (np.abs(rel @ fr.x / z) <= fr.half).all() and (np.abs(rel @ fr.y / z) <= fr.half).all()
     c, rad = caustics.glass_bounds(sc.glasses)
     assert np.isclose(fr.half, rad / np.sqrt(np.sum((c - fr.origin) ** 2) - rad**2), rtol=1e-6)
+
+
+# ---------------------------------------------------------------------------------------------
+# books that count: a broken Fresnel transmission shows
+
+
+@pytest.fixture
+def broken_fresnel(monkeypatch):
+    """Fresnel transmission at 0.3x of the truth, reflection as it is (R + T != 1)."""
+    from caustic_addon.core import optics
+
+    real = optics.fresnel_dielectric
+
+    def broken(d, n, eta):
+        R, T, tir = real(d, n, eta)
+        return R, 0.3 * T, tir
+
+    monkeypatch.setattr(optics, "fresnel_dielectric", broken)
+
+
+def test_a_broken_fresnel_transmission_breaks_the_books(broken_fresnel):
+    sc = cs.sphere_scene("POINT", segments=48, rings=24)
+    r = bake_caustics(sc, BakeSettings(rays=64, size=32))
+    # received falls to ~0.09 of what it was, and nothing books the difference
+    assert books_balance(r) > 0.5
+    assert abs(r.extra["imbalance"][1]) > 0.3
+
+
+def test_water_touching_glass_transmits_the_product_of_its_interfaces():
+    # a glass slab with a water slab overlapping its lower half (the water's top inside the
+    # glass, as an artist models water in a glass): straight down, four interfaces, of which
+    # the glass's inner wall inside the water is passed straight (both sides water)
+    v, f, n = cs.box([-1.2, -1.2, 1.0], [1.2, 1.2, 1.4])
+    w_v, w_f, w_n = cs.box([-1.1, -1.1, 0.6], [1.1, 1.1, 1.2])
+    sc = CausticScene(
+        [Glass(v, f, n, ior=1.5, name="glass"), Glass(w_v, w_f, w_n, ior=1.33, name="water")],
+        Light("SUN", direction=(0, 0, -1.0), strength=2.0),
+        cs.plane_receiver(half=(1.0, 1.0)),
+    )
+    r = bake_caustics(sc, BakeSettings(rays=64, size=16))
+    truth = 2.0 * _fresnel_t(1.0, 1.0, 1.5) * _fresnel_t(1.0, 1.5, 1.33) * _fresnel_t(1.0, 1.33, 1.0)
+    assert np.abs(r.image[..., 1] / truth - 1).max() < 1e-9
+    assert abs(r.extra["imbalance"]).max() < 1e-12
+
+
+# ---------------------------------------------------------------------------------------------
+# glass as artists model it
+
+
+def _closed_outward(g):
+    f = g.faces
+    e = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
+    _, counts = np.unique(e, axis=0, return_counts=True)
+    p = g.vertices[f]
+    volume = np.einsum("ij,ij->i", p[:, 0], np.cross(p[:, 1], p[:, 2])).sum() / 6
+    return bool((counts == 2).all()), volume
+
+
+def test_wine_glass_is_a_closed_thin_shell_and_light_crosses_four_surfaces_and_more():
+    from caustic_addon.core import transport as tp
+
+    g = cs.wine_glass()
+    closed, volume = _closed_outward(g)
+    assert closed and volume > 0
+    # a 2 mm shell: its glass volume is far below the volume it encloses (bowl, stem, foot)
+    assert volume < 0.15 * np.pi * 0.045**2 * 0.2
+    sc = cs.wine_glass_scene()
+    G = tp.prepare_glass(sc.glasses)
+    R = tp.prepare_receivers([sc.receiver])
+    fr = caustics.fit_light_frame(sc.light, sc.glasses)
+    s, t = np.meshgrid(np.linspace(-1, 1, 64), np.linspace(-1, 1, 64))
+    rec = tp.trace(G, R, *fr.rays(s.ravel(), t.ravel()), 1)
+    landed = rec.fate == tp.LANDED
+    # through the near and the far wall (measured 43% of what lands; the rest comes in over the
+    # rim and leaves through one wall, or through the stem and foot)
+    assert (rec.n_events[landed] >= 4).mean() > 0.3
+    assert (rec.events % 8 == tp.TIR).any()  # and light guided by TIR
+    r = bake_caustics(sc, BakeSettings(rays=96, size=32))
+    assert abs(r.extra["imbalance"]).max() < 1e-12 and r.flux_received > 0
+
+
+def test_glass_of_water_overlaps_the_glass_wall():
+    sc = cs.water_glass_scene()
+    glass, water = sc.glasses
+    assert np.allclose(glass.ior, 1.5) and np.allclose(water.ior, 1.33)
+    r_glass_inner = 0.035 - 0.0025
+    r_water = np.sqrt((water.vertices[:, :2] ** 2).sum(axis=1)).max()
+    assert r_glass_inner < r_water < 0.035  # the water's outer surface lies inside the wall
+
+
+def test_auto_bakes_with_numpy_where_the_gpu_passes_would_be_wrong():
+    """Today's GPU passes follow two surfaces and one reflection and drop TIR: 'auto' bakes a
+    prism that guides light by TIR, a mirror ring and the wine glass with numpy and says why."""
+    from caustic_addon.gpu.host import GPUUnavailable, get_host
+
+    try:
+        get_host("moderngl")
+    except GPUUnavailable:
+        pytest.skip("no GPU host here: 'auto' bakes with numpy anyway")
+    v, f, n = cs.prism(length=1.2, side=0.5, center=(0, 0, 0.8))
+    prism = CausticScene(
+        [Glass(v, f, n, ior=1.5)], Light("SUN", direction=(0, 0.5, -1.0)), cs.plane_receiver(half=(2.0, 2.0))
+    )
+    ring_v, ring_f, ring_n = cs.box([-0.5, -0.5, 0.2], [0.5, 0.5, 0.3])
+    mirror = CausticScene([Glass(ring_v, ring_f, ring_n, model="MIRROR")], Light("SUN"), cs.plane_receiver())
+    st = BakeSettings(rays=32, size=16)
+    for sc, why in (
+        (prism, "total internal reflection"),
+        (mirror, "a mirror"),
+        (cs.wine_glass_scene(), "concave"),
+    ):
+        r = bake_caustics(sc, st, backend="auto")
+        assert r.backend == "numpy" and why in r.extra["note"] and "baked with numpy" in r.extra["note"]
+    assert bake_caustics(cs.sphere_scene(segments=32, rings=16), st, backend="auto").backend != "numpy"

@@ -52,7 +52,12 @@ def face_components(faces, same=None) -> np.ndarray:
 
     ``same(f1, f2, edge)`` may veto an adjacency (vectorised: arrays of face ids and the edge's
     two vertex ids, returns a boolean mask), e.g. for UV seams. Labels are 0..k-1.
+    Without ``same`` the faces are joined through shared vertices (the smoothing patches of a
+    glass: a sharp edge in Blender splits the vertices), found by a breadth-first walk whose cost
+    is linear in the faces (:func:`_vertex_components`).
     """
+    if same is None:
+        return _vertex_components(faces)
     f = np.asarray(faces, dtype=np.int64)
     m = f.shape[0]
     e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
@@ -85,6 +90,68 @@ def face_components(faces, same=None) -> np.ndarray:
     return labels
 
 
+def _vertex_components(faces) -> np.ndarray:
+    """Faces labelled by connected component through shared vertices, 0..k-1 in order of each
+    component's first face: a breadth-first walk, one vectorised step per ring of faces."""
+    f = np.asarray(faces, dtype=np.int64)
+    m = f.shape[0]
+    if m == 0:
+        return np.zeros(0, np.int64)
+    fv = f.reshape(-1)
+    nv = int(fv.max()) + 1
+    order = np.argsort(fv, kind="stable")
+    vf = order // 3  # faces around each vertex, grouped by vertex
+    start = np.searchsorted(fv[order], np.arange(nv + 1))
+    label = np.full(m, -1, np.int64)
+    stamp_v = np.zeros(nv, np.int64)
+    stamp_f = np.zeros(m, np.int64)
+
+    def distinct(x, stamp):  # each value once, without sorting
+        k = np.arange(x.size)
+        stamp[x] = k
+        return x[stamp[x] == k]
+
+    comp = 0
+    seed = 0
+    while True:
+        while seed < m and label[seed] >= 0:
+            seed += 1
+        if seed >= m:
+            break
+        label[seed] = comp
+        front = np.array([seed])
+        seen_v = np.zeros(nv, bool)
+        while front.size:
+            verts = f[front].reshape(-1)
+            verts = distinct(verts[~seen_v[verts]], stamp_v)
+            seen_v[verts] = True
+            cnt = start[verts + 1] - start[verts]
+            if cnt.sum() == 0:
+                break
+            base = np.repeat(start[verts] - (np.cumsum(cnt) - cnt), cnt)
+            nb = vf[base + np.arange(int(cnt.sum()))]
+            nb = distinct(nb[label[nb] < 0], stamp_f)
+            label[nb] = comp
+            front = nb
+        comp += 1
+    return label
+
+
+def _cross(a, b):
+    return np.stack(
+        [
+            a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1],
+            a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
+            a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0],
+        ],
+        axis=1,
+    )
+
+
+def _dot(a, b):
+    return np.einsum("ij,ij->i", a, b)
+
+
 class MeshTracer:
     """Closest-hit queries against one triangle mesh (several glasses merged are fine)."""
 
@@ -98,11 +165,12 @@ class MeshTracer:
         self.e2 = p[:, 2] - p[:, 0]
         ng = np.cross(self.e1, self.e2)
         self.ng = ng / np.linalg.norm(ng, axis=1, keepdims=True).clip(1e-300)
+        self._face = np.stack([self.p0, self.e1, self.e2, self.ng], axis=1)
         lo, hi = self.v.min(axis=0), self.v.max(axis=0)
         self.scale = float(np.linalg.norm(hi - lo)) or 1.0
         self.embree = have_embree() if use_embree is None else bool(use_embree and have_embree())
         if self.embree:
-            self._scene = _rtcs.EmbreeScene()
+            self._scene = _rtcs.EmbreeScene(robust=True)
             self._mesh = _EmbreeMesh(self._scene, self.v.astype(np.float32), self.f.astype(np.int32))
 
     # ------------------------------------------------------------------------------------------
@@ -178,20 +246,23 @@ class MeshTracer:
         hit = prim >= 0
         t = np.full(n, np.inf)
         b = np.zeros((n, 3))
+        ns = np.zeros((n, 3))
+        ng = np.zeros((n, 3))
         i = np.nonzero(hit)[0]
         if i.size:
             pr = prim[i]
             oo, dd = o[i], d[i]
-            e1, e2 = self.e1[pr], self.e2[pr]
-            pv = np.cross(dd, e2)
-            det = np.sum(e1 * pv, axis=1)
-            tv = oo - self.p0[pr]
+            face = self._face[pr]  # (k, 4, 3): p0, e1, e2, ng
+            p0, e1, e2 = face[:, 0], face[:, 1], face[:, 2]
+            pv = _cross(dd, e2)
+            det = _dot(e1, pv)
+            tv = oo - p0
             with np.errstate(divide="ignore", invalid="ignore"):
                 inv = 1.0 / det
-                u = np.sum(tv * pv, axis=1) * inv
-                qv = np.cross(tv, e1)
-                v = np.sum(dd * qv, axis=1) * inv
-                tt = np.sum(e2 * qv, axis=1) * inv
+                u = _dot(tv, pv) * inv
+                qv = _cross(tv, e1)
+                v = _dot(dd, qv) * inv
+                tt = _dot(e2, qv) * inv
             good = np.isfinite(tt) & (det != 0)
             # parallel to the triangle (grazing): fall back to the closest point of the ray's plane
             u = np.where(good, u, 1 / 3)
@@ -203,15 +274,17 @@ class MeshTracer:
             s = np.where(over, s, 1.0)
             u = u / s
             v = v / s
-            pnt = self.p0[pr] + u[:, None] * e1 + v[:, None] * e2
-            tt = np.where(good, tt, np.sum((pnt - oo) * dd, axis=1))
+            w0 = 1 - u - v
+            if not good.all():
+                pnt = p0 + u[:, None] * e1 + v[:, None] * e2
+                tt = np.where(good, tt, _dot(pnt - oo, dd))
             t[i] = tt
-            b[i] = np.stack([1 - u - v, u, v], axis=1)
-        prim_safe = np.where(hit, prim, 0)
-        fv = self.f[prim_safe]
+            b[i, 0], b[i, 1], b[i, 2] = w0, u, v
+            fn = self.n[self.f[pr]]  # (k, 3, 3) vertex normals
+            nsi = w0[:, None] * fn[:, 0] + u[:, None] * fn[:, 1] + v[:, None] * fn[:, 2]
+            ln = np.sqrt(_dot(nsi, nsi))[:, None]
+            ngi = face[:, 3]
+            ns[i] = np.where(ln > 0, nsi / np.where(ln > 0, ln, 1), ngi)
+            ng[i] = ngi
         p = o + np.where(hit, t, 0)[:, None] * d
-        ns = np.einsum("nk,nkj->nj", b, self.n[fv])
-        ln = np.linalg.norm(ns, axis=1, keepdims=True)
-        ng = self.ng[prim_safe]
-        ns = np.where(ln > 0, ns / np.where(ln > 0, ln, 1), ng)
         return {"hit": hit, "t": t, "prim": np.where(hit, prim, -1), "b": b, "p": p, "ns": ns, "ng": ng}
