@@ -2,14 +2,12 @@
 
 ``backend``: ``'numpy'`` is the CPU bake with exact intersections and exact texel coverage
 (:mod:`caustic_addon.core.caustics`). ``'auto'``, ``'moderngl'`` and ``'blender'`` name the GPU
-passes (``caustic_addon.gpu.passes.caustics``): ``'auto'`` runs them on the host
-:func:`caustic_addon.gpu.host.get_host` finds (Blender's gpu inside Blender, else moderngl) and the
-numpy bake where no host can draw; a scene the GPU passes do not handle (a receiver that is not a
-plane with an affine UV map) is baked with numpy, with a note in ``BakeResult.extra['note']``.
-So is, under ``'auto'``, a glass the GPU passes cannot follow exactly (a ray from the light crosses
-it more than twice, measured on the GPU); an explicit GPU backend bakes it anyway and says so in
-``extra['note']`` and ``extra['warning']`` (shown in the Blender report).
-Hosts are made once per process and kept.
+passes (:mod:`caustic_addon.gpu.passes.caustics`: the same transport, exact hits on the glass's
+BVH, exact deposit): ``'auto'`` runs them on the host :func:`caustic_addon.gpu.host.get_host` finds
+(Blender's gpu inside Blender, else moderngl). The choice between numpy and a GPU host is made
+here, once: a scene the GPU passes do not take (a receiver that is not a plane with an affine UV
+map), or ``'auto'`` where no host can draw, is baked with numpy, with a note in
+``BakeResult.extra['note']`` saying why. Hosts are made once per process and kept.
 """
 
 from __future__ import annotations
@@ -28,16 +26,26 @@ def bake_caustics(
     settings = settings or BakeSettings()
     if backend not in BACKENDS:
         raise ValueError(f"unknown caustic backend {backend!r}: use one of {', '.join(BACKENDS)}")
+    note = None
     if backend != "numpy":
         host = _host(backend)
-        if host is not None:
-            from .gpu.passes.caustics import bake_caustics_gpu
+        if host is None:
+            note = "no GPU host can draw here; baked with numpy"
+        else:
+            from .gpu.passes.caustics import bake_caustics_gpu, supported
 
-            return bake_caustics_gpu(scene, settings, host, fallback=backend == "auto")
+            if not scene.glasses:
+                raise SceneError("No glass to bake.")
+            why = supported(scene)
+            if why is None:
+                return bake_caustics_gpu(scene, settings, host)
+            note = f"GPU passes skipped ({why}); baked with numpy instead"
     from .core import caustics
 
     result = caustics.bake_caustics(scene, settings)
     result.backend = "numpy"
+    if note:
+        result.extra["note"] = note
     return result
 
 

@@ -7,16 +7,22 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import transport_oracle as oracle
 from gpu_hosts import HOST_NAMES, host_or_skip
+from gpu_scenes import SCENES
 from test_caustics import books_balance, point_light_texel_average, rel_l1
 
 from caustic_addon.bake import bake_caustics
 from caustic_addon.core import caustic_scenes as cs
 from caustic_addon.core import caustics as cc
 from caustic_addon.core import optics
-from caustic_addon.core.scene import BakeSettings
+from caustic_addon.core.raster import splat_exact
+from caustic_addon.core.scene import BakeSettings, SceneError
 from caustic_addon.gpu.host import ShaderSpec
-from caustic_addon.gpu.passes.caustics import CausticPasses, bake_caustics_gpu
+from caustic_addon.gpu.passes.caustics import CausticPasses, _tri_flux, bake_caustics_gpu
+from caustic_addon.gpu.passes.paths import LANDED, MISSED_GLASS
+from caustic_addon.gpu.passes.refine import BUDGET, DEPTH, refine
+from caustic_addon.gpu.passes.resolve import texel_scale
 
 
 @pytest.fixture(scope="module", params=HOST_NAMES)
@@ -88,56 +94,48 @@ def test_optics_glsl_matches_numpy(host):
     assert np.abs(f_gpu[..., 2:4] - optics.reflect(d, n)[..., :2]).max() < 1e-5
 
 
-# measured GPU vs numpy relative L1 at 128^2 rays, 64^2 texels, 4x4 samples: point 1.09%,
-# sun 1.07% (the sun's disk edge and the point light's focus are where the sampled coverage
-# differs from the exact one; the per-ray paths agree to float32, see below)
-@pytest.mark.parametrize("kind,bound", [("POINT", 0.015), ("SUN", 0.015)])
-def test_gpu_matches_numpy_on_the_sphere(host, kind, bound):
+# measured GPU vs numpy relative L1 at 128^2 rays, 64^2 texels (llvmpipe, both hosts): point
+# 0.016%, sun 0.001%: the same exact deposit, the same silhouette (the GPU subdivides where the
+# numpy bake bisects), float32 paths
+@pytest.mark.parametrize("kind", ["POINT", "SUN"])
+def test_gpu_matches_numpy_on_the_sphere(host, kind):
     ref = numpy_bake(kind, 128, 64)
     r = bake_caustics_gpu(cs.sphere_scene(kind), BakeSettings(rays=128, size=64), host)
     assert r.backend == host.name
     err = rel_l1(r.image[..., 1], ref.image[..., 1])
-    assert err < bound, err
-    # books: same emitted flux (silhouette triangles share-counted, not clipped), received within 0.5%
-    assert abs(r.flux_emitted / ref.flux_emitted - 1) < 2e-3
-    assert abs(r.flux_received / ref.flux_received - 1) < 5e-3
-    assert books_balance(r) < 1e-6
+    assert err < 1e-3, err
+    assert abs(r.flux_emitted / ref.flux_emitted - 1) < 1e-3
+    # the GPU follows the TIR paths at the silhouette the numpy bake drops: +0.02% received
+    assert abs(r.flux_received / ref.flux_received - 1) < 5e-4
+    assert books_balance(r) < 1e-9
 
 
-def test_second_interface_search_is_exact_to_float32(mgl):
-    """The depth-map march + exact face hit + mesh walk against embree's exact second hit."""
+def test_exit_rays_match_the_numpy_bake_on_convex_glass(mgl):
+    """On a ball every landing path is in, through, out: the GPU's exit direction and landing UV
+    against the numpy bake's own trace (float64). Measured at 64^2: D median 3e-8, p99 3e-6; UV
+    p99 4e-5 (rays near the silhouette amplify float32 rounding)."""
     for kind in ("POINT", "SUN"):
         sc = cs.sphere_scene(kind).localized()
         n = 64
-        p = CausticPasses(mgl, n, 32, 1)
-        p.set_scene(sc)
-        p.run()
-        gpu = p.per_ray()
-        p.release()
+        p = CausticPasses(mgl, n, 32)
+        try:
+            p.set_scene(sc)
+            p.run()
+            gpu = p.per_ray()
+        finally:
+            p.release()
         gl = cc._prepare_glass(sc.glasses)
         rc = cc._prepare_receiver(sc.receiver)
         fr = cc.fit_light_frame(sc.light, sc.glasses, gl.tracer)
         s, t = cc._grid(fr, n)
         _, _, cpu = cc._Tracer(fr, gl, rc, 1)(s, t)
-        assert np.array_equal(cpu["status"], gpu["status"])
-        ok = cpu["status"] == cc.OK
-        e = np.linalg.norm(cpu["S"][ok] - gpu["S"][ok], axis=1)
-        # measured (sphere radius 0.5 m): p99 1e-6 m, max 1.7e-6 (point); the sun's rays near
-        # the axis that leave through the bottom pole vertex: 8 of 3096 off by up to 3.3e-4 m.
-        # The classic Davis-Wyman iteration errs by 1.6e-3 m median (test below).
-        assert np.percentile(e, 99) < 2e-6, np.percentile(e, 99)
-        assert (e > 1e-5).sum() <= 10 and e.max() < 1e-3, ((e > 1e-5).sum(), e.max())
-        assert np.median(np.linalg.norm(cpu["D"][ok] - gpu["D"][ok], axis=1)) < 1e-6
-
-
-def test_classic_davis_wyman_search_is_measurably_worse(mgl):
-    sc = cs.sphere_scene("SUN")
-    ref = numpy_bake("SUN", 128, 64)
-    good = bake_caustics_gpu(sc, BakeSettings(rays=128, size=64), mgl)
-    classic = bake_caustics_gpu(sc, BakeSettings(rays=128, size=64), mgl, search="classic")
-    e_good = rel_l1(good.image[..., 1], ref.image[..., 1])
-    e_classic = rel_l1(classic.image[..., 1], ref.image[..., 1])
-    assert e_classic > 3 * e_good, (e_classic, e_good)
+        ok = (cpu["status"] == cc.OK) & (gpu["fate"] == LANDED)
+        assert ok.sum() > 0.98 * (cpu["status"] == cc.OK).sum()
+        assert (gpu["events"][ok] == 2).all()
+        e = np.linalg.norm(cpu["D"][ok] - gpu["D"][ok], axis=1)
+        assert np.median(e) < 1e-6 and np.percentile(e, 99) < 3e-5, np.percentile(e, [50, 99])
+        u = np.abs(cpu["uv"][ok] - gpu["uv"][ok]).max(axis=1)
+        assert np.percentile(u, 99) < 2e-4, np.percentile(u, 99)
 
 
 def test_ior_one_is_the_direct_irradiance(host):
@@ -148,7 +146,7 @@ def test_ior_one_is_the_direct_irradiance(host):
     err = rel_l1(r.image[..., 1], truth)
     assert err < 0.01, err
     assert r.flux_lost < 1e-6 * r.flux_emitted
-    assert books_balance(r) < 1e-6
+    assert books_balance(r) < 1e-9
 
 
 def test_deterministic(mgl):
@@ -161,11 +159,11 @@ def test_deterministic(mgl):
 def test_hosts_agree():
     m = host_or_skip("moderngl")
     b = host_or_skip("blender")
-    sc = cs.sphere_scene("POINT")
-    st = BakeSettings(rays=96, size=48)
-    a = bake_caustics_gpu(sc, st, m).image
-    c = bake_caustics_gpu(sc, st, b).image
-    assert np.abs(a - c).max() <= 1e-5 * np.abs(a).max()
+    for sc in (cs.sphere_scene("POINT"), SCENES["shell"]()):
+        st = BakeSettings(rays=96, size=48)
+        a = bake_caustics_gpu(sc, st, m).image
+        c = bake_caustics_gpu(sc, st, b).image
+        assert np.abs(a - c).max() <= 1e-5 * np.abs(a).max()
 
 
 def test_backend_dispatch(mgl):
@@ -175,108 +173,77 @@ def test_backend_dispatch(mgl):
     assert bake_caustics(sc, st, backend="auto").backend in ("moderngl", "blender")
 
 
-def test_curved_receiver_falls_back_to_numpy(mgl):
+def test_curved_receiver_is_baked_with_numpy_and_says_so(mgl):
+    """The choice is made once, in caustic_addon.bake: the GPU passes refuse what they cannot bake."""
     sc = cs.sphere_scene(segments=16, rings=8)
     rec2 = cs.plane_receiver(half=(1.0, 1.0), nx=4, ny=4)
     v = rec2.vertices.copy()
     v[:, 2] = 0.1 * v[:, 0] ** 2
     sc.receiver = type(rec2)(v, rec2.faces, rec2.uv)
-    r = bake_caustics_gpu(sc, BakeSettings(rays=16, size=8), mgl)
+    r = bake_caustics(sc, BakeSettings(rays=16, size=8), backend="moderngl")
     assert r.backend == "numpy" and "affine" in r.extra["note"]
+    with pytest.raises(SceneError, match="affine"):
+        bake_caustics_gpu(sc, BakeSettings(rays=16, size=8), mgl)
 
 
-def test_depth_complexity_from_the_light(mgl):
-    """The glass drawn from the light with +1 per fragment, max over 256^2 pixels: 2 for the
-    convex sphere, 6 (measured) for the bumpy (concave) sphere, whose refracted rays can leave
-    through a layer the single back map does not hold."""
-    for sc, want in (
-        (cs.sphere_scene("POINT"), 2),
-        (cs.sphere_scene("SUN"), 2),
-        (cs.bumpy_sphere_scene(), 6),
-    ):
-        p = CausticPasses(mgl, 64, 16, 1)
-        try:
-            p.set_scene(sc.localized())
-            assert p.depth_complexity == want, (p.depth_complexity, want)
-        finally:
-            p.release()
+# ---------------------------------------------------------------------------------------------
+# any glass: the GPU bake against the same refinement driven by the numpy transport
 
 
-def test_concave_glass_auto_uses_numpy_explicit_gpu_warns(mgl):
-    from caustic_addon.blender_scene import result_summary
-
-    sc = cs.bumpy_sphere_scene()
-    st = BakeSettings(rays=32, size=16)
-    auto = bake_caustics(sc, st, backend="auto")
-    assert auto.backend == "numpy" and "concave" in auto.extra["note"]
-    assert auto.extra["depth_complexity"] == 6
-    ref = cc.bake_caustics(sc, st)
-    assert np.array_equal(auto.image, ref.image)
-    gpu = bake_caustics(sc, st, backend="moderngl")
-    assert gpu.backend == "moderngl"
-    assert "WARNING" in gpu.extra["note"] and "concave" in gpu.extra["warning"]
-    assert "WARNING" in result_summary(gpu, "Floor")
-    # the convex sphere: no warning, the GPU passes under 'auto'
-    sph = bake_caustics(cs.sphere_scene(segments=16, rings=8), st, backend="auto")
-    assert sph.backend in ("moderngl", "blender") and "warning" not in sph.extra
-    assert "WARNING" not in result_summary(sph, "Floor")
-
-
-def test_peeled_layers_hold_every_crossing(mgl):
-    """Depth peeling from the light: at 256^2 rays the layers sit on the depth-complexity pass's
-    own pixels, so each pixel has as many non-empty layers as fragments were counted there, and
-    the layers' depths from the light increase strictly."""
-    sc = cs.bumpy_sphere_scene().localized()
-    p = CausticPasses(mgl, 256, 16, 1)
-    try:
-        p.set_scene(sc)
-        p.run_light_maps()
-        layers = p.layers()
-        count = mgl.read(p.fb_count)[..., 0]
-        fr = p.geometry.frame
-    finally:
-        p.release()
-    assert p.n_layers == min(p.depth_complexity + 2, 8) and p.depth_complexity > 2
-    filled = (layers[..., 3] > 0).sum(axis=0)
-    assert np.array_equal(filled, np.minimum(count, p.n_layers).astype(int))
-    assert (count > 2).sum() > 50  # the concave part is there
-    depth = np.linalg.norm(layers[..., :3] - fr.origin, axis=-1)
-    both = (layers[1:, ..., 3] > 0) & (layers[:-1, ..., 3] > 0)
-    assert (np.diff(depth, axis=0)[both] > 0).all()
-
-
-@pytest.mark.parametrize("kind", ["POINT", "SUN"])
-def test_layered_search_is_exact_on_concave_glass(mgl, kind):
-    """The march through the peeled layers (parity bracket, exact nearest leaving hit among the
-    layers' faces, mesh walk) against embree's exact second hit on the bumpy sphere. Measured at
-    128^2 rays: status identical to embree for every ray (the single back map: 16 (point) / 4
-    (sun) rays TIR where embree has them leave); S p99 1.8e-6 m (point) / 8.8e-7 m (sun), 2 rays
-    of the point light off by more than 1e-4 m (both searches)."""
-    sc = cs.bumpy_sphere_scene(kind).localized()
-    n = 128
-    p = CausticPasses(mgl, n, 32, 1)
-    try:
-        p.set_scene(sc)
-        assert p.search_for("auto") == "layers"
-        p.run()
-        gpu = p.per_ray()
-    finally:
-        p.release()
-    gl = cc._prepare_glass(sc.glasses)
+def cpu_twin(scene, rays, size):
+    """The GPU bake's algorithm with the numpy transport (tests/transport_oracle.py) and numpy's
+    exact deposit (splat_exact): what the GPU bake must equal."""
+    sc = scene.localized()
+    fr = cc.fit_light_frame(sc.light, sc.glasses)
     rc = cc._prepare_receiver(sc.receiver)
-    fr = cc.fit_light_frame(sc.light, sc.glasses, gl.tracer)
-    s, t = cc._grid(fr, n)
-    _, _, cpu = cc._Tracer(fr, gl, rc, 1)(s, t)
-    assert np.array_equal(cpu["status"], gpu["status"])
-    ok = cpu["status"] == cc.OK
-    e = np.linalg.norm(cpu["S"][ok] - gpu["S"][ok], axis=1)
-    assert np.percentile(e, 99) < 2e-6, np.percentile(e, 99)
-    assert (e > 1e-4).sum() <= 2, (e > 1e-4).sum()
+
+    def trace(s, t):
+        o, d = fr.rays(s, t)
+        return oracle.trace(sc, o, d)
+
+    s, t = cc._grid(fr, rays)
+    rec = trace(s, t)
+    tris = cc._grid_triangles(rays)
+    k = rec["key"][tris]
+    same = (k[:, 0] == k[:, 1]) & (k[:, 1] == k[:, 2])
+    ref = refine(trace, s, t, rec, tris, MISSED_GLASS, DEPTH, int(BUDGET * rays * rays))
+    r = ref.record
+    o, d = fr.rays(ref.s, ref.t)
+    o0, d0 = fr.rays(s, t)
+    uv, flux = [], []
+    grid = tris[same & (rec["fate"][tris] == LANDED).all(axis=1)]
+    uv.append(rec["uv"][grid])
+    flux.append(_tri_flux(fr, sc.light, o0, d0, grid)[:, None] * rec["weight"][grid].mean(axis=1))
+    wt = ref.whole[(r["fate"][ref.whole] == LANDED).all(axis=1)]
+    uv.append(r["uv"][wt])
+    flux.append(_tri_flux(fr, sc.light, o, d, wt)[:, None] * r["weight"][wt].mean(axis=1))
+    c = ref.mixed.reshape(-1)
+    ok = r["fate"][c] == LANDED
+    uv.append(np.repeat(r["uv"][c[ok]][:, None], 3, axis=1))
+    flux.append(np.repeat(_tri_flux(fr, sc.light, o, d, ref.mixed) / 3, 3)[ok][:, None] * r["weight"][c[ok]])
+    img = splat_exact(np.concatenate(uv) * size, np.concatenate(flux), size, size)
+    scale, _ = texel_scale(sc.receiver, rc.affine, size)
+    return img * scale[..., None]
 
 
-def test_concave_glass_on_an_explicit_gpu_backend_uses_the_layers(mgl):
+# measured on llvmpipe at 64^2 rays, 32^2 texels, GPU against the numpy twin: see the table in
+# the parametrisation. The bumpy sphere is 3.6%: 68% of its landed flux comes from triangles the
+# refinement's ray budget leaves mixed (splats, one sample per corner), where its chaotic TIR
+# paths part between float32 and float64 (test_gpu_paths.py), so it differs like two photon maps
+@pytest.mark.parametrize(
+    "name,bound", [("stacked", 0.002), ("shell", 0.002), ("water_glass", 0.005), ("bumpy", 0.05)]
+)
+def test_gpu_bake_equals_its_numpy_twin_on_any_glass(mgl, name, bound):
+    sc = SCENES[name]()
+    twin = cpu_twin(sc, 64, 32)
+    r = bake_caustics_gpu(sc, BakeSettings(rays=64, size=32), mgl)
+    err = rel_l1(r.image[..., 1], twin[..., 1])
+    assert err < bound, err
+    assert books_balance(r) < 1e-9
+
+
+def test_concave_glass_is_baked_on_the_gpu_under_auto(mgl):
     sc = cs.bumpy_sphere_scene()
-    r = bake_caustics(sc, BakeSettings(rays=32, size=16), backend="moderngl")
-    assert r.extra["layers"] == min(r.extra["depth_complexity"] + 2, 8)
-    assert r.extra["search"] == "layers" and "warning" in r.extra
-    assert books_balance(r) < 1e-6
+    r = bake_caustics(sc, BakeSettings(rays=32, size=16), backend="auto")
+    assert r.backend in ("moderngl", "blender") and "note" not in r.extra and "warning" not in r.extra
+    assert r.extra["max_events"] > 2

@@ -170,7 +170,7 @@ def test_dirty_only_when_a_role_changes(preview_scene):
     bpy.context.view_layer.update()
     assert st.dirty and st.dirty_roles == {"light"}
     before = st.passes.image_texture
-    # the passes of an update read nothing back (counted on the host the preview draws with)
+    # what the passes of an update read back (counted on the host the preview draws with)
     reads, in_run = [], []
     real_read, real_read_texture, real_run = st.host.read, st.host.read_texture, st.passes.run
     st.host.read = lambda *a, **k: (reads.append(bool(in_run)), real_read(*a, **k))[1]
@@ -192,7 +192,9 @@ def test_dirty_only_when_a_role_changes(preview_scene):
     finally:
         del st.host.read, st.host.read_texture, st.passes.run
     assert st.updates == 2 and not st.dirty and st.passes.image_texture is before  # reused
-    assert True not in reads and n_update <= 1  # at most set_scene's depth-complexity count
+    # the refinement reads the path search's record back (it splits, on the CPU, the ray triangles
+    # whose corners took different paths); nothing else reads: no image, no upload check
+    assert False not in reads[:n_update] and n_update >= 1
     # the receiver alone: re-read it, keep the light's fluxes (and the result is the bake's still)
     roles["receiver"].location.z += 0.1
     bpy.context.view_layer.update()
@@ -293,7 +295,7 @@ def test_toggle_off_unregister_and_load_free_the_gpu(preview_scene):
     assert st.holds_gpu() and passes.image_texture.native is not None
     pv.show = False
     preview._toggled(pv, bpy.context)  # what the property's update does with a UI
-    assert not st.holds_gpu() and passes.image_texture.native is None and passes.t_rays[0].native is None
+    assert not st.holds_gpu() and passes.image_texture.native is None and passes.deposit.t_flux.native is None
     # without the update callback (background mode) the draw handler frees on its next call
     pv.show = True
     render(bpy, preview, TOP, orthographic(1.5))

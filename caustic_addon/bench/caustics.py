@@ -214,7 +214,7 @@ def gpu_timing(host, scene, rays, size, repeat=3):
         t = time.perf_counter()
         r = bake_caustics_gpu(scene, st, host)
         best_bake = min(best_bake, 1e3 * (time.perf_counter() - t))
-    p = CausticPasses(host, rays, size, st.supersample)
+    p = CausticPasses(host, rays, size)
     try:
         p.set_scene(scene.localized())
         p.run()
@@ -244,10 +244,8 @@ def _gpu_rows(hname, name, sc, size, rays_list, truth):
     print(f"{'rays':>6} {'passes ms':>10} {'bake ms':>9} {'L1':>8}  search")
     for n in rays_list:
         ms, ms_bake, r = gpu_timing(host, sc, n, size)
-        # 'layers': a concave glass, depth-peeled (backend='auto' bakes it with numpy)
-        how = r.extra.get("search", "")
-        if r.extra.get("layers"):
-            how += f" ({r.extra['layers']} layers)"
+        # the path search (bvh) and how many triangles the refinement split
+        how = f"{r.extra.get('search', '')}, {r.extra.get('split_triangles', 0)} split"
         print(f"{n:>5}² {ms:>10.0f} {ms_bake:>9.0f} {100 * rel_l1(r.image[..., 1], truth):>7.2f}%  {how}")
 
 

@@ -247,6 +247,14 @@ class Host(ABC):
         self.close()
 
     # helpers shared by passes -------------------------------------------------------------
+    def shared_program(self, spec: ShaderSpec) -> Program:
+        """``program(spec)`` compiled once per host and kept until the host closes (passes made
+        again for every bake do not compile again); never ``release`` what this returns."""
+        cache = self.__dict__.setdefault("_shared_programs", {})
+        if spec not in cache:
+            cache[spec] = self.program(spec)
+        return cache[spec]
+
     def fullscreen_mesh(self, program: Program) -> Mesh:
         """One triangle covering clip space [-1, 1]^2, attribute ``pos`` (vec2)."""
         pos = np.array([[-1.0, -1.0], [3.0, -1.0], [-1.0, 3.0]], dtype=np.float32)
