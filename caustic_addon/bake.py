@@ -8,6 +8,10 @@ BVH, exact deposit): ``'auto'`` runs them on the host :func:`caustic_addon.gpu.h
 here, once: a scene the GPU passes do not take (a receiver that is not a plane with an affine UV
 map), or ``'auto'`` where no host can draw, is baked with numpy, with a note in
 ``BakeResult.extra['note']`` saying why. Hosts are made once per process and kept.
+
+A light with extent (a radius, a sun's angle, an area light) is baked as light samples, each an
+ideal light baked as above, summed (:mod:`caustic_addon.core.lights`); ``extra['light_samples']``
+says how many. A light without extent is one bake, as before.
 """
 
 from __future__ import annotations
@@ -26,6 +30,13 @@ def bake_caustics(
     settings = settings or BakeSettings()
     if backend not in BACKENDS:
         raise ValueError(f"unknown caustic backend {backend!r}: use one of {', '.join(BACKENDS)}")
+    from .core.lights import bake_lights
+
+    return bake_lights(scene, settings, lambda sc, st: _bake_one(sc, st, backend))
+
+
+def _bake_one(scene: CausticScene, settings: BakeSettings, backend: str) -> BakeResult:
+    """One ideal light's bake on ``backend``."""
     note = None
     if backend != "numpy":
         host = _host(backend)
