@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-import transport_oracle as oracle
 from gpu_hosts import HOST_NAMES, host_or_skip
 from gpu_scenes import SCENES
 from test_caustics import books_balance, point_light_texel_average, rel_l1
@@ -16,11 +15,11 @@ from caustic_addon.bake import bake_caustics
 from caustic_addon.core import caustic_scenes as cs
 from caustic_addon.core import caustics as cc
 from caustic_addon.core import optics
+from caustic_addon.core import transport as tp
 from caustic_addon.core.raster import splat_exact
 from caustic_addon.core.scene import BakeSettings, SceneError
 from caustic_addon.gpu.host import ShaderSpec
-from caustic_addon.gpu.passes.caustics import CausticPasses, _tri_flux, bake_caustics_gpu
-from caustic_addon.gpu.passes.paths import LANDED, MISSED_GLASS
+from caustic_addon.gpu.passes.caustics import OFF_GLASS, CausticPasses, _tri_flux, bake_caustics_gpu
 from caustic_addon.gpu.passes.refine import BUDGET, DEPTH, refine
 from caustic_addon.gpu.passes.resolve import texel_scale
 
@@ -107,7 +106,7 @@ def test_gpu_matches_numpy_on_the_sphere(host, kind):
     assert abs(r.flux_emitted / ref.flux_emitted - 1) < 1e-3
     # the GPU follows the TIR paths at the silhouette the numpy bake drops: +0.02% received
     assert abs(r.flux_received / ref.flux_received - 1) < 5e-4
-    assert books_balance(r) < 1e-9
+    assert books_balance(r) < 1e-6  # the flux target is float32
 
 
 def test_exit_rays_match_the_numpy_bake_on_convex_glass(mgl):
@@ -117,22 +116,21 @@ def test_exit_rays_match_the_numpy_bake_on_convex_glass(mgl):
     for kind in ("POINT", "SUN"):
         sc = cs.sphere_scene(kind).localized()
         n = 64
-        p = CausticPasses(mgl, n, 32)
-        try:
-            p.set_scene(sc)
-            p.run()
-            gpu = p.per_ray()
-        finally:
-            p.release()
         gl = cc._prepare_glass(sc.glasses)
         rc = cc._prepare_receiver(sc.receiver)
         fr = cc.fit_light_frame(sc.light, sc.glasses, gl.tracer)
         s, t = cc._grid(fr, n)
+        p = CausticPasses(mgl, n, 32)
+        try:
+            p.set_scene(sc)
+            gpu = p.paths.trace_st(s, t, exit_rays=True)
+        finally:
+            p.release()
         _, _, cpu = cc._Tracer(fr, gl, rc, 1)(s, t)
-        ok = (cpu["status"] == cc.OK) & (gpu["fate"] == LANDED)
+        ok = (cpu["status"] == cc.OK) & (gpu["fate"] == tp.LANDED)
         assert ok.sum() > 0.98 * (cpu["status"] == cc.OK).sum()
-        assert (gpu["events"][ok] == 2).all()
-        e = np.linalg.norm(cpu["D"][ok] - gpu["D"][ok], axis=1)
+        assert (gpu["n_events"][ok] == 2).all()
+        e = np.linalg.norm(cpu["D"][ok] - gpu["exit_d"][ok], axis=1)
         assert np.median(e) < 1e-6 and np.percentile(e, 99) < 3e-5, np.percentile(e, [50, 99])
         u = np.abs(cpu["uv"][ok] - gpu["uv"][ok]).max(axis=1)
         assert np.percentile(u, 99) < 2e-4, np.percentile(u, 99)
@@ -146,7 +144,7 @@ def test_ior_one_is_the_direct_irradiance(host):
     err = rel_l1(r.image[..., 1], truth)
     assert err < 0.01, err
     assert r.flux_lost < 1e-6 * r.flux_emitted
-    assert books_balance(r) < 1e-9
+    assert books_balance(r) < 1e-6
 
 
 def test_deterministic(mgl):
@@ -191,34 +189,41 @@ def test_curved_receiver_is_baked_with_numpy_and_says_so(mgl):
 
 
 def cpu_twin(scene, rays, size):
-    """The GPU bake's algorithm with the numpy transport (tests/transport_oracle.py) and numpy's
-    exact deposit (splat_exact): what the GPU bake must equal."""
+    """The GPU bake's algorithm with the CPU tracer (caustic_addon.core.transport.trace) and
+    numpy's exact deposit (splat_exact): what the GPU bake must equal."""
     sc = scene.localized()
     fr = cc.fit_light_frame(sc.light, sc.glasses)
     rc = cc._prepare_receiver(sc.receiver)
+    G, R = tp.prepare_glass(sc.glasses), tp.prepare_receivers([sc.receiver])
 
     def trace(s, t):
         o, d = fr.rays(s, t)
-        return oracle.trace(sc, o, d)
+        r = tp.trace(G, R, o, d)
+        return {
+            "key": r.key().view(np.int64),
+            "fate": r.fate.astype(np.int64),
+            "uv": r.uv,
+            "weight": r.weight,
+        }
 
     s, t = cc._grid(fr, rays)
     rec = trace(s, t)
     tris = cc._grid_triangles(rays)
     k = rec["key"][tris]
     same = (k[:, 0] == k[:, 1]) & (k[:, 1] == k[:, 2])
-    ref = refine(trace, s, t, rec, tris, MISSED_GLASS, DEPTH, int(BUDGET * rays * rays))
+    ref = refine(trace, s, t, rec, tris, OFF_GLASS, DEPTH, int(BUDGET * rays * rays))
     r = ref.record
     o, d = fr.rays(ref.s, ref.t)
     o0, d0 = fr.rays(s, t)
     uv, flux = [], []
-    grid = tris[same & (rec["fate"][tris] == LANDED).all(axis=1)]
+    grid = tris[same & (rec["fate"][tris] == tp.LANDED).all(axis=1)]
     uv.append(rec["uv"][grid])
     flux.append(_tri_flux(fr, sc.light, o0, d0, grid)[:, None] * rec["weight"][grid].mean(axis=1))
-    wt = ref.whole[(r["fate"][ref.whole] == LANDED).all(axis=1)]
+    wt = ref.whole[(r["fate"][ref.whole] == tp.LANDED).all(axis=1)]
     uv.append(r["uv"][wt])
     flux.append(_tri_flux(fr, sc.light, o, d, wt)[:, None] * r["weight"][wt].mean(axis=1))
     c = ref.mixed.reshape(-1)
-    ok = r["fate"][c] == LANDED
+    ok = r["fate"][c] == tp.LANDED
     uv.append(np.repeat(r["uv"][c[ok]][:, None], 3, axis=1))
     flux.append(np.repeat(_tri_flux(fr, sc.light, o, d, ref.mixed) / 3, 3)[ok][:, None] * r["weight"][c[ok]])
     img = splat_exact(np.concatenate(uv) * size, np.concatenate(flux), size, size)
@@ -239,7 +244,7 @@ def test_gpu_bake_equals_its_numpy_twin_on_any_glass(mgl, name, bound):
     r = bake_caustics_gpu(sc, BakeSettings(rays=64, size=32), mgl)
     err = rel_l1(r.image[..., 1], twin[..., 1])
     assert err < bound, err
-    assert books_balance(r) < 1e-9
+    assert books_balance(r) < 1e-6  # the flux target is float32
 
 
 def test_concave_glass_is_baked_on_the_gpu_under_auto(mgl):

@@ -1,5 +1,6 @@
 """The GPU path search (glsl/bvh.glsl, glsl/transport.glsl) and the exact deposit
-(glsl/coverage.glsl) against numpy and Embree, on both hosts.
+(glsl/coverage.glsl) against numpy and Embree, on both hosts: the GPU record against the CPU
+tracer's (caustic_addon.core.transport.trace, float64 on Embree) ray by ray.
 
 Figures quoted were measured on Mesa llvmpipe (moderngl and Blender 5.0's gpu module).
 """
@@ -8,18 +9,18 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-import transport_oracle as oracle
 from gpu_hosts import HOST_NAMES, host_or_skip
 from gpu_scenes import SCENES
 
 from caustic_addon.core import caustic_scenes as cs
 from caustic_addon.core import caustics as cc
+from caustic_addon.core import transport as tp
 from caustic_addon.core.raster import splat_exact
 from caustic_addon.core.tracing import MeshTracer
 from caustic_addon.gpu.bvh import build_bvh, pack_glass
 from caustic_addon.gpu.kernel import map_spec, map_texels
 from caustic_addon.gpu.passes.deposit import Deposit
-from caustic_addon.gpu.passes.paths import LANDED, PathSearch, merged_glass
+from caustic_addon.gpu.passes.paths import PathSearch, merged_glass, to_path_record
 
 
 @pytest.fixture(scope="module", params=HOST_NAMES)
@@ -137,14 +138,18 @@ def _setup(host, name):
     fr = cc.fit_light_frame(sc.light, sc.glasses)
     ps.set_frame(fr, r)
     rc = cc._prepare_receiver(sc.receiver)
-    ps.set_receiver(rc.plane, rc.affine)
+    ps.set_receiver(sc.receiver, rc.plane, rc.affine)
     return sc, ps, fr
 
 
+def cpu_trace(sc, o, d, channel=1):
+    return tp.trace(tp.prepare_glass(sc.glasses), tp.prepare_receivers([sc.receiver]), o, d, channel)
+
+
 # (scene, path signatures equal at least, landed rays compared at least). Measured on llvmpipe
-# at 64^2 rays (both hosts alike): 100% equal signatures but on the tumbler (99.85%: rays trapped
-# for up to 14 events in its wall), the mirror (99.95%) and the bumpy sphere (98.4%: TIR in its
-# bumps for up to 16 events, where float32 and float64 paths part). Landing UVs compared on rays
+# at 64^2 rays (both hosts alike), against core.transport.trace: 100% equal signatures but on
+# the tumbler (99.98%: rays trapped for up to 14 events in its wall) and the bumpy sphere (98.4%:
+# TIR in its bumps for up to 16 events, where float32 and float64 paths part). Landing UVs compared on rays
 # of at most 4 events (beyond, chaotic paths amplify float32 rounding without bound): worst
 # median 1.2e-6, p90 1.8e-5, p99 8.5e-4 (bumpy), the weights' p99 6.3e-5.
 PATH_CASES = [
@@ -163,29 +168,35 @@ PATH_CASES = [
 
 @pytest.mark.parametrize("name,agree,landed", PATH_CASES)
 def test_path_search_matches_the_numpy_transport(host, name, agree, landed):
-    """Grid rays through each hard scene: the GPU record against tests/transport_oracle.py (float64,
-    Embree): the same path signature (surfaces, patches, TIR events, fate) for nearly every ray,
-    and where it is the same and landed, the landing UV, weight and books to float32."""
+    """Grid rays through each hard scene: the GPU record against the CPU tracer's: the same path
+    signature (fate, surfaces, patches, event kinds, receiver) for nearly every ray, and where it
+    is the same and landed, the landing UV, weight and books to float32."""
     sc, ps, fr = _setup(host, name)
     try:
         n = 64
         s, t = cc._grid(fr, n)
         channels = (0, 1, 2) if name == "colour_disp" else (1,)
         for ch in channels:
-            g = ps.trace_st(s, t, ch)
+            g = to_path_record(ps.trace_st(s, t, ch), ps)
             o, d = fr.rays(s, t)
-            c = oracle.trace(sc, o, d, channel=ch)
-            same = g["key"] == c["key"]
-            assert same.mean() >= agree, (name, same.mean())
-            assert (g["fate"][same] == c["fate"][same]).all()
-            assert (g["events"][same] == c["events"][same]).all()
-            ok = same & (c["fate"] == LANDED) & (c["events"] <= 4)
+            c = cpu_trace(sc, o, d, channel=ch)
+            # the record holds 12 event codes (fewer than 512 patches): compare paths up to there
+            short = (c.n_events <= 12) & (g.n_events <= 12)
+            same = (g.key() == c.key()) & short
+            assert same.sum() >= agree * short.sum(), (name, same.sum() / short.sum())
+            assert (g.fate == c.fate).mean() >= agree
+            assert (g.fate[same] == c.fate[same]).all()
+            exact = same & (c.n_events <= 6)  # the record holds 6 (or 12) event codes exactly
+            assert (g.events[exact] == c.events[exact]).all()
+            ok = same & (c.fate == tp.LANDED) & (c.n_events <= 4)
             assert ok.sum() >= landed, ok.sum()
-            e = np.abs(g["uv"][ok] - c["uv"][ok]).max(axis=1)
+            e = np.abs(g.uv[ok] - c.uv[ok]).max(axis=1)
             q = np.percentile(e, [50, 90, 99])
             assert q[0] < 3e-6 and q[1] < 5e-5 and q[2] < 2e-3, q
-            for key in ("weight", "fresnel", "absorbed"):
-                assert np.percentile(np.abs(g[key][ok] - c[key][ok]).max(axis=1), 99) < 2e-4, key
+            assert np.percentile(np.abs(g.weight[ok] - c.weight[ok]).max(axis=1), 99) < 2e-4
+            assert np.percentile(np.abs(g.books[ok] - c.books[ok]).max(axis=(1, 2)), 99) < 2e-4
+            # the books of every ray: weight + books = 1 (what the bake's books rest on)
+            assert np.abs(g.weight + g.books.sum(axis=1) - 1).max() < 1e-5
     finally:
         ps.release()
 
@@ -200,7 +211,7 @@ def test_path_search_follows_many_surfaces(host):
             g = ps.trace_st(s, t)
         finally:
             ps.release()
-        assert (g["events"][g["fate"] == LANDED] >= want).sum() > 20, name
+        assert (g["n_events"][g["fate"] == tp.LANDED] >= want).sum() > 20, name
 
 
 # ---------------------------------------------------------------------------------------------

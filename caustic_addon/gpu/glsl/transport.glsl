@@ -1,47 +1,64 @@
-/* The light transport of TRANSPORT.md for one ray, in GLSL: every surface it meets, a medium
- * stack, TIR followed, mirrors, sheets, Beer-Lambert per segment, colour per entry, a cap.
+/* The light transport of TRANSPORT.md for one ray, in GLSL: the twin of caustic_addon/core/
+ * transport.py (trace), with the same fates, event codes and books. Every surface a ray meets,
+ * a medium stack, TIR followed, mirrors, sheets, Beer-Lambert per segment, colour per entry, the
+ * event cap; a planar receiver with an affine UV chart.
  *
- * Needs bvh.glsl and optics.glsl, and (declared by the program) sampler tex_mat (per glass
+ * Needs bvh.glsl and optics.glsl, and (declared by the program) samplers tex_mat (per glass
  * object g: texel (g, 0) = IOR R, G, B and model (0 SOLID, 1 SHEET, 2 MIRROR), (g, 1) = Ka,
- * (g, 2) = colour), and the receiver plane as arguments. Names start with tp_.
+ * (g, 2) = colour) and tex_rmask (1 where the receiver lies, over its UV bounding box; the plane
+ * is a surface only there, except for a path's last segment, as in core/transport.py).
+ * Names start with tp_.
  *
- * The path signature is a 32-bit FNV-1a hash of (smooth patch, event) per glass event, then the
- * fate: neighbouring rays with equal keys took the same sequence of surfaces, patches and TIR
- * events (a collision between two different neighbouring paths has probability 2^-32).
+ * Events are coded patch * 8 + kind as in core/transport.py and stored in TP_EV_FLOATS = 6
+ * floats: two per float ((c0 + 1) + 4096 (c1 + 1)) when ``pack2`` (every code below 4095), else
+ * one (Blender's framebuffers take six targets: the record has no room for more).
+ * The path signature is also folded into a 32-bit FNV-1a hash (events, then the fate) that the
+ * GPU deposit compares (a collision between neighbouring different paths: 2^-32).
  */
 
 #define TP_MEDIA 8
+#define TP_EV_FLOATS 6
 
-/* fates (caustic_addon.gpu.transport: the same numbers) */
+/* fates, event kinds: caustic_addon/core/transport.py */
 #define TP_LANDED 0
 #define TP_MISSED_GLASS 1
-#define TP_MISSED_RECEIVER 4
-#define TP_CAP 6
-
-/* events in the signature */
-#define TP_EV_ENTER 1u
-#define TP_EV_LEAVE 2u
-#define TP_EV_TIR 3u
-#define TP_EV_PASS 4u
-#define TP_EV_MIRROR 5u
+#define TP_DIRECT 2
+#define TP_MISSED_RECEIVER 3
+#define TP_CAP 4
+#define TP_GRAZING 5
+#define TP_ENTER 0
+#define TP_LEAVE 1
+#define TP_PASS 2
+#define TP_TIR 3
+#define TP_MIRROR 4
 
 struct TPResult {
   int fate;
   int events;
   uint key;
+  float ev[TP_EV_FLOATS];
   vec2 uv;        /* landing UV (fate LANDED) */
   vec3 weight;    /* what lands (LANDED), else what was still travelling where the path ended */
   vec3 fresnel;   /* reflected shares lost on the way */
-  vec3 absorbed;  /* absorbed on the way (Beer-Lambert, and the colour of glass entered or mirrors) */
-  vec3 S;         /* start of the last segment (the last glass event's point) */
-  vec3 D;         /* its direction */
-  float t_r;      /* distance along it to the receiver (LANDED) */
+  vec3 absorbed;  /* Beer-Lambert */
+  vec3 colour;    /* the colour of glass entered and of mirrors */
+  vec3 exit_o;    /* the last glass event's point (the ray's origin before any) */
+  vec3 exit_d;    /* the direction leaving it */
   int visits;     /* BVH nodes read (cost) */
 };
 
 uint tp_mix(uint h, uint v)
 {
   return (h ^ v) * 16777619u;
+}
+
+float tp_ior(int g, int ch)
+{
+  if (g < 0) {
+    return 1.0;
+  }
+  vec4 m = texelFetch(tex_mat, ivec2(g, 0), 0);
+  return ch == 0 ? m.x : (ch == 1 ? m.y : m.z);
 }
 
 /* the next segment's start: the hit point moved off the surface, to the side the ray leaves to,
@@ -56,32 +73,59 @@ vec3 tp_offset(vec3 p, vec3 ng, vec3 d, float floor_off)
   return p + (dot(d, ng) > 0.0 ? off : -off) * ng;
 }
 
-float tp_ior(int g, int channel)
+/* is the receiver under UV ``uv``? (its mask over the UV bounding box ``box`` = (u0, v0, u1, v1)) */
+bool tp_on_receiver(vec2 uv, vec4 box)
 {
-  if (g < 0) {
-    return 1.0;
+  vec2 f = (uv - box.xy) / (box.zw - box.xy);
+  if (!(f.x >= 0.0 && f.y >= 0.0 && f.x <= 1.0 && f.y <= 1.0)) {
+    return false;
   }
-  vec4 m = texelFetch(tex_mat, ivec2(g, 0), 0);
-  return channel == 0 ? m.x : (channel == 1 ? m.y : m.z);
+  ivec2 sz = textureSize(tex_rmask, 0);
+  ivec2 q = min(ivec2(f * vec2(sz)), sz - 1);
+  return texelFetch(tex_rmask, q, 0).x > 0.5;
 }
 
-/* Trace ray (o, d) for IOR channel ``ch``: ``off`` is the least start offset after each event,
- * ``max_events`` the most glass events a path may have (the cap); the receiver is the plane
- * through plane_p with normal plane_n, UV = (plane_uv * vec4(p - plane_p, 1)).xy. (Parameter
- * names differ from every uniform's: Blender's host defines uniforms as macros.) */
-TPResult tp_trace(vec3 o, vec3 d, int ch, float off, int max_events, vec3 plane_p, vec3 plane_n, mat4 plane_uv)
+void tp_event(inout TPResult r, int code, bool pack2)
+{
+  int k = r.events - 1;  // already counted
+  if (pack2) {
+    int j = k / 2;
+    if (j < TP_EV_FLOATS) {
+      r.ev[j] += float(code + 1) * ((k - 2 * j) == 0 ? 1.0 : 4096.0);
+    }
+  } else if (k < TP_EV_FLOATS) {
+    r.ev[k] = float(code + 1);
+  }
+  r.key = tp_mix(r.key, uint(code));
+}
+
+void tp_end(inout TPResult r, int fate)
+{
+  r.fate = fate;
+  r.key = tp_mix(r.key, uint(fate) + 0xFFFFFF00u);
+}
+
+/* Trace ray (o, d) for IOR channel ``ch``: ``off`` the least start offset after each event,
+ * ``contact`` how far behind a glass hit a receiver hit still wins (a glass standing on it),
+ * ``max_events`` the cap; the receiver is the plane through plane_p with normal plane_n,
+ * UV = (plane_uv * vec4(p - plane_p, 1)).xy, where tex_rmask says (box: its UV bounds).
+ * (Parameter names differ from every uniform's: Blender's host defines uniforms as macros.) */
+TPResult tp_trace(vec3 o, vec3 d, int ch, float off, float contact, int max_events, bool pack2, vec3 plane_p, vec3 plane_n, mat4 plane_uv, vec4 box)
 {
   TPResult r;
   r.fate = TP_MISSED_GLASS;
   r.events = 0;
   r.key = 2166136261u;
+  for (int k = 0; k < TP_EV_FLOATS; k++) {
+    r.ev[k] = 0.0;
+  }
   r.uv = vec2(0.0);
   r.weight = vec3(1.0);
   r.fresnel = vec3(0.0);
   r.absorbed = vec3(0.0);
-  r.S = o;
-  r.D = d;
-  r.t_r = 0.0;
+  r.colour = vec3(0.0);
+  r.exit_o = o;
+  r.exit_d = d;
   r.visits = 0;
   int media[TP_MEDIA];
   for (int k = 0; k < TP_MEDIA; k++) {
@@ -90,64 +134,52 @@ TPResult tp_trace(vec3 o, vec3 d, int ch, float off, int max_events, vec3 plane_
   int depth = 0;
   int exclude = -1;
   float t_start = 0.0;
-  for (int step = 0; step <= max_events; step++) {
+  for (int step = 0; step <= max_events + 1; step++) {
     float t;
     int f;
     vec3 b;
     bool hit = bvh_closest(o, d, t_start, 1e30, exclude, t, f, b, r.visits);
-    float den = dot(d, plane_n);
-    float t_r = dot(plane_p - o, plane_n) / den;
-    bool rec = t_r > 0.0 && !(isinf(t_r) || isnan(t_r)) && (!hit || t_r < t);
+    float t_p = dot(plane_p - o, plane_n) / dot(d, plane_n);
+    bool plane = t_p > 0.0 && !(isinf(t_p) || isnan(t_p));
+    vec2 uv_p = vec2(0.0);
+    if (plane) {
+      uv_p = (plane_uv * vec4(o + t_p * d - plane_p, 1.0)).xy;
+      plane = abs(uv_p.x) < 1e6 && abs(uv_p.y) < 1e6;
+    }
+    bool rec = plane && tp_on_receiver(uv_p, box) && (!hit || t_p <= t + contact);
+    int top = depth > 0 ? media[depth - 1] : -1;
+    int top_model = top >= 0 ? int(texelFetch(tex_mat, ivec2(top, 0), 0).w + 0.5) : 3;
+    // nothing hit: a path's last segment may still land on the plane past the receiver's outline
+    bool extended = !hit && !rec && plane && r.events > 0 && top_model != 0;
+    bool lands = rec || extended;
     // Beer-Lambert over the segment in the current medium
-    float seg = rec ? t_r : t;
-    if (depth > 0 && (rec || hit)) {
-      vec3 att = op_beer_lambert(texelFetch(tex_mat, ivec2(media[depth - 1], 1), 0).xyz, seg);
+    if (top >= 0 && (lands || hit)) {
+      vec3 att = op_beer_lambert(texelFetch(tex_mat, ivec2(top, 1), 0).xyz, lands ? t_p : t);
       r.absorbed += r.weight * (1.0 - att);
       r.weight *= att;
     }
-    if (rec) {
+    if (lands) {
       if (r.events == 0) {
-        r.fate = TP_MISSED_GLASS;  // direct light: not part of the caustic
-        r.weight = vec3(0.0);
-        r.key = tp_mix(r.key, 0xFFFFFFFFu);
+        tp_end(r, TP_DIRECT);
         return r;
       }
-      vec3 p = o + t_r * d;
-      vec2 uv = (plane_uv * vec4(p - plane_p, 1.0)).xy;
-      r.S = o;
-      r.D = d;
-      r.t_r = t_r;
-      if (abs(uv.x) < 1e6 && abs(uv.y) < 1e6) {
-        r.fate = TP_LANDED;
-        r.uv = uv;
-      } else {
-        r.fate = TP_MISSED_RECEIVER;
-      }
-      r.key = tp_mix(r.key, uint(r.fate) + 0xFFFFFF00u);
+      r.uv = uv_p;
+      tp_end(r, TP_LANDED);
       return r;
     }
     if (!hit) {
-      r.fate = r.events > 0 ? TP_MISSED_RECEIVER : TP_MISSED_GLASS;
-      if (r.events == 0) {
-        r.weight = vec3(0.0);
-      }
-      r.S = o;
-      r.D = d;
-      r.key = tp_mix(r.key, uint(r.fate) + 0xFFFFFF00u);
+      tp_end(r, r.events == 0 ? TP_MISSED_GLASS : (top_model == 0 ? TP_GRAZING : TP_MISSED_RECEIVER));
       return r;
     }
     if (r.events >= max_events) {
-      r.fate = TP_CAP;
-      r.S = o;
-      r.D = d;
-      r.key = tp_mix(r.key, uint(TP_CAP) + 0xFFFFFF00u);
+      tp_end(r, TP_CAP);
       return r;
     }
     r.events++;
     // the surface event at face f
     vec4 a0 = bvh_face_texel(f, 0), a1 = bvh_face_texel(f, 1), a2 = bvh_face_texel(f, 2);
     int g = int(a0.w);
-    uint patch_id = uint(a1.w);
+    int patch_id = int(a1.w);
     vec3 ng = normalize(cross(a1.xyz - a0.xyz, a2.xyz - a0.xyz));
     vec3 ns = b.x * bvh_face_texel(f, 3).xyz + b.y * bvh_face_texel(f, 4).xyz + b.z * bvh_face_texel(f, 5).xyz;
     float ln = length(ns);
@@ -157,83 +189,81 @@ TPResult tp_trace(vec3 o, vec3 d, int ch, float off, int max_events, vec3 plane_
     vec3 color = texelFetch(tex_mat, ivec2(g, 2), 0).xyz;
     int model = int(m0.w + 0.5);
     // the hit point from the face's corners (o + t d rounds like o: far from a distant light)
-    o = b.x * a0.xyz + b.y * a1.xyz + b.z * a2.xyz;
+    vec3 p = b.x * a0.xyz + b.y * a1.xyz + b.z * a2.xyz;
     exclude = f;
     t_start = off;
+    int kind;
     if (model == 2) {
       d = op_reflect(d, n);
-      o = tp_offset(o, ng, d, off);
-      r.absorbed += r.weight * (1.0 - color);
+      r.colour += r.weight * (1.0 - color);
       r.weight *= color;
-      r.key = tp_mix(r.key, patch_id * 8u + TP_EV_MIRROR);
-      continue;
-    }
-    bool entering = dot(d, ng) < 0.0;
-    int top = depth > 0 ? media[depth - 1] : -1;
-    float n1 = tp_ior(top, ch);
-    // the stack after this surface
-    int new_media[TP_MEDIA];
-    for (int k = 0; k < TP_MEDIA; k++) {
-      new_media[k] = media[k];
-    }
-    int new_depth = depth;
-    if (entering) {
-      if (new_depth < TP_MEDIA) {
-        new_media[new_depth] = g;
-        new_depth++;
-      }
+      kind = TP_MIRROR;
     } else {
-      int at = -1;
+      bool entering = dot(d, ng) < 0.0;
+      float n1 = tp_ior(top, ch);
+      // the stack after this surface
+      int new_media[TP_MEDIA];
       for (int k = 0; k < TP_MEDIA; k++) {
-        if (k < depth && media[k] == g) {
-          at = k;  // the most recent entry of g
-        }
+        new_media[k] = media[k];
       }
-      if (at < 0) {
-        n1 = tp_ior(g, ch);  // leaving what the stack does not hold: from g into the current medium
+      int new_depth = depth;
+      if (entering) {
+        if (new_depth < TP_MEDIA) {
+          new_media[new_depth] = g;
+          new_depth++;
+        }
       } else {
-        for (int k = 0; k < TP_MEDIA - 1; k++) {
-          if (k >= at) {
-            new_media[k] = new_media[k + 1];
+        int at = -1;
+        for (int k = 0; k < TP_MEDIA; k++) {
+          if (k < depth && media[k] == g) {
+            at = k;  // the most recent entry of g
           }
         }
-        new_media[TP_MEDIA - 1] = -1;
-        new_depth--;
+        if (at < 0) {
+          n1 = tp_ior(g, ch);  // leaving what the stack does not hold: from g into the current medium
+        } else {
+          for (int k = 0; k < TP_MEDIA - 1; k++) {
+            if (k >= at) {
+              new_media[k] = new_media[k + 1];
+            }
+          }
+          new_media[TP_MEDIA - 1] = -1;
+          new_depth--;
+        }
+      }
+      float n2 = tp_ior(new_depth > 0 ? new_media[new_depth - 1] : -1, ch);
+      kind = entering ? TP_ENTER : TP_LEAVE;
+      bool tir = false;
+      if (n1 == n2) {
+        kind = TP_PASS;
+      } else {
+        float eta = n1 / n2;
+        vec3 dt = op_refract(d, n, eta, tir);
+        if (tir) {
+          kind = TP_TIR;  // reflected (dt holds the reflection); the stack is unchanged
+        } else {
+          float T = op_fresnel_dielectric(d, n, eta).y;
+          r.fresnel += r.weight * (1.0 - T);
+          r.weight *= T;
+        }
+        d = dt;
+      }
+      if (!tir) {
+        if (entering) {
+          r.colour += r.weight * (1.0 - color);
+          r.weight *= color;
+        }
+        for (int k = 0; k < TP_MEDIA; k++) {
+          media[k] = new_media[k];
+        }
+        depth = new_depth;
       }
     }
-    float n2 = tp_ior(new_depth > 0 ? new_media[new_depth - 1] : -1, ch);
-    uint ev = entering ? TP_EV_ENTER : TP_EV_LEAVE;
-    if (n1 == n2) {
-      ev = TP_EV_PASS;
-    } else {
-      float eta = n1 / n2;
-      bool tir;
-      vec3 dt = op_refract(d, n, eta, tir);
-      if (tir) {
-        d = dt;  // the reflection
-        o = tp_offset(o, ng, d, off);
-        r.key = tp_mix(r.key, patch_id * 8u + TP_EV_TIR);
-        continue;  // the stack is unchanged
-      }
-      float T = op_fresnel_dielectric(d, n, eta).y;
-      r.fresnel += r.weight * (1.0 - T);
-      r.weight *= T;
-      d = dt;
-    }
-    o = tp_offset(o, ng, d, off);
-    if (entering) {
-      r.absorbed += r.weight * (1.0 - color);
-      r.weight *= color;
-    }
-    for (int k = 0; k < TP_MEDIA; k++) {
-      media[k] = new_media[k];
-    }
-    depth = new_depth;
-    r.key = tp_mix(r.key, patch_id * 8u + ev);
+    tp_event(r, patch_id * 8 + kind, pack2);
+    r.exit_o = p;
+    r.exit_d = d;
+    o = tp_offset(p, ng, d, off);
   }
-  r.fate = TP_CAP;
-  r.S = o;
-  r.D = d;
-  r.key = tp_mix(r.key, uint(TP_CAP) + 0xFFFFFF00u);
+  tp_end(r, TP_CAP);
   return r;
 }

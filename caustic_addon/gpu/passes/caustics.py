@@ -7,23 +7,24 @@ sends any other scene to numpy before it gets here) and any glass:
    :class:`~caustic_addon.core.caustics.LightFrame` is followed through every surface it meets
    (TRANSPORT.md, exact hits on the glass's BVH) to the receiver, in one full-screen pass per
    IOR channel; the per-ray record stays on the GPU and is read back once.
-2. **Refinement**: a ray-grid triangle whose three corners took different paths (another
-   surface, smooth patch, TIR event or fate; the silhouette is one such boundary) is split where
-   the paths change: the boundary on each crossing edge is found by bisection with full traces
-   of the path search, and the triangle becomes a part on each side
-   (:func:`caustic_addon.core.caustics._clip_by_class`; a triangle where three paths meet is not
-   split, and its flux is booked as unresolved).
+2. **Refinement** (:mod:`.refine`): a ray-grid triangle whose three corners took different paths
+   (another surface, smooth patch, TIR event or fate; the silhouette is one such boundary) is
+   subdivided, its edges' midpoints traced in one pass per level, down to ``DEPTH`` levels under
+   a ray budget; what is still mixed then is deposited as splats (a third of its flux at each
+   corner's landing). Nothing is dropped.
 3. **Deposit** (:mod:`.deposit`): each triangle whose corners took one path and landed deposits
    the light's exact flux into it (spherical-triangle solid angle, or area for a sun) times its
    corners' mean weight, uniformly over its landing area, with exact texel coverage.
 4. **Resolve** (:mod:`.resolve`): divided by each texel's world area, W/m^2.
 
-Flux books (per channel, W) from the read-back record, per cause (``extra['books']``):
-``frustum`` (what the light sends into the whole grid), ``missed_glass``, ``landed``,
-``missed_receiver``, ``cap``, ``fresnel``, ``absorbed``, ``unresolved``; ``received`` from the
-image (texel irradiance x texel area). The BakeResult's four fields keep the numpy bake's
-meaning: emitted = frustum - missed glass, lost = Fresnel + absorbed, dropped = missed receiver
-+ cap + unresolved + landed off the texture.
+Flux books (per channel, W, ``extra['books']``): ``emitted`` (the exact flux of the whole ray
+grid, from the light model), ``received`` (image x texel world area), and from the rays' own
+books (:data:`caustic_addon.core.transport.BOOKS`) times the flux of the triangles they span:
+missed glass, direct light, missed receiver, cap, grazing, Fresnel, absorbed, colour; then
+``landed``, ``off_texture`` and ``off_outline``; ``splats`` is the part of ``landed`` deposited a
+third per corner. The BakeResult's four fields have the numpy bake's meaning: emitted = what
+reached the glass, lost = Fresnel + absorbed + colour, dropped = missed receiver + cap + grazing +
+off texture + off outline; ``extra['imbalance']`` is emitted minus all the others.
 
 :class:`CausticPasses` keeps every GPU resource between runs (the live preview re-runs it; a
 light drag uploads nothing but the frame and the ray grid's fluxes).
@@ -37,10 +38,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from ...core import caustics as cc
+from ...core import transport as tp
 from ...core.scene import BakeResult, BakeSettings, CausticScene, SceneError
 from ..host import Host
 from .deposit import Deposit, grid_emitted
-from .paths import CAP, LANDED, MISSED_GLASS, MISSED_RECEIVER, PathSearch
+from .paths import PathSearch
 from .refine import BUDGET, DEPTH, refine
 from .resolve import Resolve, texel_scale
 
@@ -74,10 +76,14 @@ class Geometry:
     affine: np.ndarray
 
 
-BOOKS = ("frustum", "missed_glass", "landed", "missed_receiver", "cap", "fresnel", "absorbed", "splats")
-#: the books that partition the flux that met the glass ("splats" is the part of "landed" that
-#: was deposited as splats)
-FATE_BOOKS = ("landed", "missed_receiver", "cap", "fresnel", "absorbed")
+#: the bake's books: what the light sends into the ray grid, what landed, each cause of
+#: core.transport.BOOKS, and "splats" (the part of "landed" deposited a third per corner)
+BOOKS = ("emitted", "landed", *tp.BOOKS, "splats")
+#: rays that met no glass
+OFF_GLASS = (tp.MISSED_GLASS, tp.DIRECT)
+#: the BakeResult's dropped and lost flux (as the numpy bake's)
+DROPPED = ("missed_receiver", "cap", "grazing", "off_texture", "off_outline")
+LOST = ("fresnel", "absorbed", "colour")
 
 
 class CausticPasses:
@@ -128,7 +134,7 @@ class CausticPasses:
             frame = cc.fit_light_frame(sc.light, sc.glasses, _tracer(sc))  # says whether it is inside
         self.paths.set_frame(frame, r, self.n)
         rc = cc._prepare_receiver(sc.receiver)
-        self.paths.set_receiver(rc.plane, rc.affine)
+        self.paths.set_receiver(sc.receiver, rc.plane, rc.affine)
         old = self.geometry
         if old is None or not _same_receiver(self.scene, sc):
             scale, area = texel_scale(sc.receiver, rc.affine, self.size)
@@ -171,11 +177,11 @@ class CausticPasses:
             return self.paths.trace_st(s, t, channel)
 
         ref = refine(
-            trace, s0, t0, rec, cc._grid_triangles(n), MISSED_GLASS, self.depth, int(self.budget * n * n)
+            trace, s0, t0, rec, cc._grid_triangles(n), OFF_GLASS, self.depth, int(self.budget * n * n)
         )
         o, d = self.geometry.frame.rays(ref.s, ref.t)
         r = ref.record
-        land = (r["fate"][ref.whole] == LANDED).all(axis=1)
+        land = (r["fate"][ref.whole] == tp.LANDED).all(axis=1)
         wt = ref.whole[land]
         em = _tri_flux(self.geometry.frame, self.light, o, d, wt)
         self.deposit.triangles(r["uv"][wt], em[:, None] * r["weight"][wt].mean(axis=1) * light_rgb)
@@ -183,7 +189,7 @@ class CausticPasses:
         mx = ref.mixed
         em = _tri_flux(self.geometry.frame, self.light, o, d, mx)
         corner = mx.reshape(-1)
-        ok = r["fate"][corner] == LANDED
+        ok = r["fate"][corner] == tp.LANDED
         uv = np.repeat(r["uv"][corner[ok]][:, None], 3, axis=1)
         flux = np.repeat(em / 3.0, 3)[ok][:, None] * r["weight"][corner[ok]] * light_rgb
         self.deposit.triangles(uv, flux)
@@ -209,24 +215,20 @@ class CausticPasses:
         b = {k: np.zeros(3) for k in BOOKS}
         for rec, ref, mask in self.records:
             lc = col * mask
-            frustum = em_grid.sum() * lc
-            b["frustum"] += frustum
+            b["emitted"] += em_grid.sum() * lc
             k = rec["key"][tris]
             same = (k[:, 0] == k[:, 1]) & (k[:, 1] == k[:, 2])
-            glass = {kk: np.zeros(3) for kk in BOOKS}
-            _uniform_books(glass, rec, tris[same], em_grid[same], lc)
+            _tri_books(b, rec, tris[same], em_grid[same], lc)
             if ref is None:
-                _corner_books(glass, rec, tris[~same], em_grid[~same], lc)
-            else:
-                o, d = self.geometry.frame.rays(ref.s, ref.t)
-                for part, fn in ((ref.whole, _uniform_books), (ref.mixed, _corner_books)):
-                    fn(glass, ref.record, part, _tri_flux(self.geometry.frame, self.light, o, d, part), lc)
-            for kk in BOOKS:
-                if kk not in ("frustum", "missed_glass"):
-                    b[kk] += glass[kk]
-            # what did not meet the glass: the rest of the frustum (the refined triangles tile it)
-            met = sum(glass[kk] for kk in FATE_BOOKS)
-            b["missed_glass"] += frustum - met
+                _tri_books(b, rec, tris[~same], em_grid[~same], lc, corners=True)
+                continue
+            o, d = self.geometry.frame.rays(ref.s, ref.t)
+            for part, corners in ((ref.whole, False), (ref.mixed, True), (ref.missed, True)):
+                em = _tri_flux(self.geometry.frame, self.light, o, d, part)
+                _tri_books(b, ref.record, part, em, lc, corners)
+            em = _tri_flux(self.geometry.frame, self.light, o, d, ref.mixed)
+            w = ref.record["weight"][ref.mixed.reshape(-1)] * np.repeat(em / 3, 3)[:, None]
+            b["splats"] += w.sum(axis=0) * lc
         return b
 
 
@@ -258,35 +260,22 @@ def _tri_flux(frame, light, o, d, tris) -> np.ndarray:
     return em.sum(axis=1) / max(float(np.asarray(light.color, float).sum()), 1e-300)
 
 
-def _uniform_books(b, rec, tris, em, lc):
-    """Books of triangles whose corners took one path (so one fate): the corners' mean."""
+def _tri_books(b, rec, tris, em, lc, corners: bool = False):
+    """Add the books of triangles ``tris`` carrying ``em`` W (before the light's colour ``lc``):
+    their corners' mean where the corners took one path (so one fate), else a third per corner
+    (the splats)."""
     if tris.shape[0] == 0:
         return
-    fate = rec["fate"][tris[:, 0]]
-    e = em[:, None] * lc[None]
-    w = rec["weight"][tris].mean(axis=1) * e
-    b["fresnel"] += (rec["fresnel"][tris].mean(axis=1) * e).sum(axis=0)
-    b["absorbed"] += (rec["absorbed"][tris].mean(axis=1) * e).sum(axis=0)
-    b["landed"] += w[fate == LANDED].sum(axis=0)
-    b["missed_receiver"] += w[fate == MISSED_RECEIVER].sum(axis=0)
-    b["cap"] += w[fate == CAP].sum(axis=0)
-
-
-def _corner_books(b, rec, tris, em, lc):
-    """Books of leaves still mixed, deposited as splats: a third of the flux per corner, booked
-    by that corner's fate."""
-    if tris.shape[0] == 0:
-        return
-    c = tris.reshape(-1)
-    e = np.repeat(em / 3.0, 3)[:, None] * lc[None]
-    fate = rec["fate"][c]
-    w = rec["weight"][c] * e
-    b["fresnel"] += (rec["fresnel"][c] * e).sum(axis=0)
-    b["absorbed"] += (rec["absorbed"][c] * e).sum(axis=0)
-    b["landed"] += w[fate == LANDED].sum(axis=0)
-    b["missed_receiver"] += w[fate == MISSED_RECEIVER].sum(axis=0)
-    b["cap"] += w[fate == CAP].sum(axis=0)
-    b["splats"] += w[fate == LANDED].sum(axis=0)
+    if corners:
+        rows = tris.reshape(-1)
+        e = np.repeat(em / 3.0, 3)[:, None] * lc[None]
+        w, bk = rec["weight"][rows], rec["books"][rows]
+    else:
+        e = em[:, None] * lc[None]
+        w, bk = rec["weight"][tris].mean(axis=1), rec["books"][tris].mean(axis=1)
+    b["landed"] += (w * e).sum(axis=0)
+    for k, name in enumerate(tp.BOOKS):
+        b[name] += (bk[:, k] * e).sum(axis=0)
 
 
 def bake_caustics_gpu(scene: CausticScene, settings: BakeSettings | None, host: Host) -> BakeResult:
@@ -303,6 +292,7 @@ def bake_caustics_gpu(scene: CausticScene, settings: BakeSettings | None, host: 
         t1 = time.perf_counter()
         passes.run(_plan(sc, settings.dispersion))
         image = passes.image()
+        in_texture = passes.deposit.read().astype(np.float64).sum(axis=(0, 1))
         t2 = time.perf_counter()
         b = passes.books()
         g = passes.geometry
@@ -312,18 +302,19 @@ def bake_caustics_gpu(scene: CausticScene, settings: BakeSettings | None, host: 
         passes.release()
     on = g.scale > 0
     received = (image.astype(np.float64) * (g.texel_area * on)[..., None]).sum(axis=(0, 1))
-    emitted = b["frustum"] - b["missed_glass"]
-    lost = b["fresnel"] + b["absorbed"]
-    off = b["landed"] - received
-    dropped = b["missed_receiver"] + b["cap"] + off
-    books = dict(b, received=received, off_texture=off)
+    books = dict(
+        b, received=received, off_texture=b["landed"] - in_texture, off_outline=in_texture - received
+    )
+    reached = books["emitted"] - books["missed_glass"] - books["direct"]
+    lost = sum(books[k] for k in LOST)
+    dropped = sum(books[k] for k in DROPPED)
+    others = received + lost + dropped + books["missed_glass"] + books["direct"]
     last = records[-1]
     ref = last[1]
     n_parts = 0 if ref is None else int(ref.whole.shape[0] + ref.mixed.shape[0])
-    n_unres = 0 if ref is None else int(ref.mixed.shape[0])
     return BakeResult(
         image=np.ascontiguousarray(image, dtype=np.float32),
-        flux_emitted=float(emitted.mean()),
+        flux_emitted=float(reached.mean()),
         flux_received=float(received.mean()),
         flux_dropped=float(dropped.mean()),
         seconds=time.perf_counter() - t0,
@@ -332,11 +323,12 @@ def bake_caustics_gpu(scene: CausticScene, settings: BakeSettings | None, host: 
         backend=host.name,
         flux_lost=float(lost.mean()),
         extra={
-            "flux_rgb": {"emitted": emitted, "received": received, "dropped": dropped, "lost": lost},
+            "flux_rgb": {"emitted": reached, "received": received, "dropped": dropped, "lost": lost},
             "books": books,
+            "imbalance": float(np.abs(books["emitted"] - others).max() / max(books["emitted"].max(), 1e-300)),
             "triangles": 2 * (passes.n - 1) ** 2 + n_parts,
             "split_triangles": n_parts,
-            "splat_triangles": n_unres,
+            "splat_triangles": 0 if ref is None else int(ref.mixed.shape[0]),
             "refined_rays": 0 if ref is None else int(ref.traced),
             "dropped_triangles": 0,
             "texel_area": g.texel_area,
@@ -346,6 +338,6 @@ def bake_caustics_gpu(scene: CausticScene, settings: BakeSettings | None, host: 
             "coverage": "exact",
             "search": "bvh",
             "per_ray": last[0],
-            "max_events": int(last[0]["events"].max()),
+            "max_events": int(last[0]["n_events"].max()),
         },
     )

@@ -1,24 +1,35 @@
 """The path search on a GPU host: every ray from the light followed through the glass to the receiver.
 
-One full-screen pass per ray batch (``glsl/transport.glsl``, the light transport of
-TRANSPORT.md: every surface met, found exactly by traversing the glass's BVH (``glsl/bvh.glsl``,
-:mod:`caustic_addon.gpu.bvh`); the medium stack, TIR followed, mirrors, sheets, Beer-Lambert per
-segment, colour per entry, the event cap). Rays are the light frame's: the ``rays x rays`` grid
-(pixel (i, j) is grid ray (s_i, t_j), as :func:`caustic_addon.core.caustics._grid`), or any
-(s, t) given in a texture (the refinement's new rays).
+One full-screen pass per ray batch (``glsl/transport.glsl``: the light transport of
+TRANSPORT.md, the twin of :func:`caustic_addon.core.transport.trace`, every surface met found
+exactly by traversing the glass's BVH, ``glsl/bvh.glsl`` / :mod:`caustic_addon.gpu.bvh`). Rays
+are the light frame's ``rays x rays`` grid (pixel (i, j) is grid ray (s_i, t_j), as
+:func:`caustic_addon.core.caustics._grid`), or any frame parameters (s, t), or any rays (o, d),
+given in textures.
 
-The result of a pass is the per-ray record, six float32 RGBA targets:
+A pass writes six float32 RGBA targets (Blender's framebuffers take no more), the per-ray record:
 
 ====  =====================================  ========================================
 slot  xyz                                    w
 ====  =====================================  ========================================
 0     landing u, v; fate                     glass events
-1     weight R, G, B (landed or carried)     low 16 bits of the path signature
-2     Fresnel losses R, G, B                 high 16 bits of the path signature
-3     absorbed R, G, B                       BVH nodes visited
-4     exit ray's start S                     distance to the receiver along it
-5     exit ray's direction D                 0
+1     weight R, G, B (landed or carried)     low 16 bits of the path hash
+2     Fresnel book R, G, B                   high 16 bits of the path hash
+3     absorbed book R, G, B (or exit origin) event codes 0 (or 0, 1)
+4     colour book R, G, B (or exit dir.)     event codes 1 (or 2, 3)
+5     event codes 2..5 (or 4..11)
 ====  =====================================  ========================================
+
+With ``exit_rays=True`` slots 3 and 4 hold the exit ray (the last glass event's point and the
+direction leaving it) instead of the absorbed and colour books (per-ray irradiance needs the
+former, the bake the latter).
+
+:meth:`PathSearch.record` reads it back as flat arrays and :func:`to_path_record` turns those
+into the CPU tracer's :class:`~caustic_addon.core.transport.PathRecord` (fates, event codes, books
+per cause, weights), so the CPU bake's refinement and deposit can run on GPU records. Event codes
+are exact for paths of up to 12 events when the glass has fewer than 512 smoothing patches (two
+codes per float), else up to 6; a longer path's next two event columns hold the GPU's 32-bit
+path hash instead, so that :meth:`PathRecord.key` still tells paths apart.
 
 :class:`PathSearch` keeps the glass (BVH, faces, materials), the light frame and the receiver on
 the GPU between passes; only what changed is uploaded again (a light drag re-uploads nothing but
@@ -32,29 +43,23 @@ import hashlib
 import numpy as np
 
 from ...core import caustics as cc
+from ...core import transport as tp
+from ...core.raster import splat_exact
 from ...core.scene import SceneError
 from ...core.tracing import face_components, vertex_normals
 from ..bvh import FACE_ROW, NODE_ROW, GlassTextures, pack_glass
 from ..host import Host, ShaderSpec
 
-__all__ = [
-    "TRACE",
-    "PathSearch",
-    "FATES",
-    "LANDED",
-    "MISSED_GLASS",
-    "MISSED_RECEIVER",
-    "CAP",
-    "EVENT_CAP",
-    "merged_glass",
-]
+__all__ = ["TRACE", "PathSearch", "merged_glass", "record_from_slots", "to_path_record", "EVENT_CAP"]
 
-LANDED, MISSED_GLASS, MISSED_RECEIVER, CAP = 0, 1, 4, 6
-FATES = {LANDED: "landed", MISSED_GLASS: "missed glass", MISSED_RECEIVER: "missed receiver", CAP: "cap"}
-EVENT_CAP = 16  #: glass events a path may have (TRANSPORT.md, point 4)
+EVENT_CAP = tp.DEFAULT_CAP  #: glass events a path may have (TRANSPORT.md, point 4)
 #: each segment starts at least this far (relative to the glass's size) off the surface it leaves
 #: (and 8 float32 ulps of the hit point's coordinates: transport.glsl tp_offset)
 START_OFFSET = 1e-7
+#: a receiver hit this close behind a glass hit wins (a glass standing on the receiver), relative
+#: to the glass's size: core/transport.py's CONTACT (1e-9) is below float32's resolution
+CONTACT = 1e-6
+MASK_SIZE = 512  #: the receiver's outline mask over its UV bounding box, texels per axis
 
 FRAME_UNIFORMS = (
     ("vec4", "frame_o"),
@@ -93,52 +98,61 @@ TRACE = ShaderSpec(
 void main()
 {
   ivec2 c = ivec2(gl_FragCoord.xy);
-  vec2 st;
-  if (u_ray_mode == 0) {
-    st = grid_st(c, frame_p.z);
-  } else {
-    vec4 q = texelFetch(tex_st, c, 0);
-    if (q.z <= 0.0) {
-      out_hit = vec4(0.0, 0.0, float(TP_MISSED_GLASS), 0.0);
-      out_w = vec4(0.0);
-      out_fr = vec4(0.0);
-      out_ab = vec4(0.0);
-      out_s = vec4(0.0);
-      out_d = vec4(0.0);
-      return;
-    }
-    st = q.xy;
-  }
   vec3 o, d;
-  frame_ray(st, o, d);
-  TPResult r = tp_trace(o, d, u_channel, u_offset, u_cap, rec_p0.xyz, rec_n.xyz, rec_a);
+  bool valid = true;
+  if (u_ray_mode == 0) {
+    frame_ray(grid_st(c, frame_p.z), o, d);
+  } else {
+    vec4 q = texelFetch(tex_ray_a, c, 0);
+    valid = q.w > 0.0;
+    if (u_ray_mode == 1) {
+      frame_ray(q.xy, o, d);
+    } else {
+      o = q.xyz;
+      d = normalize(texelFetch(tex_ray_b, c, 0).xyz);
+    }
+  }
+  if (!valid) {
+    out_hit = vec4(0.0, 0.0, float(TP_MISSED_GLASS), 0.0);
+    out_w = vec4(0.0);
+    out_fr = vec4(0.0);
+    out_ab = vec4(0.0);
+    out_co = vec4(0.0);
+    out_ev = vec4(0.0);
+    return;
+  }
+  TPResult r = tp_trace(o, d, u_channel, u_offset, u_contact, u_cap, u_pack2 != 0, rec_p0.xyz,
+                        rec_n.xyz, rec_a, rec_box);
   out_hit = vec4(r.uv, float(r.fate), float(r.events));
   out_w = vec4(r.weight, float(r.key & 65535u));
   out_fr = vec4(r.fresnel, float(r.key >> 16));
-  out_ab = vec4(r.absorbed, float(r.visits));
-  out_s = vec4(r.S, r.t_r);
-  out_d = vec4(r.D, 0.0);
+  out_ab = vec4(u_exit != 0 ? r.exit_o : r.absorbed, r.ev[0]);
+  out_co = vec4(u_exit != 0 ? r.exit_d : r.colour, r.ev[1]);
+  out_ev = vec4(r.ev[2], r.ev[3], r.ev[4], r.ev[5]);
 }
 """,
     vertex_in=(("vec2", "pos"),),
-    fragment_out=("out_hit", "out_w", "out_fr", "out_ab", "out_s", "out_d"),
+    fragment_out=("out_hit", "out_w", "out_fr", "out_ab", "out_co", "out_ev"),
     uniforms=FRAME_UNIFORMS
     + (
         ("mat4", "rec_a"),
         ("vec4", "rec_p0"),
         ("vec4", "rec_n"),
+        ("vec4", "rec_box"),
         ("int", "u_channel"),
         ("int", "u_cap"),
         ("int", "u_ray_mode"),
+        ("int", "u_pack2"),
+        ("int", "u_exit"),
         ("float", "u_offset"),
+        ("float", "u_contact"),
     ),
-    samplers=("tex_faces", "tex_nodes", "tex_mat", "tex_st"),
+    samplers=("tex_faces", "tex_nodes", "tex_mat", "tex_rmask", "tex_ray_a", "tex_ray_b"),
     libraries=("optics", "bvh", "transport"),
     defines=(("FACE_ROW", str(FACE_ROW)), ("NODE_ROW", str(NODE_ROW))),
 )
 
-#: names of the record's slots, for :meth:`PathSearch.record`
-SLOTS = ("hit", "w", "fresnel", "absorbed", "exit_s", "exit_d")
+N_SLOTS = len(TRACE.fragment_out)
 
 
 def v4(a, w=0.0):
@@ -147,7 +161,8 @@ def v4(a, w=0.0):
 
 def merged_glass(glasses):
     """Every glass of a (localised) scene as one mesh: vertices, faces, unit vertex normals, the
-    glass index of each face and its smooth patch (faces connected through shared vertices)."""
+    glass index of each face and its smooth patch (faces connected through shared vertices), as
+    :func:`caustic_addon.core.transport.prepare_glass` numbers them."""
     vs, fs, ns, gof = [], [], [], []
     off = 0
     for k, g in enumerate(glasses):
@@ -168,10 +183,24 @@ def materials(glasses) -> np.ndarray:
     mat = np.zeros((3, len(glasses), 4))
     for k, g in enumerate(glasses):
         mat[0, k, :3] = g.ior
-        mat[0, k, 3] = cc.MODEL_CODES[g.model]
+        mat[0, k, 3] = tp.MODEL_CODES[g.model]
         mat[1, k, :3] = g.absorption
         mat[2, k, :3] = g.color
     return mat.astype(np.float32)
+
+
+def receiver_mask(receiver, affine_rows=None, size: int = MASK_SIZE):
+    """``(mask (size, size), box (u0, v0, u1, v1))``: 1 where the receiver's UV layout covers a
+    mask texel (any part of it), over the UV bounding box."""
+    uv = receiver.uv
+    lo, hi = uv.reshape(-1, 2).min(axis=0), uv.reshape(-1, 2).max(axis=0)
+    ext = np.maximum(hi - lo, 1e-12)
+    lo, hi = lo - 1e-6 * ext, hi + 1e-6 * ext
+    q = (uv - lo) / (hi - lo) * size
+    e1, e2 = q[:, 1] - q[:, 0], q[:, 2] - q[:, 0]
+    area = np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
+    cov = splat_exact(q, np.maximum(area, 1e-30), size, size)
+    return (cov > 0).astype(np.float32), np.array([lo[0], lo[1], hi[0], hi[1]])
 
 
 def _glass_key(glasses) -> str:
@@ -194,48 +223,52 @@ class PathSearch:
         self.q_trace = self._keep(host.fullscreen_mesh(self.p_trace))
         self.t_dummy = self._keep(host.texture(1, 1))
         self._glass_objs = []
+        self._receiver_objs = []
         self.glass_key = None
+        self.receiver_key = None
         self.glass: GlassTextures | None = None
-        self.t_faces = self.t_nodes = self.t_mat = None
+        self.t_faces = self.t_nodes = self.t_mat = self.t_mask = None
         self.frame_uniforms = None
         self.frame = None
         self.receiver_uniforms = None
         self.scale = 1.0
+        self.pack2 = True
         self._targets = {}  # (width, height) -> (textures, framebuffer)
         self.cap = EVENT_CAP
+        self.uploads = {"glass": 0, "receiver": 0}  #: how often each was uploaded (the preview's test)
 
     def _keep(self, obj):
         self._made.append(obj)
         return obj
 
     def release(self):
-        self.host.release(*reversed(self._glass_objs))
+        self.host.release(*reversed(self._glass_objs), *reversed(self._receiver_objs))
         for texs, fb in self._targets.values():
             self.host.release(fb, *texs)
         self.host.release(*reversed(self._made))
-        self._glass_objs, self._made, self._targets = [], [], {}
+        self._glass_objs, self._receiver_objs, self._made, self._targets = [], [], [], {}
 
     # scene ---------------------------------------------------------------------------------
     def set_glass(self, glasses) -> bool:
-        """Upload the glass (localised); True when it changed. Materials are re-uploaded always
-        (cheap); the BVH only when the meshes changed."""
+        """Upload the glass (localised); True when the meshes changed (the BVH is built only
+        then). Materials are uploaded again every time (a few texels)."""
         key = _glass_key(glasses)
         h = self.host
-        if key != self.glass_key:
+        changed = key != self.glass_key
+        if changed:
             h.release(*reversed(self._glass_objs))
             self._glass_objs = []
             self.t_mat = None
             v, f, n, gof, patch = merged_glass(glasses)
             self.glass = pack_glass(v, f, n, gof, patch)
             self.scale = float(np.linalg.norm(v.max(axis=0) - v.min(axis=0))) or 1.0
+            self.pack2 = int(patch.max()) * 8 + 4 + 1 < 4096
             gt = self.glass
             self.t_faces = h.texture(gt.faces.shape[1], gt.faces.shape[0], gt.faces)
             self.t_nodes = h.texture(gt.nodes.shape[1], gt.nodes.shape[0], gt.nodes)
             self._glass_objs += [self.t_faces, self.t_nodes]
             self.glass_key = key
-            changed = True
-        else:
-            changed = False
+            self.uploads["glass"] += 1
         mat = materials(glasses)
         if self.t_mat is not None:
             h.release(self.t_mat)
@@ -254,27 +287,43 @@ class PathSearch:
             "frame_p": np.array([frame.half, 1.0 if frame.kind == "ORTHOGRAPHIC" else 0.0, n, radius]),
         }
 
-    def set_receiver(self, plane, affine):
-        """A planar receiver: ``plane`` = (point, unit normal), ``affine`` (4, 2): uv = [p, 1] @ A."""
+    def set_receiver(self, receiver, plane, affine) -> bool:
+        """A planar receiver with an affine UV chart: ``plane`` = (point, unit normal), ``affine``
+        (4, 2): uv = [p, 1] @ A. True when it changed (its outline mask is uploaded only then)."""
         if affine is None:
             raise SceneError("the GPU path search needs a planar receiver with an affine UV map")
         p0, nn = plane
         A = np.zeros((4, 4))
         A[0] = affine[:, 0]
         A[1] = affine[:, 1]
-        self.receiver_uniforms = {"rec_a": A, "rec_p0": v4(p0), "rec_n": v4(nn)}
+        key = hashlib.sha1(
+            b"".join(
+                np.ascontiguousarray(a).tobytes() for a in (receiver.vertices, receiver.faces, receiver.uv)
+            )
+        ).hexdigest()
+        changed = key != self.receiver_key
+        if changed:
+            self.host.release(*self._receiver_objs)
+            mask, box = receiver_mask(receiver)
+            self.t_mask = self.host.texture(mask.shape[1], mask.shape[0], mask[..., None])
+            self._receiver_objs = [self.t_mask]
+            self.box = box
+            self.receiver_key = key
+            self.uploads["receiver"] += 1
+        self.receiver_uniforms = {"rec_a": A, "rec_p0": v4(p0), "rec_n": v4(nn), "rec_box": self.box}
         self.receiver_plane = (np.asarray(p0, float), np.asarray(nn, float))
+        return changed
 
     # passes --------------------------------------------------------------------------------
     def targets(self, width: int, height: int):
         key = (int(width), int(height))
         if key not in self._targets:
             h = self.host
-            texs = [h.texture(width, height) for _ in SLOTS]
+            texs = [h.texture(width, height) for _ in range(N_SLOTS)]
             self._targets[key] = (texs, h.framebuffer(texs))
         return self._targets[key]
 
-    def _uniforms(self, channel, mode, n):
+    def _uniforms(self, channel, mode, n, exit_rays=False):
         u = dict(self.frame_uniforms, **self.receiver_uniforms)
         u["frame_p"] = u["frame_p"].copy()
         u["frame_p"][2] = n
@@ -282,74 +331,173 @@ class PathSearch:
             u_channel=int(channel),
             u_cap=int(self.cap),
             u_ray_mode=int(mode),
+            u_pack2=int(self.pack2),
+            u_exit=int(bool(exit_rays)),
             u_offset=START_OFFSET * self.scale,
+            u_contact=CONTACT * self.scale,
         )
         return u
 
-    def _tex(self, st=None):
-        return {"tex_faces": self.t_faces, "tex_nodes": self.t_nodes, "tex_mat": self.t_mat, "tex_st": st}
+    def _tex(self, a=None, b=None):
+        return {
+            "tex_faces": self.t_faces,
+            "tex_nodes": self.t_nodes,
+            "tex_mat": self.t_mat,
+            "tex_rmask": self.t_mask,
+            "tex_ray_a": a or self.t_dummy,
+            "tex_ray_b": b or self.t_dummy,
+        }
 
     def trace_grid(self, n: int, channel: int = 1):
         """Trace the n x n grid into the (n, n) targets (kept on the GPU: ``targets(n, n)``)."""
         texs, fb = self.targets(n, n)
         self.host.draw(
-            fb,
-            self.p_trace,
-            self.q_trace,
-            uniforms=self._uniforms(channel, 0, n),
-            textures=self._tex(self.t_dummy),
+            fb, self.p_trace, self.q_trace, uniforms=self._uniforms(channel, 0, n), textures=self._tex()
         )
         return texs, fb
 
-    def trace_st(self, s, t, channel: int = 1, width: int = 512) -> dict:
-        """Trace rays of frame parameters (s, t); returns their record (see :meth:`record`)."""
-        s = np.asarray(s, float).reshape(-1)
-        t = np.asarray(t, float).reshape(-1)
-        m = s.size
+    def _trace_batch(self, a, b, mode, channel, exit_rays=False, width=512) -> dict:
+        m = a.shape[0]
         if m == 0:
-            return self._empty()
-        w = max(1, min(width, m))
-        rows = -(-m // w)
-        q = np.zeros((rows * w, 4), np.float32)
-        q[:m, 0], q[:m, 1], q[:m, 2] = s, t, 1.0
+            return record_from_slots([np.zeros((0, 4), np.float32)] * N_SLOTS, exit_rays)
+        # rays in tiles of 4 x 4 texels, in the order given (neighbouring rays share a tile: the
+        # shader's lanes then follow similar paths)
+        w = max(4, min(width, -(-m // 4) * 4))
+        w = -(-w // 4) * 4
+        per_row = w // 4
+        tiles = -(-m // 16)
+        rows = -(-tiles // per_row) * 4
+        k = np.arange(m)
+        tile, within = k // 16, k % 16
+        x = (tile % per_row) * 4 + within % 4
+        y = (tile // per_row) * 4 + within // 4
         h = self.host
-        tst = h.texture(w, rows, q.reshape(rows, w, 4))
+        ta = np.zeros((rows, w, 4), np.float32)
+        ta[y, x, : a.shape[1]] = a
+        ta[y, x, 3] = 1.0
+        tex_a = h.texture(w, rows, ta)
+        tex_b = None
+        if b is not None:
+            tb = np.zeros((rows, w, 4), np.float32)
+            tb[y, x, :3] = b
+            tex_b = h.texture(w, rows, tb)
         try:
             _, fb = self.targets(w, rows)
             h.draw(
                 fb,
                 self.p_trace,
                 self.q_trace,
-                uniforms=self._uniforms(channel, 1, 2),
-                textures=self._tex(tst),
+                uniforms=self._uniforms(channel, mode, 2, exit_rays),
+                textures=self._tex(tex_a, tex_b),
             )
-            return self.record(fb, m)
+            slots = [self.host.read(fb, s)[y, x] for s in range(N_SLOTS)]
+            return record_from_slots(slots, exit_rays)
         finally:
-            h.release(tst)
+            h.release(tex_a, *([tex_b] if tex_b is not None else []))
 
-    def _empty(self):
-        return record_from_slots([np.zeros((0, 4), np.float32)] * len(SLOTS))
+    def trace_st(self, s, t, channel: int = 1, exit_rays: bool = False) -> dict:
+        """Trace rays of frame parameters (s, t); returns their record (see :func:`record_from_slots`)."""
+        st = np.stack([np.asarray(s, float).reshape(-1), np.asarray(t, float).reshape(-1)], 1)
+        return self._trace_batch(st, None, 1, channel, exit_rays)
 
-    def record(self, fb, count: int | None = None) -> dict:
-        """Read a pass's record back: a dict of per-ray arrays (the first ``count`` texels)."""
-        slots = [self.host.read(fb, k).reshape(-1, 4) for k in range(len(SLOTS))]
-        if count is not None:
-            slots = [a[:count] for a in slots]
-        return record_from_slots(slots)
+    def trace_rays(self, o, d, channel: int = 1, exit_rays: bool = False) -> dict:
+        """Trace rays (o, d) (localised scene coordinates)."""
+        o = np.asarray(o, float).reshape(-1, 3)
+        return self._trace_batch(o, np.asarray(d, float).reshape(-1, 3), 2, channel, exit_rays)
+
+    def record(self, fb) -> dict:
+        """Read a grid pass's record back (ray index j * n + i)."""
+        return record_from_slots([self.host.read(fb, k).reshape(-1, 4) for k in range(N_SLOTS)])
 
 
-def record_from_slots(slots) -> dict:
-    hit, w, fr, ab, es, ed = slots
-    return {
-        "uv": hit[:, :2].astype(np.float64),
-        "fate": hit[:, 2].astype(np.int64),
-        "events": hit[:, 3].astype(np.int64),
-        "weight": w[:, :3].astype(np.float64),
-        "key": w[:, 3].astype(np.int64) + (fr[:, 3].astype(np.int64) << 16),
-        "fresnel": fr[:, :3].astype(np.float64),
-        "absorbed": ab[:, :3].astype(np.float64),
-        "visits": ab[:, 3].astype(np.int64),
-        "S": es[:, :3].astype(np.float64),
-        "t_r": es[:, 3].astype(np.float64),
-        "D": ed[:, :3].astype(np.float64),
+def _decode_events(ev, n_events, pack2, cap, key32):
+    """(n, cap) int32 event codes from the record's event floats (see the module docstring)."""
+    n = ev.shape[0]
+    out = np.full((n, cap), -1, np.int32)
+    e = np.rint(ev).astype(np.int64)  # (n, 6)
+    if pack2:
+        codes = np.stack([e % 4096, e // 4096], axis=2).reshape(n, -1) - 1  # (n, 12)
+    else:
+        codes = e - 1
+    k = min(cap, codes.shape[1])
+    out[:, :k] = codes[:, :k]
+    out[np.arange(cap)[None, :] >= n_events[:, None]] = -1
+    # longer paths: the next two columns hold the GPU's path hash (key() still tells them apart)
+    long_ = n_events > codes.shape[1]
+    if long_.any() and cap > codes.shape[1] + 1:
+        out[long_, codes.shape[1]] = (key32[long_] & 0xFFFFFF).astype(np.int32)
+        out[long_, codes.shape[1] + 1] = (key32[long_] >> 24).astype(np.int32)
+    return out
+
+
+def record_from_slots(slots, exit_rays: bool = False) -> dict:
+    """The six read-back slots as flat per-ray arrays: ``key`` (the GPU's 32-bit path hash),
+    ``fate``, ``n_events``, ``uv``, ``weight`` (landed; 0 elsewhere), ``books`` (n, len(BOOKS), 3)
+    as :data:`caustic_addon.core.transport.BOOKS` (``exit_o`` and ``exit_d`` instead of the
+    absorbed and colour books with ``exit_rays``), ``events`` (n, 6) the raw event floats.
+    :func:`to_path_record` makes the CPU tracer's record of it."""
+    hit, w, fr, ab, co, evx = slots
+    n = hit.shape[0]
+    fate = np.rint(hit[:, 2]).astype(np.int64)
+    key32 = np.rint(w[:, 3]).astype(np.int64) + (np.rint(fr[:, 3]).astype(np.int64) << 16)
+    carried = w[:, :3].astype(np.float64)
+    landed = fate == tp.LANDED
+    books = np.zeros((n, len(tp.BOOKS), 3))
+    for f_code, name in (
+        (tp.MISSED_GLASS, "missed_glass"),
+        (tp.DIRECT, "direct"),
+        (tp.MISSED_RECEIVER, "missed_receiver"),
+        (tp.CAP, "cap"),
+        (tp.GRAZING, "grazing"),
+    ):
+        m = fate == f_code
+        books[m, _B[name]] = carried[m]
+    books[:, _B["fresnel"]] = fr[:, :3]
+    out = {
+        "key": key32,
+        "fate": fate,
+        "n_events": np.rint(hit[:, 3]).astype(np.int64),
+        "uv": np.where(landed[:, None], hit[:, :2], 0.0).astype(np.float64),
+        "weight": np.where(landed[:, None], carried, 0.0),
+        "books": books,
+        "events": np.concatenate([np.stack([ab[:, 3], co[:, 3]], 1), evx], 1),
     }
+    if exit_rays:
+        out["exit_o"] = ab[:, :3].astype(np.float64)
+        out["exit_d"] = co[:, :3].astype(np.float64)
+    else:
+        books[:, _B["absorbed"]] = ab[:, :3]
+        books[:, _B["colour"]] = co[:, :3]
+    return out
+
+
+_B = {name: k for k, name in enumerate(tp.BOOKS)}
+
+
+def to_path_record(flat: dict, search: PathSearch) -> tp.PathRecord:
+    """The CPU tracer's :class:`~caustic_addon.core.transport.PathRecord` of a flat GPU record
+    (exit rays, ``t_r`` and ``n_r`` only when it was traced with ``exit_rays``; else the absorbed
+    and colour books)."""
+    n = flat["fate"].shape[0]
+    cap = search.cap
+    rec = tp.PathRecord.empty(n, cap)
+    rec.fate[:] = flat["fate"]
+    rec.n_events[:] = flat["n_events"]
+    rec.events[:] = _decode_events(flat["events"], flat["n_events"], search.pack2, cap, flat["key"])
+    landed = flat["fate"] == tp.LANDED
+    rec.receiver[landed] = 0
+    rec.island[landed] = 0
+    rec.uv[:] = flat["uv"]
+    rec.weight[:] = flat["weight"]
+    rec.books[:] = flat["books"]
+    if "exit_o" not in flat:
+        return rec
+    rec.exit_o[:] = flat["exit_o"]
+    rec.exit_d[:] = flat["exit_d"]
+    if landed.any():
+        p0, nn = search.receiver_plane
+        o, d = rec.exit_o[landed], rec.exit_d[landed]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            rec.t_r[landed] = ((p0 - o) @ nn) / (d @ nn)
+        rec.n_r[landed] = nn
+    return rec

@@ -26,11 +26,13 @@ BUDGET = 0.5  #: extra rays at most, as a fraction of the grid's rays
 
 class Refined:
     """The result: rays (s, t) and their record, the refined triangles that took one path
-    (``whole``) and the leaves still mixed (``mixed``), both as index triples into the rays."""
+    (``whole``), the leaves still mixed (``mixed``) and the triangles (grid or refined) whose
+    corners all met no glass but differ in key (``missed``: direct light beside missed light),
+    as index triples into the rays; the grid triangles not refined are the caller's."""
 
-    def __init__(self, s, t, record, whole, mixed, levels, traced):
+    def __init__(self, s, t, record, whole, mixed, missed, levels, traced):
         self.s, self.t, self.record = s, t, record
-        self.whole, self.mixed = whole, mixed
+        self.whole, self.mixed, self.missed = whole, mixed, missed
         self.levels, self.traced = levels, traced
 
 
@@ -41,15 +43,17 @@ def _uniform(key, tris):
 
 def refine(trace, s, t, record, tris, missed, depth: int = DEPTH, budget: int | None = None) -> Refined:
     """Refine the triangles ``tris`` (index triples into rays ``s``, ``t`` with ``record``) whose
-    corners' keys differ; ``missed`` is the fate code of rays that met no glass (triangles all of
-    whose corners missed are left alone). ``budget``: the most new rays (default: unlimited)."""
+    corners' keys differ; ``missed`` are the fate codes of rays that met no glass (triangles all
+    of whose corners have one are left alone). ``budget``: the most new rays (default: unlimited)."""
     s = np.asarray(s, float)
     t = np.asarray(t, float)
     rec = {k: np.asarray(v) for k, v in record.items()}
     tris = np.asarray(tris, np.int64).reshape(-1, 3)
-    all_missed = (rec["fate"][tris] == missed).all(axis=1)
-    cur = tris[~_uniform(rec["key"], tris) & ~all_missed]
+    all_missed = np.isin(rec["fate"][tris], missed).all(axis=1)
+    mixed0 = ~_uniform(rec["key"], tris)
+    cur = tris[mixed0 & ~all_missed]
     whole = [np.zeros((0, 3), np.int64)]
+    gone = [tris[mixed0 & all_missed]]
     traced = 0
     level = 0
     edge_mid = {}  # edge code -> ray index (midpoints shared by neighbouring triangles)
@@ -93,8 +97,9 @@ def refine(trace, s, t, record, tris, missed, depth: int = DEPTH, budget: int | 
             ]
         )
         uni = _uniform(rec["key"], kids)
-        gone = (rec["fate"][kids] == missed).all(axis=1)
-        whole.append(kids[uni & ~gone])
-        cur = kids[~uni & ~gone]
+        off = np.isin(rec["fate"][kids], missed).all(axis=1)
+        whole.append(kids[uni])
+        gone.append(kids[~uni & off])
+        cur = kids[~uni & ~off]
         level += 1
-    return Refined(s, t, rec, np.concatenate(whole), cur, level, traced)
+    return Refined(s, t, rec, np.concatenate(whole), cur, np.concatenate(gone), level, traced)
