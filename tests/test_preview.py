@@ -172,6 +172,7 @@ def test_dirty_only_when_a_role_changes(preview_scene):
     bpy.context.view_layer.update()
     assert st.dirty and st.dirty_roles == {"light"}
     before = st.passes.image_texture
+    uploads = dict(st.passes.paths.uploads)
     # what the passes of an update read back (counted on the host the preview draws with)
     reads, in_run = [], []
     real_read, real_read_texture, real_run = st.host.read, st.host.read_texture, st.passes.run
@@ -197,6 +198,8 @@ def test_dirty_only_when_a_role_changes(preview_scene):
     # the refinement reads the path search's record back (it splits, on the CPU, the ray triangles
     # whose corners took different paths); nothing else reads: no image, no upload check
     assert False not in reads[:n_update] and n_update >= 1
+    # a light drag uploads neither the glass (its BVH) nor the receiver again
+    assert st.passes.paths.uploads == uploads and uploads == {"glass": 1, "receiver": 1}
     # the receiver alone: re-read it, keep the light's fluxes (and the result is the bake's still)
     roles["receiver"].location.z += 0.1
     bpy.context.view_layer.update()

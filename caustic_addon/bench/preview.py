@@ -54,7 +54,7 @@ def _camera_matrices(scene, width, height):
     return view, proj
 
 
-def preview_rows(rays=(64, 128, 256), size=128, repeat=15, width=960, height=540, notes=None, supersample=4):
+def preview_rows(rays=(64, 128, 256), size=128, repeat=15, width=960, height=540, notes=None):
     """One dict per ray grid: rays, size, drag_ms, glass_ms, extract_ms, upload_ms, gpu_ms, redraw_ms."""
     import bpy
     import gpu
@@ -79,7 +79,7 @@ def preview_rows(rays=(64, 128, 256), size=128, repeat=15, width=960, height=540
         base = light.location.copy()
         try:
             for n in rays:
-                pv.rays, pv.size, pv.supersample = int(n), int(size), int(supersample)
+                pv.rays, pv.size = int(n), int(size)
                 inputs = live_preview.preview_inputs(bpy.context)
 
                 def one(dirty=None, inputs=inputs):
@@ -114,7 +114,6 @@ def preview_rows(rays=(64, 128, 256), size=128, repeat=15, width=960, height=540
                     {
                         "rays": int(n),
                         "size": int(size),
-                        "supersample": int(supersample),
                         "drag_ms": 1e3 * float(np.median(drag)),
                         "drag_cpu_ms": 1e3 * float(np.median(drag_cpu)),
                         "glass_ms": 1e3 * float(np.median(glass)),
@@ -159,7 +158,6 @@ def main(argv=None) -> int:
     ap.add_argument("--rays", default="64,128,256", help="comma-separated ray grids")
     ap.add_argument("--size", type=int, default=128, help="preview texture size")
     ap.add_argument("--repeat", type=int, default=15, help="updates per grid")
-    ap.add_argument("--supersample", type=int, default=4, help="preview supersampling (the bake's is 4)")
     ap.add_argument("--width", type=int, default=960)
     ap.add_argument("--height", type=int, default=540)
     args = ap.parse_args(argv)
@@ -176,7 +174,6 @@ def main(argv=None) -> int:
         args.width,
         args.height,
         notes,
-        args.supersample,
     )
     print(format_rows(rows))
     for n in notes:

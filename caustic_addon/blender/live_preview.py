@@ -6,9 +6,11 @@ When ``scene.caustic_preview.show`` is on, a ``POST_VIEW`` draw handler of the 3
 
 1. re-runs :class:`~caustic_addon.gpu.passes.caustics.CausticPasses` on Blender's gpu host (the
    current GL context) when something relevant changed, at the preview's own ray grid and texture
-   size: the same shaders and units as a bake (W/m^2 per texel of the receiver's active UV map),
-   and the passes read nothing back to the CPU (``set_scene``, run only when a role changed,
-   reads back the glass's depth complexity from the light: a small max-reduced image);
+   size: the bake's passes, shaders and units (every surface a ray meets, W/m^2 per texel of the
+   receiver's active UV map). The passes read the path search's record back once per update (the
+   refinement splits, on the CPU, the ray triangles whose corners took different paths), and
+   upload only what changed: a light drag uploads the frame and the ray grid's fluxes, never the
+   glass (its BVH) or the receiver;
 2. draws the receiver (evaluated mesh, world matrix) with that texture sampled by its UVs, depth
    tested against what the viewport drew (a tiny depth bias so it wins against the receiver itself),
    added to the framebuffer (``ADDITIVE_PREMULT``, alpha 0: the view's alpha is left as it was).
@@ -31,7 +33,7 @@ from Blender again (the others are cached), then the passes re-run. Otherwise a 
 **Roles** are the Caustics panel's fields; empty fields are taken from the selection when the
 preview first resolves them and then kept (pinned), so selecting the light to drag it does not
 change what is previewed. The GPU resources (passes, receiver batch, shader) are kept between
-updates (the passes are remade only when the ray grid, texture size or supersampling change) and
+updates (the passes are remade only when the ray grid or the texture size change) and
 freed on toggle-off, unregister and file load (``load_pre``). ``gpu`` is imported only when drawing.
 """
 
@@ -164,7 +166,6 @@ def _settings_signature(roles, eff, pv) -> tuple:
         eff.epsilon,
         int(pv.rays),
         int(pv.size),
-        int(pv.supersample),
     )
 
 
@@ -267,7 +268,8 @@ def _albedo(receiver_obj) -> float:
 def update_preview(depsgraph, roles, eff, pv, force: bool = False) -> bool:
     """Re-run the passes if anything relevant changed (or ``force``); True when they ran.
 
-    Draws into the passes' own framebuffers on Blender's gpu host; reads nothing back.
+    Draws into the passes' own framebuffers on Blender's gpu host; reads back the path search's
+    record (for the refinement) and nothing else.
     """
     from ..core.scene import SceneError
     from ..gpu.host import get_host
@@ -282,7 +284,7 @@ def update_preview(depsgraph, roles, eff, pv, force: bool = False) -> bool:
     t0 = time.perf_counter()
     if state.host is None:
         state.host = get_host("blender", warm_up=False)
-    key = (int(pv.rays), int(pv.size), int(pv.supersample))
+    key = (int(pv.rays), int(pv.size))
     if state.passes is None or state.passes_key != key:
         if state.passes is not None:
             state.passes.release()
@@ -307,13 +309,8 @@ def update_preview(depsgraph, roles, eff, pv, force: bool = False) -> bool:
         p = state.passes
         p.set_scene(sc, emitted=p.emitted if keep_emitted else None)
         t2 = time.perf_counter()
-        p.run(passes=_plan(eff, sc.glasses))  # the bake's passes, in its order (no read-back)
-        depth = int(getattr(p, "depth_complexity", 0) or 0)
-        state.note = (
-            f"Rays cross up to {depth} glass surfaces here: the bake may use numpy and differ a little."
-            if depth > 2
-            else None
-        )
+        p.run(passes=_plan(eff, sc.glasses))  # the bake's passes, in its order
+        state.note = None
         t3 = time.perf_counter()
     except SceneError as exc:
         state.message = str(exc)

@@ -69,14 +69,6 @@ class CausticPreviewSettings(bpy.types.PropertyGroup):
         soft_max=1024,
         update=ui_callback(_changed),
     )
-    supersample: bpy.props.IntProperty(
-        name="Supersampling",
-        description="Coverage samples per texel side where the passes deposit (the bake uses 4)",
-        default=4,
-        min=1,
-        max=8,
-        update=ui_callback(_changed),
-    )
     exposure: bpy.props.FloatProperty(
         name="Exposure",
         description="Brightness of the preview in stops (the caustic is shown as rho E / pi x 2^exposure)",
@@ -95,7 +87,6 @@ def draw_settings(layout, settings, header: bool = True):
     col.active = settings.show
     col.prop(settings, "rays")
     col.prop(settings, "size")
-    col.prop(settings, "supersample")
     col.prop(settings, "exposure")
     if settings.show and live_preview.state.message:
         col.label(text=live_preview.state.message, icon="ERROR")
