@@ -14,6 +14,7 @@ BENCHMARKS = {
     "curvature": "mesh-space curvature (normal rays) vs cotangent Laplacian and angle defect",
     "caustics": "caustic bake (flux per ray triangle) vs photon histograms, against an exact trace",
     "soft": "lights with extent over the ball: the bake's light samples vs Cycles path tracing (needs bpy)",
+    "gpu": "GPU caustic bake: passes and whole-bake ms at 256^2..2048^2 rays, L1 against saved numpy bakes",
     "preview": "live viewport preview: ms per update (passes + draw) against the ray grid (needs bpy)",
     "all": "every benchmark, written to docs/benchmarks.md with PNG plots (bench/report/)",
 }
@@ -41,6 +42,10 @@ def main(argv=None) -> int:
         from . import soft_lights
 
         return int(soft_lights.main(rest) or 0)
+    if name == "gpu":
+        from . import gpu
+
+        return int(gpu.main(rest) or 0)
     if name == "preview":
         from . import preview
 

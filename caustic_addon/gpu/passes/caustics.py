@@ -291,13 +291,16 @@ def bake_caustics_gpu(scene: CausticScene, settings: BakeSettings | None, host: 
         passes.set_scene(sc)
         t1 = time.perf_counter()
         passes.run(_plan(sc, settings.dispersion))
+        tg = time.perf_counter()
         image = passes.image()
         in_texture = passes.deposit.read().astype(np.float64).sum(axis=(0, 1))
         t2 = time.perf_counter()
         b = passes.books()
         g = passes.geometry
         records = passes.records
-        timings = dict(passes.timings, prepare=t1 - t0, passes_and_read=t2 - t1)
+        # the GPU's share: the path search's passes, the deposits and the resolve with the reads
+        gpu = passes.paths.seconds + passes.deposit.seconds + (t2 - tg)
+        timings = dict(passes.timings, prepare=t1 - t0, passes_and_read=t2 - t1, gpu=gpu)
     finally:
         passes.release()
     on = g.scale > 0
@@ -339,5 +342,6 @@ def bake_caustics_gpu(scene: CausticScene, settings: BakeSettings | None, host: 
             "search": "bvh",
             "per_ray": last[0],
             "max_events": int(last[0]["n_events"].max()),
+            "splat_share": float(books["splats"].mean() / max(books["landed"].mean(), 1e-300)),
         },
     )

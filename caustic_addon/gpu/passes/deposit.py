@@ -18,6 +18,8 @@ additive float blending.
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
 from ...core import caustics as cc
@@ -147,6 +149,7 @@ class Deposit:
         for o in (self.t_flux, self.fb):
             mk(o)
         self._grid_mesh = {}  # n -> mesh of 6 (n - 1)^2 vertex ids
+        self.seconds = 0.0  #: wall time in the deposit draws, summed
         self.t_em = None
         self.em_n = None
 
@@ -176,6 +179,7 @@ class Deposit:
         """Deposit the grid triangles from the path search's record textures (slots 0, 1, 2)."""
         if self.em_n != n:
             raise ValueError(f"emitted fluxes are for {self.em_n}^2 rays, not {n}^2")
+        t0 = time.perf_counter()
         h = self.host
         if n not in self._grid_mesh:
             vid = np.arange(12 * (n - 1) ** 2, dtype=np.float32).reshape(-1, 1)
@@ -197,12 +201,14 @@ class Deposit:
             },
             blend="additive",
         )
+        self.seconds += time.perf_counter() - t0
 
     def triangles(self, uv, flux):
         """Deposit triangles of corner UVs ``uv`` (m, 3, 2) carrying ``flux`` (m, 3) W."""
         m = uv.shape[0]
         if m == 0:
             return
+        t0 = time.perf_counter()
         uv = np.asarray(uv, np.float32)
         rep = lambda a: np.repeat(a, 6, axis=0)  # noqa: E731
         attrs = {
@@ -217,6 +223,7 @@ class Deposit:
             h.draw(self.fb, self.p_list, mesh, uniforms={"u_size": self.size}, textures={}, blend="additive")
         finally:
             h.release(mesh)
+            self.seconds += time.perf_counter() - t0
 
     def read(self) -> np.ndarray:
         return self.host.read(self.fb)[..., :3]

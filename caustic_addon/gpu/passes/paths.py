@@ -39,6 +39,7 @@ the frame's uniforms).
 from __future__ import annotations
 
 import hashlib
+import time
 
 import numpy as np
 
@@ -236,6 +237,7 @@ class PathSearch:
         self._targets = {}  # (width, height) -> (textures, framebuffer)
         self.cap = EVENT_CAP
         self.uploads = {"glass": 0, "receiver": 0}  #: how often each was uploaded (the preview's test)
+        self.seconds = 0.0  #: wall time in this object's passes (upload, draw, read-back), summed
 
     def _keep(self, obj):
         self._made.append(obj)
@@ -357,6 +359,13 @@ class PathSearch:
         return texs, fb
 
     def _trace_batch(self, a, b, mode, channel, exit_rays=False, width=512) -> dict:
+        t0 = time.perf_counter()
+        try:
+            return self._trace_batch_timed(a, b, mode, channel, exit_rays, width)
+        finally:
+            self.seconds += time.perf_counter() - t0
+
+    def _trace_batch_timed(self, a, b, mode, channel, exit_rays, width) -> dict:
         m = a.shape[0]
         if m == 0:
             return record_from_slots([np.zeros((0, 4), np.float32)] * N_SLOTS, exit_rays)
@@ -407,7 +416,10 @@ class PathSearch:
 
     def record(self, fb) -> dict:
         """Read a grid pass's record back (ray index j * n + i)."""
-        return record_from_slots([self.host.read(fb, k).reshape(-1, 4) for k in range(N_SLOTS)])
+        t0 = time.perf_counter()
+        slots = [self.host.read(fb, k).reshape(-1, 4) for k in range(N_SLOTS)]
+        self.seconds += time.perf_counter() - t0
+        return record_from_slots(slots)
 
 
 def _decode_events(ev, n_events, pack2, cap, key32):
