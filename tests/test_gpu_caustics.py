@@ -19,7 +19,13 @@ from caustic_addon.core import transport as tp
 from caustic_addon.core.raster import splat_exact
 from caustic_addon.core.scene import BakeSettings, SceneError
 from caustic_addon.gpu.host import ShaderSpec
-from caustic_addon.gpu.passes.caustics import OFF_GLASS, CausticPasses, _tri_flux, bake_caustics_gpu
+from caustic_addon.gpu.passes.caustics import (
+    OFF_GLASS,
+    CausticPasses,
+    _core_takes_a_tracer,
+    _tri_flux,
+    bake_caustics_gpu,
+)
 from caustic_addon.gpu.passes.refine import BUDGET, DEPTH, refine
 from caustic_addon.gpu.passes.resolve import texel_scale
 
@@ -185,7 +191,51 @@ def test_curved_receiver_is_baked_with_numpy_and_says_so(mgl):
 
 
 # ---------------------------------------------------------------------------------------------
-# any glass: the GPU bake against the same refinement driven by the numpy transport
+# any glass: the CPU bake's refinement and deposit on GPU records
+
+
+needs_core_tracer = pytest.mark.skipif(
+    not _core_takes_a_tracer(),
+    reason="core.caustics.bake_caustics takes no tracer yet (the 'any glass' work)",
+)
+
+
+def _wine():
+    return cs.wine_glass_scene()
+
+
+# measured on llvmpipe at 128^2 rays, 64^2 texels: ball 5e-6 (point) / 3e-6 (sun), stacked balls
+# 6e-6, shell 4e-6, water in the tumbler 0.11%, wine glass 0.11% (float32 paths part from float64
+# ones in the few chaotic bands the bake gives a third per corner)
+@needs_core_tracer
+@pytest.mark.parametrize(
+    "name,bound",
+    [
+        ("POINT", 1e-4),
+        ("SUN", 1e-4),
+        ("stacked", 1e-4),
+        ("shell", 1e-4),
+        ("water_glass", 5e-3),
+        ("wine", 5e-3),
+    ],
+)
+def test_gpu_records_in_the_cpu_bake_equal_the_numpy_bake(host, name, bound):
+    sc = {
+        "POINT": lambda: cs.sphere_scene("POINT"),
+        "SUN": lambda: cs.sphere_scene("SUN"),
+        "wine": _wine,
+    }.get(name, SCENES.get(name))()
+    st = BakeSettings(rays=128, size=64)
+    ref = cc.bake_caustics(sc, st)
+    r = bake_caustics_gpu(sc, st, host, driver="core")
+    assert r.backend == host.name and r.extra["driver"] == "core"
+    assert rel_l1(r.image[..., 1], ref.image[..., 1]) < bound
+    assert abs(r.flux_received / ref.flux_received - 1) < bound
+    assert books_balance(r) < 1e-6
+
+
+# ---------------------------------------------------------------------------------------------
+# the passes' own refinement (the live preview's) against the same refinement on the numpy transport
 
 
 def cpu_twin(scene, rays, size):
@@ -241,7 +291,7 @@ def cpu_twin(scene, rays, size):
 def test_gpu_bake_equals_its_numpy_twin_on_any_glass(mgl, name, bound):
     sc = SCENES[name]()
     twin = cpu_twin(sc, 64, 32)
-    r = bake_caustics_gpu(sc, BakeSettings(rays=64, size=32), mgl)
+    r = bake_caustics_gpu(sc, BakeSettings(rays=64, size=32), mgl, driver="passes")
     err = rel_l1(r.image[..., 1], twin[..., 1])
     assert err < bound, err
     assert books_balance(r) < 1e-6  # the flux target is float32

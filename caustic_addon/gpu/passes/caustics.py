@@ -42,11 +42,11 @@ from ...core import transport as tp
 from ...core.scene import BakeResult, BakeSettings, CausticScene, SceneError
 from ..host import Host
 from .deposit import Deposit, grid_emitted
-from .paths import PathSearch
+from .paths import PathSearch, to_path_record
 from .refine import BUDGET, DEPTH, refine
 from .resolve import Resolve, texel_scale
 
-__all__ = ["CausticPasses", "bake_caustics_gpu", "supported", "DEPTH"]
+__all__ = ["CausticPasses", "GPUTracer", "bake_caustics_gpu", "supported", "DEPTH"]
 
 
 def supported(scene: CausticScene) -> str | None:
@@ -278,10 +278,78 @@ def _tri_books(b, rec, tris, em, lc, corners: bool = False):
         b[name] += (bk[:, k] * e).sum(axis=0)
 
 
-def bake_caustics_gpu(scene: CausticScene, settings: BakeSettings | None, host: Host) -> BakeResult:
-    """The caustic bake on ``host`` (see the module docstring). The scene must be one the GPU
-    passes take (:func:`supported`); :func:`caustic_addon.bake.bake_caustics` decides that."""
+class GPUTracer:
+    """The path search as the CPU bake's tracer: ``tracer(o, d, channel) -> PathRecord`` for
+    :func:`caustic_addon.core.caustics.bake_caustics` (``trace_rays``), so that the same refinement
+    and deposit run on GPU records. ``sc`` is the localised scene the bake traces in."""
+
+    def __init__(self, host: Host, sc: CausticScene, cap: int = tp.DEFAULT_CAP):
+        self.paths = PathSearch(host)
+        self.paths.cap = int(cap)
+        self.paths.set_glass(sc.glasses)
+        c, r = cc.glass_bounds(sc.glasses)
+        rc = cc._prepare_receiver(sc.receiver)
+        self.paths.set_receiver(sc.receiver, rc.plane, rc.affine)
+        # rays come as (o, d): the frame only fills the uniforms
+        self.paths.set_frame(cc.LightFrame("ORTHOGRAPHIC", c, np.eye(3)[0], np.eye(3)[1], np.eye(3)[2], r), r)
+        self.rays = 0
+
+    def __call__(self, o, d, channel: int = 1) -> tp.PathRecord:
+        self.rays += len(o)
+        return to_path_record(self.paths.trace_rays(o, d, channel), self.paths)
+
+    def release(self):
+        self.paths.release()
+
+
+def _core_takes_a_tracer() -> bool:
+    import inspect
+
+    return "trace_rays" in inspect.signature(cc.bake_caustics).parameters
+
+
+def bake_caustics_gpu(
+    scene: CausticScene, settings: BakeSettings | None, host: Host, driver: str | None = None
+) -> BakeResult:
+    """The caustic bake on ``host``. The scene must be one the GPU passes take (:func:`supported`);
+    :func:`caustic_addon.bake.bake_caustics` decides that.
+
+    ``driver``: ``'core'`` runs the CPU bake's refinement and deposit
+    (:func:`caustic_addon.core.caustics.bake_caustics`) on the GPU path search's records
+    (:class:`GPUTracer`): the numpy bake's image but for float32 paths; ``'passes'`` runs
+    :class:`CausticPasses` (the path search over the whole grid, subdivision, the GPU deposit;
+    what the live preview runs). Default: ``'core'`` where the CPU bake takes a tracer."""
     settings = settings or BakeSettings()
+    if driver is None:
+        driver = "core" if _core_takes_a_tracer() else "passes"
+    if driver == "passes":
+        return _bake_passes(scene, settings, host)
+    if driver != "core":
+        raise ValueError(f"unknown driver {driver!r}: 'core' or 'passes'")
+    if not scene.glasses:
+        raise SceneError("No glass to bake.")
+    why = supported(scene)
+    if why is not None:
+        raise SceneError(f"The GPU passes cannot bake this scene ({why}).")
+    t0 = time.perf_counter()
+    tracer = GPUTracer(host, scene.localized(), getattr(settings, "cap", tp.DEFAULT_CAP))
+    try:
+        t1 = time.perf_counter()
+        r = cc.bake_caustics(scene, settings, trace_rays=tracer)
+    finally:
+        tracer.release()
+    r.backend = host.name
+    r.seconds = time.perf_counter() - t0
+    tm = r.extra.setdefault("timings", {})
+    tm["upload"] = t1 - t0
+    tm["gpu"] = tracer.paths.seconds
+    r.extra["search"] = "bvh"
+    r.extra["driver"] = "core"
+    return r
+
+
+def _bake_passes(scene: CausticScene, settings: BakeSettings, host: Host) -> BakeResult:
+    """The bake by :class:`CausticPasses` (see :func:`bake_caustics_gpu`)."""
     t0 = time.perf_counter()
     if not scene.glasses:
         raise SceneError("No glass to bake.")
@@ -340,6 +408,7 @@ def bake_caustics_gpu(scene: CausticScene, settings: BakeSettings | None, host: 
             "origin": sc.origin,
             "coverage": "exact",
             "search": "bvh",
+            "driver": "passes",
             "per_ray": last[0],
             "max_events": int(last[0]["n_events"].max()),
             "splat_share": float(books["splats"].mean() / max(books["landed"].mean(), 1e-300)),
