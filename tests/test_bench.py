@@ -71,3 +71,53 @@ def test_bench_quick_without_models(tmp_path, capsys):
 
 def test_bench_unknown_name():
     assert bench_main(["nope"]) == 2
+
+
+def test_bench_gpu_round_trips_its_scenes_and_runs_on_saved_data(tmp_path, capsys):
+    """'bench gpu' needs only the saved scenes and numpy bakes: the ball's scene file loads back
+    to the same arrays, and a run at 64^2 rays prints its row with an L1 against a numpy bake
+    saved (here, into tmp_path) by --make-data."""
+    import pytest
+
+    from caustic_addon.bench import gpu as bg
+    from caustic_addon.core import caustic_scenes as cs
+
+    try:
+        import moderngl  # noqa: F401
+    except ImportError:
+        pytest.skip("moderngl is not installed")
+    sc = cs.sphere_scene("POINT", segments=24, rings=12)
+    bg.save_scene(tmp_path / "s.npz", sc)
+    back = bg.load_scene(tmp_path / "s.npz")
+    assert np.array_equal(back.glasses[0].vertices, sc.glasses[0].vertices)
+    assert np.array_equal(back.glasses[0].faces, sc.glasses[0].faces)
+    assert back.light.kind == "POINT" and np.allclose(back.light.position, sc.light.position)
+    assert np.array_equal(back.receiver.uv, sc.receiver.uv)
+    assert (
+        bench_main(["gpu", "--make-data", "--scenes", "ball", "--ref-rays", "64", "--data", str(tmp_path)])
+        == 0
+    )
+    capsys.readouterr()
+    assert (
+        bench_main(
+            [
+                "gpu",
+                "--scenes",
+                "ball",
+                "--rays",
+                "64",
+                "--ref-rays",
+                "64",
+                "--repeat",
+                "1",
+                "--data",
+                str(tmp_path),
+            ]
+        )
+        == 0
+    )
+    out = capsys.readouterr().out
+    row = [ln for ln in out.splitlines() if ln.strip().startswith("ball")]
+    assert len(row) == 1 and "64²" in row[0], out
+    l1 = float(row[0].split("%")[0].split()[-1])
+    assert l1 < 5.0, row  # the GPU bake of the saved ball against its saved numpy bake

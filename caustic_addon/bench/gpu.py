@@ -12,8 +12,11 @@ a lathe line solidified). For each host (``--hosts``, default moderngl) and each
 * ``bake ms``: the whole bake (scene upload with the BVH build, refinement and deposit),
 * ``cpu ms``: the process's CPU time during the bake (on llvmpipe the GPU is this CPU),
 * ``L1``: relative L1 (green channel) against the saved numpy bake at the same rays,
-* ``numpy ms``: that numpy bake's time when it was made (``--make-data``; another machine,
-  another day: ``--numpy`` bakes it again here, in the same run, when Embree is installed).
+* ``numpy ms``, ``numpy cpu``: that numpy bake's wall and CPU time when it was made
+  (``--make-data``; another machine, another day: ``--numpy`` bakes it again here, in the same
+  run, when Embree is installed), and ``cpu ratio`` = numpy cpu / GPU bake cpu (on a machine
+  shared with other jobs wall times say more about the others than about us; CPU time counts
+  every thread of the process, llvmpipe's included).
 
 Best of ``--repeat`` bakes. The run stops starting new bakes after ``--budget`` seconds (default
 300) and says what it skipped. The GPU and the renderer are printed first: on a machine without
@@ -217,7 +220,8 @@ def main(argv=None) -> int:
         renderer = getattr(host, "renderer", "?")
         soft = " (software: the CPU)" if "llvmpipe" in str(renderer).lower() else ""
         print(f"\nhost {hname}: {renderer}{soft}")
-        cols = ("passes ms", 10), ("bake ms", 9), ("cpu ms", 8), ("L1", 8), ("numpy ms", 9)
+        cols = ("passes ms", 10), ("bake ms", 9), ("cpu ms", 8), ("L1", 8), ("numpy ms", 9), ("numpy cpu", 9)
+        cols += (("cpu ratio", 9),)
         print(f"{'scene':>6} {'rays':>6} " + " ".join(f"{c:>{w}}" for c, w in cols) + "  notes")
         for name in names:
             sc = load_scene(data / f"scene_{name}.npz")
@@ -234,18 +238,23 @@ def main(argv=None) -> int:
                     err = _rel_l1(r.image[..., 1], np.load(ref_path)["image"])
                     if ref_n != n:
                         note.append(f"L1 against the numpy {ref_n}^2 bake")
-                np_ms = 1e3 * meta["bakes"].get(f"{name}_{n}", {}).get("seconds", np.nan)
+                saved = meta["bakes"].get(f"{name}_{n}", {})
+                np_ms = 1e3 * saved.get("seconds", np.nan)
+                np_cpu = 1e3 * saved.get("cpu_seconds", np.nan)
                 if args.numpy:
                     from ..core.caustics import bake_caustics
 
                     t = time.perf_counter()
+                    c = time.process_time()
                     bake_caustics(sc, BakeSettings(rays=n, size=size))
                     np_ms = 1e3 * (time.perf_counter() - t)
-                    note.append(f"numpy/GPU {np_ms / wall:.2f}x")
+                    np_cpu = 1e3 * (time.process_time() - c)
+                    note.append("numpy baked in this run")
                 if r.extra.get("splat_share") is not None:
                     note.append(f"corner shares {100 * r.extra['splat_share']:.1f}% of landed")
                 row = f"{name:>6} {n:>5}² {gpu_ms:>10.0f} {wall:>9.0f} {cpu:>8.0f} {100 * err:>7.2f}%"
-                print(f"{row} {np_ms:>9.0f}  " + "; ".join(note), flush=True)
+                row += f" {np_ms:>9.0f} {np_cpu:>9.0f} {np_cpu / cpu:>8.2f}x"
+                print(f"{row}  " + "; ".join(note), flush=True)
     if skipped:
         print(f"\nskipped (over the {args.budget:.0f} s budget): {', '.join(skipped)}")
     print(f"\n{time.perf_counter() - t_start:.0f} s")
