@@ -191,6 +191,9 @@ def build_bvh(vertices, faces, leaf_size: int = 4) -> BVH:
 
 
 FACE_ROW = 2048  #: faces per row of the face texture (6 texels each)
+#: faces per leaf: measured on llvmpipe (CPU time of the bunny's 512^2 grid trace) 1.73 s at 1,
+#: 1.38 at 2, 1.26 at 4, 1.17 at 8, 1.21 at 16 (the ball: 0.89 at 8, 1.03 at 16)
+LEAF_SIZE = 8
 
 
 @dataclass
@@ -210,7 +213,7 @@ class GlassTextures:
         return (("FACE_ROW", str(FACE_ROW)), ("NODE_ROW", str(NODE_ROW)))
 
 
-def pack_glass(vertices, faces, normals, glass_of_face, patch, leaf_size: int = 4) -> GlassTextures:
+def pack_glass(vertices, faces, normals, glass_of_face, patch, leaf_size: int = LEAF_SIZE) -> GlassTextures:
     """Build the BVH of a (merged) glass mesh and pack faces and nodes into float textures.
 
     Per face (texels): ``p0, glass id``, ``p1, patch id``, ``p2, original face index``, then the
