@@ -129,7 +129,8 @@ def test_exit_rays_match_the_numpy_bake_on_convex_glass(mgl):
         p = CausticPasses(mgl, n, 32)
         try:
             p.set_scene(sc)
-            gpu = p.paths.trace_st(s, t, exit_rays=True)
+            o, d = fr.rays(s, t)
+            gpu = p.paths.trace_rays(o, d, exit_rays=True)
         finally:
             p.release()
         _, _, cpu = cc._Tracer(fr, gl, rc, 1)(s, t)
@@ -196,7 +197,7 @@ def test_curved_receiver_is_baked_with_numpy_and_says_so(mgl):
 
 needs_core_tracer = pytest.mark.skipif(
     not _core_takes_a_tracer(),
-    reason="core.caustics.bake_caustics takes no tracer yet (the 'any glass' work)",
+    reason="core.caustics.bake_caustics takes no tracer yet (issue 11's work)",
 )
 
 

@@ -300,7 +300,7 @@ def test_toggle_off_unregister_and_load_free_the_gpu(preview_scene):
     assert st.holds_gpu() and passes.image_texture.native is not None
     pv.show = False
     preview._toggled(pv, bpy.context)  # what the property's update does with a UI
-    assert not st.holds_gpu() and passes.image_texture.native is None and passes.deposit.t_flux.native is None
+    assert not st.holds_gpu() and passes.image_texture.native is None and passes.paths.t_faces.native is None
     # without the update callback (background mode) the draw handler frees on its next call
     pv.show = True
     render(bpy, preview, TOP, orthographic(1.5))

@@ -40,13 +40,13 @@ import numpy as np
 from ...core import caustics as cc
 from ...core import transport as tp
 from ...core.scene import BakeResult, BakeSettings, CausticScene, SceneError
-from ..host import Host
+from ..host import Host, ShaderSpec
 from .deposit import Deposit, grid_emitted
 from .paths import PathSearch, to_path_record
 from .refine import BUDGET, DEPTH, refine
 from .resolve import Resolve, texel_scale
 
-__all__ = ["CausticPasses", "GPUTracer", "bake_caustics_gpu", "supported", "DEPTH"]
+__all__ = ["CausticPasses", "GridPasses", "GPUTracer", "bake_caustics_gpu", "supported", "DEPTH"]
 
 
 def supported(scene: CausticScene) -> str | None:
@@ -86,13 +86,107 @@ DROPPED = ("missed_receiver", "cap", "grazing", "off_texture", "off_outline")
 LOST = ("fresnel", "absorbed", "colour")
 
 
-class CausticPasses:
-    """GPU resources of the caustic passes for one (rays, size), kept across runs.
+COPY = ShaderSpec(
+    name="caustic_copy",
+    vertex_source="void main() { gl_Position = vec4(pos, 0.0, 1.0); }\n",
+    fragment_source="void main() { out_color = texelFetch(tex_in, ivec2(gl_FragCoord.xy), 0); }\n",
+    vertex_in=(("vec2", "pos"),),
+    fragment_out=("out_color",),
+    samplers=("tex_in",),
+    libraries=(),
+)
 
-    ``set_scene(scene)`` uploads a localised scene (only what changed); ``run()`` draws every pass
-    (path search, refinement, deposit, resolve); ``image()`` and ``per_ray()`` read back.
-    ``release()`` frees all. ``supersample`` is accepted for old callers and ignored: the
-    deposit's texel coverage is exact.
+
+class CausticPasses:
+    """The bake of the live preview, kept across runs: the GPU path search (:class:`GPUTracer`)
+    under the CPU bake's refinement and deposit, for one (rays, size); the image lands in a float
+    texture kept for the viewport to draw (``image_texture``, the same object every run).
+
+    ``set_scene(scene)`` uploads a localised scene (only what changed: a light drag uploads
+    neither the glass's BVH nor the receiver); ``run(passes)`` bakes (``passes``: (IOR channel,
+    colour mask) per ray pass, three with dispersion); ``image()`` reads the image back.
+    Where the CPU bake takes no tracer it is :class:`GridPasses`.
+    """
+
+    def __new__(cls, host: Host, rays: int, size: int, supersample: int | None = None):
+        if cls is CausticPasses and not _core_takes_a_tracer():
+            return GridPasses(host, rays, size)
+        return super().__new__(cls)
+
+    def __init__(self, host: Host, rays: int, size: int, supersample: int | None = None):
+        self.host = host
+        self.n = int(rays)
+        self.size = int(size)
+        if self.n < 2 or self.size < 1:
+            raise SceneError(f"Need at least 2x2 rays and 1x1 texels (got rays={rays}, size={size}).")
+        self.tracer: GPUTracer | None = None
+        self.t_img = host.texture(self.size, self.size)
+        self.fb_img = host.framebuffer([self.t_img])
+        self.p_copy = host.shared_program(COPY)
+        self.q_copy = host.fullscreen_mesh(self.p_copy)
+        self.scene = None
+        self.geometry = None
+        self.emitted = None
+        self.result = None
+        self.timings = {}
+
+    @property
+    def paths(self) -> PathSearch:
+        return self.tracer.paths
+
+    def release(self):
+        if self.tracer is not None:
+            self.tracer.release()
+        self.host.release(self.q_copy, self.fb_img, self.t_img)
+
+    def set_scene(self, sc: CausticScene, emitted=None):
+        """Upload a localised scene (``emitted`` is accepted for old callers: the bake computes
+        the light's fluxes itself)."""
+        why = supported(sc)
+        if why is not None:
+            raise SceneError(f"The GPU passes cannot bake this scene ({why}).")
+        t0 = time.perf_counter()
+        if self.tracer is None:
+            self.tracer = GPUTracer(self.host, sc)
+        else:
+            self.tracer.paths.set_glass(sc.glasses)
+            rc = cc._prepare_receiver(sc.receiver)
+            self.tracer.paths.set_receiver(sc.receiver, rc.plane, rc.affine)
+        self.scene = sc
+        self.geometry = True
+        self.timings["upload"] = time.perf_counter() - t0
+
+    def run(self, passes=((1, (1.0, 1.0, 1.0)),)):
+        t0 = time.perf_counter()
+        st = BakeSettings(rays=self.n, size=self.size, dispersion=len(passes) > 1)
+        self.result = cc.bake_caustics(self.scene, st, trace_rays=self.tracer)
+        h = self.host
+        up = h.texture(self.size, self.size, self.result.image)
+        try:
+            h.draw(self.fb_img, self.p_copy, self.q_copy, textures={"tex_in": up})
+        finally:
+            h.release(up)
+        self.timings["passes"] = time.perf_counter() - t0
+
+    @property
+    def image_texture(self):
+        return self.t_img
+
+    def image(self) -> np.ndarray:
+        return self.host.read(self.fb_img)[..., :3]
+
+
+class GridPasses:
+    """The all-GPU pipeline for one (rays, size), kept across runs: the path search over the whole
+    grid, subdivision where corners' paths differ (:mod:`.refine`), the GPU deposit and resolve.
+
+    ``set_scene(scene)`` uploads a localised scene (only what changed); ``run()`` draws every pass;
+    ``image()`` and ``per_ray()`` read back. ``release()`` frees all. Measured against the CPU
+    bake's refinement on GPU records (:class:`CausticPasses`) on llvmpipe: about the same time,
+    a larger error at equal rays (the ball at 64^2 rays 7.6% L1 against the numpy bake, where that
+    is 0.0005%; the bunny at 128^2 42% against 3.3%), because a mixed leaf is splatted where the
+    CPU bake cuts it along the boundary. It is here for a real GPU, where the CPU refinement may
+    become what a bake waits for (``bench gpu`` times both).
     """
 
     def __init__(self, host: Host, rays: int, size: int, supersample: int | None = None):
@@ -292,11 +386,15 @@ class GPUTracer:
         self.paths.set_receiver(sc.receiver, rc.plane, rc.affine)
         # rays come as (o, d): the frame only fills the uniforms
         self.paths.set_frame(cc.LightFrame("ORTHOGRAPHIC", c, np.eye(3)[0], np.eye(3)[1], np.eye(3)[2], r), r)
-        self.rays = 0
+        self.rays = 0  #: rays traced
+        self.max_events = 0  #: the most glass events on a path traced
 
     def __call__(self, o, d, channel: int = 1) -> tp.PathRecord:
         self.rays += len(o)
-        return to_path_record(self.paths.trace_rays(o, d, channel), self.paths)
+        flat = self.paths.trace_rays(o, d, channel)
+        if len(o):
+            self.max_events = max(self.max_events, int(flat["n_events"].max()))
+        return to_path_record(flat, self.paths)
 
     def release(self):
         self.paths.release()
@@ -317,13 +415,13 @@ def bake_caustics_gpu(
     ``driver``: ``'core'`` runs the CPU bake's refinement and deposit
     (:func:`caustic_addon.core.caustics.bake_caustics`) on the GPU path search's records
     (:class:`GPUTracer`): the numpy bake's image but for float32 paths; ``'passes'`` runs
-    :class:`CausticPasses` (the path search over the whole grid, subdivision, the GPU deposit;
-    what the live preview runs). Default: ``'core'`` where the CPU bake takes a tracer."""
+    :class:`GridPasses` (the path search over the whole grid, subdivision, the GPU deposit).
+    Default: ``'core'`` where the CPU bake takes a tracer."""
     settings = settings or BakeSettings()
     if driver is None:
         driver = "core" if _core_takes_a_tracer() else "passes"
     if driver == "passes":
-        return _bake_passes(scene, settings, host)
+        return _bake_grid(scene, settings, host)
     if driver != "core":
         raise ValueError(f"unknown driver {driver!r}: 'core' or 'passes'")
     if not scene.glasses:
@@ -345,16 +443,17 @@ def bake_caustics_gpu(
     tm["gpu"] = tracer.paths.seconds
     r.extra["search"] = "bvh"
     r.extra["driver"] = "core"
+    r.extra["max_events"] = tracer.max_events
     return r
 
 
-def _bake_passes(scene: CausticScene, settings: BakeSettings, host: Host) -> BakeResult:
-    """The bake by :class:`CausticPasses` (see :func:`bake_caustics_gpu`)."""
+def _bake_grid(scene: CausticScene, settings: BakeSettings, host: Host) -> BakeResult:
+    """The bake by :class:`GridPasses` (see :func:`bake_caustics_gpu`)."""
     t0 = time.perf_counter()
     if not scene.glasses:
         raise SceneError("No glass to bake.")
     sc = scene.localized()
-    passes = CausticPasses(host, settings.rays, settings.size)
+    passes = GridPasses(host, settings.rays, settings.size)
     try:
         passes.set_scene(sc)
         t1 = time.perf_counter()
