@@ -11,7 +11,10 @@ a lathe line solidified). For each host (``--hosts``, default moderngl) and each
 * ``passes ms``: the GPU's share of a bake (its path-search passes: upload, draw, read-back),
 * ``bake ms``: the whole bake (scene upload with the BVH build, refinement and deposit),
 * ``cpu ms``: the process's CPU time during the bake (on llvmpipe the GPU is this CPU),
-* ``L1``: relative L1 (green channel) against the saved numpy bake at the same rays,
+* ``L1``: relative L1 (green channel) against the saved numpy bake at the same rays, and
+  ``floor``: the numpy bake against itself with the glass's vertices jittered by 1e-7 (relative,
+  float32's rounding; :func:`jittered`), which is as close as any float32 tracer can come where
+  paths are chaotic (saved with the data at 256^2 and 512^2),
 * ``numpy ms``, ``numpy cpu``: that numpy bake's wall and CPU time when it was made
   (``--make-data``; another machine, another day: ``--numpy`` bakes it again here, in the same
   run, when Embree is installed), and ``cpu ratio`` = numpy cpu / GPU bake cpu (on a machine
@@ -72,7 +75,7 @@ def save_scene(path: Path, sc: CausticScene):
         arrays[f"g{k}_vertices"] = g.vertices
         arrays[f"g{k}_faces"] = g.faces.astype(np.int32)
         if g.normals is not None:
-            arrays[f"g{k}_normals"] = g.normals.astype(np.float32)
+            arrays[f"g{k}_normals"] = g.normals
         arrays[f"g{k}_ior"] = g.ior
         arrays[f"g{k}_absorption"] = g.absorption
         arrays[f"g{k}_color"] = g.color
@@ -124,8 +127,23 @@ def load_scene(path: Path) -> CausticScene:
     return CausticScene(glasses, light, rec)
 
 
-def make_data(names, rays, size, out: Path):
-    """Save the scenes and their numpy bakes (needs Embree, the models, minutes)."""
+def jittered(sc: CausticScene, rel: float = 1e-7, seed: int = 1) -> CausticScene:
+    """The scene with every glass vertex moved by ``rel`` (relative, normal noise): float32's
+    rounding, so the numpy bake of it against the numpy bake of ``sc`` is the floor below which
+    no float32 tracer can agree with float64 (chaotic paths amplify any rounding)."""
+    from dataclasses import replace
+
+    rng = np.random.default_rng(seed)
+    glasses = [
+        replace(g, vertices=g.vertices * (1 + rel * rng.standard_normal(g.vertices.shape)))
+        for g in sc.glasses
+    ]
+    return CausticScene(glasses, sc.light, sc.receiver)
+
+
+def make_data(names, rays, size, out: Path, floor_rays=(256, 512)):
+    """Save the scenes and their numpy bakes (needs Embree, the models, minutes); at
+    ``floor_rays`` also the L1 between the numpy bakes of the scene and of :func:`jittered`."""
     from ..core.caustics import bake_caustics
 
     out.mkdir(parents=True, exist_ok=True)
@@ -140,6 +158,9 @@ def make_data(names, rays, size, out: Path):
             wall, cpu = time.perf_counter() - t, time.process_time() - c
             np.savez_compressed(out / f"ref_{name}_{n}.npz", image=r.image[..., 1].astype(np.float32))
             meta["bakes"][f"{name}_{n}"] = {"seconds": wall, "cpu_seconds": cpu}
+            if n in floor_rays:
+                j = bake_caustics(jittered(sc), BakeSettings(rays=n, size=size))
+                meta["bakes"][f"{name}_{n}"]["floor"] = _rel_l1(j.image[..., 1], r.image[..., 1])
             print(f"  {name} {n}^2: numpy {wall:.1f} s (cpu {cpu:.1f} s)", flush=True)
     (out / "meta.json").write_text(json.dumps(meta, indent=1))
 
@@ -220,8 +241,8 @@ def main(argv=None) -> int:
         renderer = getattr(host, "renderer", "?")
         soft = " (software: the CPU)" if "llvmpipe" in str(renderer).lower() else ""
         print(f"\nhost {hname}: {renderer}{soft}")
-        cols = ("passes ms", 10), ("bake ms", 9), ("cpu ms", 8), ("L1", 8), ("numpy ms", 9), ("numpy cpu", 9)
-        cols += (("cpu ratio", 9),)
+        cols = ("passes ms", 10), ("bake ms", 9), ("cpu ms", 8), ("L1", 8), ("floor", 7), ("numpy ms", 9)
+        cols += (("numpy cpu", 9), ("cpu ratio", 9))
         print(f"{'scene':>6} {'rays':>6} " + " ".join(f"{c:>{w}}" for c, w in cols) + "  notes")
         for name in names:
             sc = load_scene(data / f"scene_{name}.npz")
@@ -252,8 +273,9 @@ def main(argv=None) -> int:
                     note.append("numpy baked in this run")
                 if r.extra.get("splat_share") is not None:
                     note.append(f"corner shares {100 * r.extra['splat_share']:.1f}% of landed")
+                floor = 100 * saved.get("floor", np.nan)
                 row = f"{name:>6} {n:>5}² {gpu_ms:>10.0f} {wall:>9.0f} {cpu:>8.0f} {100 * err:>7.2f}%"
-                row += f" {np_ms:>9.0f} {np_cpu:>9.0f} {np_cpu / cpu:>8.2f}x"
+                row += f" {floor:>6.2f}% {np_ms:>9.0f} {np_cpu:>9.0f} {np_cpu / cpu:>8.2f}x"
                 print(f"{row}  " + "; ".join(note), flush=True)
     if skipped:
         print(f"\nskipped (over the {args.budget:.0f} s budget): {', '.join(skipped)}")
