@@ -1,33 +1,28 @@
-"""The caustic bake on a GPU host: path search, refinement, deposit, resolve (issue 12).
+"""The caustic bake on a GPU host (issue 12): the GPU path search under the CPU bake's refinement.
 
 For a planar receiver with an affine UV map (the GPU passes' receiver; :mod:`caustic_addon.bake`
 sends any other scene to numpy before it gets here) and any glass:
 
-1. **Path search** (:mod:`.paths`): every ray of the ``rays x rays`` grid over the bake's
-   :class:`~caustic_addon.core.caustics.LightFrame` is followed through every surface it meets
-   (TRANSPORT.md, exact hits on the glass's BVH) to the receiver, in one full-screen pass per
-   IOR channel; the per-ray record stays on the GPU and is read back once.
-2. **Refinement** (:mod:`.refine`): a ray-grid triangle whose three corners took different paths
-   (another surface, smooth patch, TIR event or fate; the silhouette is one such boundary) is
-   subdivided, its edges' midpoints traced in one pass per level, down to ``DEPTH`` levels under
-   a ray budget; what is still mixed then is deposited as splats (a third of its flux at each
-   corner's landing). Nothing is dropped.
-3. **Deposit** (:mod:`.deposit`): each triangle whose corners took one path and landed deposits
-   the light's exact flux into it (spherical-triangle solid angle, or area for a sun) times its
-   corners' mean weight, uniformly over its landing area, with exact texel coverage.
-4. **Resolve** (:mod:`.resolve`): divided by each texel's world area, W/m^2.
+* :func:`bake_caustics_gpu` (``driver='core'``, the default): the CPU bake
+  (:func:`caustic_addon.core.caustics.bake_caustics`: adaptive ray grid, refinement where corners'
+  paths differ, exact deposit, flux books) with the GPU path search as its tracer
+  (:class:`GPUTracer`: every batch of rays it asks for is one pass of ``glsl/transport.glsl`` on the
+  glass's BVH, returned as the CPU tracer's :class:`~caustic_addon.core.transport.PathRecord`). The
+  image is the numpy bake's up to float32 paths.
+* :class:`CausticPasses`: the same, kept across runs for the live preview (the glass and the
+  receiver are uploaded only when they change; the image lands in a float texture kept for the
+  viewport).
+* :class:`GridPasses` (``driver='passes'``): everything on the GPU but the bookkeeping: the path
+  search over the whole ``rays x rays`` grid in one pass per IOR channel, subdivision where
+  corners' paths differ (:mod:`.refine`: one pass per level, splats where still mixed, nothing
+  dropped), the exact-coverage deposit (:mod:`.deposit`) and the resolve (:mod:`.resolve`). Its
+  flux books (``extra['books']``) come from the read-back record, per cause: ``emitted`` (the ray
+  grid's exact flux), ``landed``, every cause of :data:`caustic_addon.core.transport.BOOKS`,
+  ``off_texture``, ``off_outline``, and ``splats`` (the part of ``landed`` given a third per
+  corner); the BakeResult's fields have the numpy bake's meaning.
 
-Flux books (per channel, W, ``extra['books']``): ``emitted`` (the exact flux of the whole ray
-grid, from the light model), ``received`` (image x texel world area), and from the rays' own
-books (:data:`caustic_addon.core.transport.BOOKS`) times the flux of the triangles they span:
-missed glass, direct light, missed receiver, cap, grazing, Fresnel, absorbed, colour; then
-``landed``, ``off_texture`` and ``off_outline``; ``splats`` is the part of ``landed`` deposited a
-third per corner. The BakeResult's four fields have the numpy bake's meaning: emitted = what
-reached the glass, lost = Fresnel + absorbed + colour, dropped = missed receiver + cap + grazing +
-off texture + off outline; ``extra['imbalance']`` is emitted minus all the others.
-
-:class:`CausticPasses` keeps every GPU resource between runs (the live preview re-runs it; a
-light drag uploads nothing but the frame and the ray grid's fluxes).
+Where the CPU bake takes no tracer (before issue 11's bake), ``'passes'`` is the default and
+:class:`CausticPasses` is a :class:`GridPasses`.
 """
 
 from __future__ import annotations
