@@ -303,3 +303,27 @@ def test_concave_glass_is_baked_on_the_gpu_under_auto(mgl):
     r = bake_caustics(sc, BakeSettings(rays=32, size=16), backend="auto")
     assert r.backend in ("moderngl", "blender") and "note" not in r.extra and "warning" not in r.extra
     assert r.extra["max_events"] > 2
+
+
+def test_a_light_drag_uploads_neither_glass_nor_receiver(mgl):
+    """What the live preview relies on: set_scene again with only the light moved uploads no BVH
+    and no receiver mask, and the result follows the light (the same as a fresh bake)."""
+    from dataclasses import replace
+
+    sc = cs.sphere_scene("POINT", segments=48, rings=24)
+    p = CausticPasses(mgl, 48, 32)
+    try:
+        p.set_scene(sc.localized())
+        p.run()
+        first = p.image()
+        up = dict(p.paths.uploads)
+        moved = replace(sc, light=replace(sc.light, position=sc.light.position + [0.3, 0.0, 0.0]))
+        p.set_scene(moved.localized())
+        p.run()
+        again = p.image()
+        assert p.paths.uploads == up == {"glass": 1, "receiver": 1}
+    finally:
+        p.release()
+    fresh = bake_caustics_gpu(moved, BakeSettings(rays=48, size=32), mgl).image
+    assert rel_l1(again[..., 1], first[..., 1]) > 0.05  # it moved
+    assert np.abs(again - fresh).max() <= 1e-5 * np.abs(fresh).max()
