@@ -8,6 +8,12 @@ from .running import _capture
 #: arguments for the other benchmarks of ``bench`` per mode (None: not run in that mode)
 OTHER_ARGS = {
     "preview": {"full": (), "quick": ("--rays", "64,128", "--repeat", "5"), "tiny": None},
+    # on llvmpipe the GPU bake is the CPU's: 2048^2 rays would take most of an hour here
+    "gpu": {
+        "full": ("--rays", "256,512,1024", "--repeat", "1"),
+        "quick": ("--quick", "--scenes", "ball"),
+        "tiny": None,
+    },
 }
 
 
