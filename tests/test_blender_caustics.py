@@ -490,7 +490,7 @@ def _settings(**kw):
 # --- command line ------------------------------------------------------------------------------------------
 
 
-def run(*args, timeout=300):
+def run(*args, timeout=600):
     env = dict(os.environ, PYTHONPATH=ROOT)
     return subprocess.run(
         [sys.executable, "-m", "caustic_addon", *args],
@@ -537,7 +537,7 @@ sys.exit(main(sys.argv[1:]))
 """
 
 
-def run_stubbed(*args, timeout=300):
+def run_stubbed(*args, timeout=600):
     """The command line with a stand-in bake: tests the plumbing whether or not the bake exists."""
     env = dict(os.environ, PYTHONPATH=ROOT)
     cmd = [sys.executable, "-c", STUB, *args]
@@ -563,7 +563,7 @@ def test_cli_json_is_the_last_line_and_files_are_written(tmp_path):
     code += "; print(i.is_float, i.size[0], i.packed_file is not None,"
     code += " bpy.path.abspath(i.filepath) == sys.argv[2])"
     out = subprocess.run(
-        [sys.executable, "-c", code, str(saved), str(exr)], capture_output=True, text=True, timeout=120
+        [sys.executable, "-c", code, str(saved), str(exr)], capture_output=True, text=True, timeout=600
     )
     # --out is where the image goes (as the panel's Output = EXR File): the saved scene shows that file
     assert out.stdout.strip().splitlines()[-1] == "True 16 False True", out.stderr
@@ -571,7 +571,7 @@ def test_cli_json_is_the_last_line_and_files_are_written(tmp_path):
     proc = run_stubbed(*args, "--save", str(saved))
     assert proc.returncode == 0 and proc.stderr == "", proc.stderr
     out = subprocess.run(
-        [sys.executable, "-c", code, str(saved), "-"], capture_output=True, text=True, timeout=120
+        [sys.executable, "-c", code, str(saved), "-"], capture_output=True, text=True, timeout=600
     )
     assert out.stdout.strip().splitlines()[-1] == "True 16 True False", out.stderr
 

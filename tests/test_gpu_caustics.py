@@ -20,6 +20,7 @@ from caustic_addon.core.raster import splat_exact
 from caustic_addon.core.scene import BakeSettings, SceneError
 from caustic_addon.gpu.host import ShaderSpec
 from caustic_addon.gpu.passes.caustics import (
+    BOOKS,
     OFF_GLASS,
     CausticPasses,
     _core_takes_a_tracer,
@@ -41,6 +42,18 @@ def mgl():
 
 
 _NUMPY = {}
+
+#: |emitted - every other book| / emitted of the GPU bake, whose books count (none closes the
+#: others: each ray's Fresnel and absorption books are computed where they happen, apart from
+#: the weight it keeps): measured below 1e-6 (the deposit's coverage is exact, the flux target
+#: float32); it was 1.5e-3 with the sampled coverage of the old passes. A Fresnel transmittance
+#: off by 0.7 shows as ~0.4.
+GPU_BALANCE = 1e-4
+
+
+def gpu_balance(r):
+    b = r.extra["books"]
+    return float(np.max(np.abs(b["emitted"] - sum(b[k] for k in BOOKS[1:])) / b["emitted"]))
 
 
 def numpy_bake(kind, rays, size):
@@ -113,6 +126,7 @@ def test_gpu_matches_numpy_on_the_sphere(host, kind):
     # the GPU follows the TIR paths at the silhouette the numpy bake drops: +0.02% received
     assert abs(r.flux_received / ref.flux_received - 1) < 5e-4
     assert books_balance(r) < 1e-6  # the flux target is float32
+    assert gpu_balance(r) < GPU_BALANCE
 
 
 def test_exit_rays_match_the_numpy_bake_on_convex_glass(mgl):
@@ -151,7 +165,7 @@ def test_ior_one_is_the_direct_irradiance(host):
     err = rel_l1(r.image[..., 1], truth)
     assert err < 0.01, err
     assert r.flux_lost < 1e-6 * r.flux_emitted
-    assert books_balance(r) < 1e-6
+    assert gpu_balance(r) < GPU_BALANCE
 
 
 def test_deterministic(mgl):
@@ -327,3 +341,63 @@ def test_a_light_drag_uploads_neither_glass_nor_receiver(mgl):
     fresh = bake_caustics_gpu(moved, BakeSettings(rays=48, size=32), mgl).image
     assert rel_l1(again[..., 1], first[..., 1]) > 0.05  # it moved
     assert np.abs(again - fresh).max() <= 1e-5 * np.abs(fresh).max()
+
+
+# ---------------------------------------------------------------------------------------------
+# the books count: emitted from the light model, each loss where it happens
+
+
+def test_gpu_emitted_is_the_light_model_flux_into_the_frustum(mgl):
+    for kind in ("POINT", "SUN"):
+        r = bake_caustics_gpu(cs.sphere_scene(kind), BakeSettings(rays=64, size=32), mgl)
+        fr = r.extra["light_frame"]
+        if kind == "SUN":
+            want = 1.0 * (2 * fr.half) ** 2  # S x the window
+        else:  # I x the solid angle of the grid's square pyramid, by summing its two halves' triangles
+            c = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]], float) * fr.half
+            v = [np.array([x, y, 1.0]) for x, y in c]
+            om = 0.0
+            for a, b_, c_ in ((v[0], v[1], v[2]), (v[0], v[2], v[3])):
+                num = abs(a @ np.cross(b_, c_))
+                la, lb, lc = (np.linalg.norm(x) for x in (a, b_, c_))
+                om += 2 * np.arctan2(num, la * lb * lc + (a @ b_) * lc + (a @ c_) * lb + (b_ @ c_) * la)
+            want = 1000.0 / (4 * np.pi) * om
+        assert r.extra["books"]["emitted"][1] == pytest.approx(want, rel=1e-9)
+        assert gpu_balance(r) < GPU_BALANCE
+
+
+@pytest.fixture
+def broken_fresnel(monkeypatch):
+    """The shared GLSL library with a Fresnel transmittance 0.3 x what it should be (the
+    reflectance unchanged): energy is no longer conserved at an interface."""
+    from caustic_addon.gpu import host as host_module
+
+    real = host_module.glsl_library
+
+    def patched(name):
+        src = real(name)
+        if name == "optics":
+            assert "return vec2(r, 1.0 - r);" in src
+            src = src.replace("return vec2(r, 1.0 - r);", "return vec2(r, 0.3 * (1.0 - r));")
+        return src
+
+    monkeypatch.setattr(host_module, "glsl_library", patched)
+
+
+def test_gpu_books_catch_a_broken_fresnel_transmittance(mgl, broken_fresnel):
+    sc = cs.sphere_scene("POINT")
+    r = bake_caustics_gpu(sc, BakeSettings(rays=96, size=48), mgl)
+    ref = numpy_bake("POINT", 128, 64)
+    assert r.flux_received < 0.2 * ref.flux_received  # the patch took effect (0.3^2 = 0.09)
+    assert gpu_balance(r) > 100 * GPU_BALANCE, gpu_balance(r)
+
+
+def test_gpu_books_catch_a_missing_absorption(mgl, monkeypatch):
+    from caustic_addon.gpu import host as host_module
+
+    real = host_module.glsl_library
+    monkeypatch.setattr(
+        host_module, "glsl_library", lambda n: real(n).replace("return exp(-ka * dist);", "return vec3(1.0);")
+    )
+    r = bake_caustics_gpu(cs.sphere_scene("POINT", absorption=1.0), BakeSettings(rays=96, size=48), mgl)
+    assert gpu_balance(r) > 50 * GPU_BALANCE, gpu_balance(r)

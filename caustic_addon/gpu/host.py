@@ -251,9 +251,10 @@ class Host(ABC):
         """``program(spec)`` compiled once per host and kept until the host closes (passes made
         again for every bake do not compile again); never ``release`` what this returns."""
         cache = self.__dict__.setdefault("_shared_programs", {})
-        if spec not in cache:
-            cache[spec] = self.program(spec)
-        return cache[spec]
+        key = (spec, spec.library_source())  # a library edited in between compiles again
+        if key not in cache:
+            cache[key] = self.program(spec)
+        return cache[key]
 
     def fullscreen_mesh(self, program: Program) -> Mesh:
         """One triangle covering clip space [-1, 1]^2, attribute ``pos`` (vec2)."""

@@ -14,6 +14,8 @@ OTHER_ARGS = {
         "quick": ("--quick", "--scenes", "ball"),
         "tiny": None,
     },
+    # Cycles at 4096 spp by default: far too long for the tiny smoke test (it hung make test)
+    "soft": {"full": (), "quick": ("--quick",), "tiny": None},
 }
 
 

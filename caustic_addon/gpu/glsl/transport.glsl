@@ -153,10 +153,13 @@ TPResult tp_trace(vec3 o, vec3 d, int ch, float off, float contact, int max_even
     bool extended = !hit && !rec && plane && r.events > 0 && top_model != 0;
     bool lands = rec || extended;
     // Beer-Lambert over the segment in the current medium
+    // (the book from Ka and the length, the weight through optics.glsl: each where it happens,
+    // so that the books of a bake add up only when both are right)
     if (top >= 0 && (lands || hit)) {
-      vec3 att = op_beer_lambert(texelFetch(tex_mat, ivec2(top, 1), 0).xyz, lands ? t_p : t);
-      r.absorbed += r.weight * (1.0 - att);
-      r.weight *= att;
+      vec3 ka = texelFetch(tex_mat, ivec2(top, 1), 0).xyz;
+      float len = lands ? t_p : t;
+      r.absorbed += r.weight * (1.0 - exp(-ka * len));
+      r.weight *= op_beer_lambert(ka, len);
     }
     if (lands) {
       if (r.events == 0) {
@@ -242,9 +245,9 @@ TPResult tp_trace(vec3 o, vec3 d, int ch, float off, float contact, int max_even
         if (tir) {
           kind = TP_TIR;  // reflected (dt holds the reflection); the stack is unchanged
         } else {
-          float T = op_fresnel_dielectric(d, n, eta).y;
-          r.fresnel += r.weight * (1.0 - T);
-          r.weight *= T;
+          vec2 RT = op_fresnel_dielectric(d, n, eta);
+          r.fresnel += r.weight * RT.x;  // the reflected share R is lost; T travels on
+          r.weight *= RT.y;
         }
         d = dt;
       }

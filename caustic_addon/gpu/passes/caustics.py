@@ -71,9 +71,13 @@ class Geometry:
     affine: np.ndarray
 
 
-#: the bake's books: what the light sends into the ray grid, what landed, each cause of
-#: core.transport.BOOKS, and "splats" (the part of "landed" deposited a third per corner)
-BOOKS = ("emitted", "landed", *tp.BOOKS, "splats")
+#: the bake's books, as the CPU bake's (core.caustics.BOOK_LINES): what the light sends into the
+#: ray grid, then what partitions it: received, each cause of core.transport.BOOKS, landed off
+#: the texture, landed off the receiver's outline. extra['books'] also has "landed" (received +
+#: off texture + off outline) and, for GridPasses, "splats" (the part of "landed" given a third
+#: per corner)
+BOOKS = ("emitted", "received", *tp.BOOKS, "off_texture", "off_outline")
+_RUN_BOOKS = ("emitted", "landed", *tp.BOOKS, "splats")
 #: rays that met no glass
 OFF_GLASS = (tp.MISSED_GLASS, tp.DIRECT)
 #: the BakeResult's dropped and lost flux (as the numpy bake's)
@@ -301,7 +305,7 @@ class GridPasses:
         tris = cc._grid_triangles(n)
         em_grid = np.concatenate([self.emitted[0].reshape(-1), self.emitted[1].reshape(-1)])
         col = np.asarray(self.light.color, float)
-        b = {k: np.zeros(3) for k in BOOKS}
+        b = {k: np.zeros(3) for k in _RUN_BOOKS}
         for rec, ref, mask in self.records:
             lc = col * mask
             b["emitted"] += em_grid.sum() * lc
