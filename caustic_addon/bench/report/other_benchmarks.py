@@ -10,6 +10,12 @@ from .running import _capture
 #: not run: a benchmark's default is its full run (``bench soft``: 2 x 4096 Cycles samples per pixel)
 OTHER_ARGS = {
     "preview": {"full": (), "quick": ("--rays", "64,128", "--repeat", "5"), "tiny": None},
+    # on llvmpipe the GPU bake is the CPU's: 2048^2 rays would take most of an hour here
+    "gpu": {
+        "full": ("--rays", "256,512,1024", "--repeat", "1"),
+        "quick": ("--quick", "--scenes", "ball"),
+        "tiny": None,
+    },
     # its dense references take ~20 min of CPU at full size uncached: the quick sizes in the report
     "soft": {"full": ("--quick",), "quick": ("--quick",), "tiny": None},
 }
