@@ -1,7 +1,8 @@
 """Caustic benchmark: the numpy bake against photon histograms at equal time, against an exact trace.
 
 ``python -m caustic_addon bench caustics [--quick] [--scenes a,b] [--size N] [--rays 128,256,512]
-[--cache DIR] [--gpu moderngl,blender] [--plot PNG]``
+[--cache DIR] [--gpu moderngl,blender] [--plot PNG]``; ``--growth``: time against glass triangles and
+memory against rays instead (:mod:`caustic_addon.bench.caustics_growth`).
 
 For each scene of ``bench/scenes.py`` (default: the ball under the point light and the 30 degree
 sun, the bunny, the wine glass, the glass of water): the reference is the independent photon
@@ -145,12 +146,31 @@ def main(argv=None) -> int:
     )
     ap.add_argument("--gpu", default="", help="GPU hosts to time as well (moderngl,blender)")
     ap.add_argument("--plot", metavar="PNG", help="images side by side")
+    ap.add_argument(
+        "--growth",
+        action="store_true",
+        help="instead: time against glass triangles (36k/1M) and memory at 1024^2, 2048^2 rays",
+    )
+    ap.add_argument(
+        "--turntable",
+        type=int,
+        metavar="FRAMES",
+        default=0,
+        help="instead: the bunny turntable's flicker against the photon histogram at equal time "
+        "(FRAMES frames of 7.5 degrees, 64^2 texels, 128^2 rays or --rays; no Cycles)",
+    )
     args = ap.parse_args(argv)
     if not os.environ.get("CAUSTIC_MODELS"):
         for c in (ROOT.parent / "shared" / "models", ROOT.parent.parent / "shared" / "models"):
             if (c / "stanford-bunny.obj").exists():
                 os.environ["CAUSTIC_MODELS"] = str(c)
                 break
+    if args.growth:
+        from . import caustics_growth
+
+        return caustics_growth.run(rays=int(args.rays or 256), size=args.size)
+    if args.turntable:
+        return _turntable(args.turntable, int(args.rays or 128))
     if args.quick:
         names = ("sphere-point", "wineglass")
         rays = (64, 128, 256)
@@ -180,6 +200,36 @@ def main(argv=None) -> int:
     if args.plot:
         _plot(args.plot, out)
         print(f"wrote {args.plot}")
+    return 0
+
+
+def _turntable(frames, rays, size=64, ref_m=768):
+    """The report's turntable (:func:`caustic_addon.bench.report.temporal.run_temporal`) on its
+    own: ours (numpy) and the photon histogram at equal time per frame, a reference per frame."""
+    from .report.config import Config
+    from .report.stats import _med
+    from .report.temporal import run_temporal
+
+    print(f"load average at start: {os.getloadavg()[0]:.1f} (2 shared cores)")
+    cfg = Config("turntable", size, (), (), (), (), (), (), 1, ref_m, 0.0)
+    cfg.tt_frames, cfg.tt_size, cfg.tt_rays, cfg.tt_ref_m, cfg.tt_cycles = frames, size, rays, ref_m, False
+    tt = run_temporal(cfg, ["numpy"], lambda m: print(m, flush=True))
+    print(
+        f"\nbunny turntable: {frames} frames of 7.5 degrees, {size}^2 texels, ours {rays}^2 rays (numpy), "
+        f"the photon histogram {tt['photons']}^2 photons (equal time, calibrated on frame 0), a reference "
+        f"per frame (2 x {ref_m}^2 photons, noise {100 * tt['ref_noise']:.1f}%); "
+        f"deterministic: {tt['deterministic']}"
+    )
+    print(
+        "| method | s per frame | frame-to-frame difference | excess (flicker) | error |\n"
+        "|---|---|---|---|---|"
+    )
+    for meth, st in tt["stats"].items():
+        ex = "–" if meth == "reference" else f"{100 * _med(st['excess']):.1f}%"
+        er = "–" if meth == "reference" else f"{100 * _med(st['err']):.1f}%"
+        t = "–" if st["t"] is None else f"{st['t']:.2f}"
+        print(f"| {meth} | {t} | {100 * _med(st['raw']):.1f}% | {ex} | {er} |")
+    print(f"(medians over the frames)\nload average at the end: {os.getloadavg()[0]:.1f}")
     return 0
 
 

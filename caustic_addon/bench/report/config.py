@@ -46,6 +46,7 @@ class Config:
     tt_rays: int = 128
     tt_ref_m: int = 768
     tt_max_spp: int = 4096  #: the turntable's Cycles samples per frame at most
+    tt_cycles: bool = True  #: the turntable renders Cycles MNEE too (where bpy imports)
     budget_s: float = float("inf")  #: optional growth points are skipped past this total
     growth_rays: tuple = ()
     growth_rays_size: int = 256

@@ -32,7 +32,7 @@ def run_temporal(cfg: Config, backends, log):
     m_eq = max(16, int(round(m0 * np.sqrt(t_ours / max(t0, 1e-9)))))
     out["photons"] = m_eq
     cyc = None
-    if cycles_ref.available() is None:
+    if cfg.tt_cycles and cycles_ref.available() is None:
         try:
             cyc = cycles_ref.CyclesScene(
                 base,
