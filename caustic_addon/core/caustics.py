@@ -102,7 +102,7 @@ ROUNDS = 4
 #: share of a tile's ray budget the refinement leaves to cutting the triangles where paths
 #: meet (what the refinement does not spend goes there too); the cut takes the triangles that
 #: carry most first, and gives the rest a third of their flux per corner
-CLIP_SHARE = 0.3
+CLIP_SHARE = 0.2
 #: ... estimated at this many rays per cell whose rays disagree (measured: about 50 on a glass
 #: ball's silhouette, where thin bands of grazing paths lie between the main ones)
 CLIP_RESERVE = 30
@@ -110,6 +110,13 @@ CLIP_RESERVE = 30
 #: island are deposited as one triangle (its corners' mean weight), farther apart a third of the
 #: flux per corner; both count in extra['flux_approx']
 FALLBACK_TEXELS = 2.0
+#: a corner share is spread over a square of at most this many texels on a side
+SHARE_TEXELS = 8.0
+#: ... and of this many times the side of the square of the share's own landing area (a share
+#: stands for a third of a triangle whose pieces land somewhere between its corners' paths;
+#: measured on the bunny at 256^2 / 512^2 rays: 15.2% / 7.2% L1 with one-texel tents, 13.9% /
+#: 6.9% at 1x, 12.9% / 6.7% at 3x, 12.6% at 6x)
+SHARE_SCALE = 3.0
 #: bisections of an edge that crosses a boundary between paths (a bracket of 1/256 of the edge)
 CLIP_ITERS = 8
 #: a boundary's bisection stops once its bracket lands within this many texels on each side
@@ -384,11 +391,43 @@ def _splat(acc, uv, w, size, coverage, chunk=200_000):
             acc.flux += splat_supersampled(p, ww, size, size, coverage)
 
 
-def _corner_shares(acc, frame, light, size, mask, P, tris, coverage):
+def _magnification(P, tris, size, sums=None):
+    """Per row of ``P``: texel area landed per unit of (s, t) area, from the single-path landed
+    triangles ``tris`` around it (their summed landing area over their summed parameter area);
+    NaN where none. ``sums`` (the (num, den) of earlier calls) are added to; returns
+    ``(mag, sums)``."""
+    n = P.pts.shape[0]
+    num, den = (np.zeros(0), np.zeros(0)) if sums is None else sums
+    num = np.concatenate([num, np.zeros(n - num.size)])
+    den = np.concatenate([den, np.zeros(n - den.size)])
+    t = tris[P.field("fate", tris[:, 0]) == tp.LANDED] if tris.size else tris
+    if t.size:
+        uv = P.field("uv", t.reshape(-1)).reshape(-1, 3, 2) * size
+        la = np.abs(_area2(uv))
+        pa = np.abs(_area2(P.pts[t]))
+        rows = t.reshape(-1)
+        num += np.bincount(rows, weights=np.repeat(la, 3), minlength=n)
+        den += np.bincount(rows, weights=np.repeat(pa, 3), minlength=n)
+    mag = np.full(n, np.nan)
+    ok = den > 0
+    mag[ok] = num[ok] / den[ok]
+    return mag, (num, den)
+
+
+def _area2(p):
+    e1, e2 = p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]
+    return 0.5 * (e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
+
+
+def _corner_shares(acc, frame, light, size, mask, P, tris, coverage, mag=None):
     """Triangles where several paths meet and that are left: deposited whole where their corners
     all landed on one receiver island within ``FALLBACK_TEXELS``, else a third of the flux per
-    corner, landed at the corner's landing point (a one-texel tent, :func:`splat_points`) or
-    into that corner's books (``extra['flux_approx']`` counts what was landed either way)."""
+    corner, landed at the corner's landing point or into that corner's books
+    (``extra['flux_approx']`` counts what was landed either way). A landed share is spread over a
+    square centred on the corner's landing, of the area a third of the triangle would land on at
+    the magnification of the single-path triangles around that corner (``mag``, per row; at most
+    ``SHARE_TEXELS`` on a side); where that is under a texel or unknown, a one-texel tent
+    (:func:`splat_points`)."""
     if tris.shape[0] == 0:
         return
     uv = P.field("uv", tris) * size
@@ -411,9 +450,33 @@ def _corner_shares(acc, frame, light, size, mask, P, tris, coverage):
     ok = P.field("fate", rows) == tp.LANDED
     if ok.any():
         w = Fr[ok] * P.field("weight", rows[ok])
-        img, off = splat_points(P.field("uv", rows[ok]) * size, w, size, size)
-        acc.flux += img
-        acc.books["off_texture"] += off
+        c = P.field("uv", rows[ok]) * size
+        side = np.zeros(c.shape[0])
+        if mag is not None:
+            mt = np.where(tris < mag.size, mag[np.minimum(tris, mag.size - 1)], np.nan)
+            with np.errstate(invalid="ignore"):
+                # a corner without single-path triangles around it: its triangle's other corners'
+                mt = np.where(
+                    np.isnan(mt),
+                    np.nanmean(np.where(np.isnan(mt).all(1, keepdims=True), 0, mt), 1, keepdims=True),
+                    mt,
+                )
+            m = mt.reshape(-1)[ok]
+            a = np.repeat(np.abs(_area2(P.pts[tris])) / 3.0, 3)[ok]
+            with np.errstate(invalid="ignore"):
+                side = np.nan_to_num(SHARE_SCALE * np.sqrt(m * a), nan=0.0)
+            side = np.minimum(side, SHARE_TEXELS)
+        sq = side > 1.0
+        if (~sq).any():
+            img, off = splat_points(c[~sq], w[~sq], size, size)
+            acc.flux += img
+            acc.books["off_texture"] += off
+        if sq.any():
+            h = 0.5 * side[sq, None]
+            cc = c[sq]
+            q = np.stack([cc + np.c_[-h, -h], cc + np.c_[h, -h], cc + np.c_[h, h], cc + np.c_[-h, h]], 1)
+            quads = np.concatenate([q[:, [0, 1, 2]], q[:, [0, 2, 3]]])
+            _splat(acc, quads, np.concatenate([w[sq], w[sq]]) * 0.5, size, coverage)
         acc.approx += w.sum(axis=0)
 
 
@@ -519,15 +582,20 @@ def _bake_tile(acc, store, frame, light, size, mask, tol, budget, coverage, flux
     i, j = store.lat.ij(store.ids)
     P = _Points(np.stack(store.lat.param(i, j), axis=1), store.rec, store.key)
 
+    mag = [None, None]
+
     def deposit(tris, shares=False):
-        fn = _corner_shares if shares else _deposit
-        fn(acc, frame, light, size, mask, P, tris, coverage)
+        if shares:
+            _corner_shares(acc, frame, light, size, mask, P, tris, coverage, mag[0])
+        else:
+            _deposit(acc, frame, light, size, mask, P, tris, coverage)
 
     total = max(float(acc.books["emitted"].mean()), 1e-300)
     slack = APPROX / ROUNDS  # of the emitted flux (relative: the same at any scale or power)
     for round_ in range(ROUNDS):
         whole = _whole(P, todo, size)
         deposit(todo[whole])  # one path (landed: deposited; else its books), or compact
+        mag[0], mag[1] = _magnification(P, todo[whole], size, mag[1])
         mixed = todo[~whole]
         # the mixed triangles that carry least, up to ``slack`` W in all, are not worth rays: a
         # third of their flux per corner (to the image or to the books)

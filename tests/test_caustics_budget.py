@@ -1,0 +1,85 @@
+"""The bake's limits and fallbacks: a texture the machine cannot hold, the spread of corner shares."""
+
+import numpy as np
+import pytest
+
+from caustic_addon.core import caustic_scenes as cs
+from caustic_addon.core import caustics as C
+from caustic_addon.core import transport as tp
+from caustic_addon.core.scene import BakeSettings, SceneError
+
+
+def test_a_texture_the_machine_cannot_hold_is_one_sentence_before_any_ray():
+    calls = []
+
+    def trace_rays(o, d, channel):
+        calls.append(o.shape[0])
+        raise AssertionError("traced")
+
+    with pytest.raises(SceneError) as exc:
+        C.bake_caustics(
+            cs.sphere_scene(segments=16, rings=8), BakeSettings(rays=64, size=100_000), trace_rays=trace_rays
+        )
+    msg = str(exc.value)
+    assert "100000 x 100000" in msg and "GiB" in msg and "smaller size" in msg
+    assert "\n" not in msg and calls == []
+
+
+def _points(uv, keys):
+    """A _Points of rays at (s, t) corners of one triangle, each landed at ``uv`` (texels / size)
+    on its own path (``keys``: an event code per ray)."""
+    n = len(uv)
+    rec = tp.PathRecord.empty(n)
+    rec.fate[:] = tp.LANDED
+    rec.receiver[:] = 0
+    rec.island[:] = 0
+    rec.uv[:] = uv
+    rec.weight[:] = 1.0
+    rec.n_events[:] = 1
+    rec.events[:, 0] = keys
+    pts = np.array([[-0.5, -0.5], [0.5, -0.5], [-0.5, 0.5]])[:n]
+    return C._Points(pts, rec, rec.key())
+
+
+def _shares(mag, size=64):
+    from caustic_addon.core.scene import Light
+
+    frame = C.LightFrame("ORTHOGRAPHIC", np.zeros(3), np.eye(3)[0], np.eye(3)[1], np.eye(3)[2], 1.0)
+    light = Light("SUN", direction=(0, 0, -1.0), strength=1.0)
+    acc = C._Acc(
+        flux=np.zeros((size, size, 3)), books={k: np.zeros(3) for k in C.BOOK_LINES}, approx=np.zeros(3)
+    )
+    # three paths landing far apart (no cut, no whole deposit): a third of the flux per corner
+    P = _points(np.array([[0.25, 0.25], [0.75, 0.25], [0.5, 0.75]]) + 0.5 / size, [8, 16, 24])
+    C._corner_shares(acc, frame, light, size, np.ones(3), P, np.array([[0, 1, 2]]), "exact", mag)
+    return acc, light
+
+
+def test_corner_shares_spread_over_the_landing_area_of_their_third():
+    size = 64
+    # the triangle's (s, t) area is 0.5: a third lands on mag x 0.5 / 3 texels^2
+    mag = np.full(3, 6.0)  # 1 texel^2 per share at 1x: a square of SHARE_SCALE texels a side
+    acc, light = _shares(mag, size)
+    img = acc.flux[..., 1]
+    F = 0.5 * light.strength  # the sun's flux through the triangle's window (S x area)
+    assert img.sum() == pytest.approx(F, rel=1e-12) and acc.approx[1] == pytest.approx(F, rel=1e-12)
+    side = C.SHARE_SCALE * np.sqrt(6.0 * 0.5 / 3)
+    for c in ([0.25, 0.25], [0.75, 0.25], [0.5, 0.75]):
+        x, y = (np.array(c) * size).astype(int)
+        block = img[y - 4 : y + 4, x - 4 : x + 4]
+        assert block.sum() == pytest.approx(F / 3, rel=1e-9)
+        # uniform over a square of ``side`` texels: its peak texel holds F/3 / side^2
+        assert block.max() == pytest.approx(F / 3 / side**2, rel=1e-9)
+    # unknown magnification: the one-texel tent (each share within 2 x 2 texels)
+    acc, _ = _shares(None, size)
+    assert (acc.flux[..., 1] > 0).sum() <= 12 and acc.flux[..., 1].sum() == pytest.approx(F, rel=1e-12)
+    # and never wider than SHARE_TEXELS on a side
+    acc, _ = _shares(np.full(3, 1e6), size)
+    assert acc.flux[..., 1].max() == pytest.approx(F / 3 / C.SHARE_TEXELS**2, rel=1e-9)
+
+
+def test_magnification_is_landing_area_over_parameter_area():
+    P = _points(np.array([[0.1, 0.1], [0.3, 0.1], [0.1, 0.4]]), [8, 8, 8])
+    mag, _ = C._magnification(P, np.array([[0, 1, 2]]), 10)
+    # landing triangle (texels): legs 2 and 3 -> area 3; (s, t) triangle: legs 1, 1 -> area 0.5
+    assert np.allclose(mag, 6.0)
