@@ -129,7 +129,7 @@ APPROX = 1e-5
 #: rays on its border miss a glass whose vertices lie on that sphere by more than float32 rounding
 _MARGIN = 1e-6
 #: at most this many rays per tile (memory: about tp.BYTES_PER_RAY each, plus the trace's work)
-TILE_RAYS = 1 << 19
+TILE_RAYS = 1 << 18
 
 
 def glass_bounds(glasses):
