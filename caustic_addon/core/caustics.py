@@ -134,7 +134,12 @@ TILE_RAYS = 1 << 18
 
 def glass_bounds(glasses):
     """Centre (bounding-box centre) and radius (farthest vertex) of all glass vertices."""
-    v = np.concatenate([g.vertices[np.unique(g.faces)] for g in glasses])
+    v = []
+    for g in glasses:
+        used = np.zeros(g.vertices.shape[0], bool)
+        used[g.faces.reshape(-1)] = True  # (not np.unique: no sort of every face's corners)
+        v.append(g.vertices[used])
+    v = np.concatenate(v)
     c = 0.5 * (v.min(axis=0) + v.max(axis=0))
     r = float(np.sqrt(((v - c) ** 2).sum(axis=1).max()))
     return c, r

@@ -159,19 +159,23 @@ class MeshTracer:
         self.v = np.asarray(vertices, dtype=np.float64)
         self.f = np.asarray(faces, dtype=np.int64)
         self.n = vertex_normals(self.v, self.f) if normals is None else np.asarray(normals, np.float64)
-        p = self.v[self.f]
-        self.p0 = p[:, 0]
-        self.e1 = p[:, 1] - p[:, 0]
-        self.e2 = p[:, 2] - p[:, 0]
-        ng = np.cross(self.e1, self.e2)
-        self.ng = ng / np.linalg.norm(ng, axis=1, keepdims=True).clip(1e-300)
-        self._face = np.stack([self.p0, self.e1, self.e2, self.ng], axis=1)
+        # no per-face arrays here: a hit's triangle is gathered where it is hit, so the cost of a
+        # big mesh is Embree's build, not numpy work per triangle
         lo, hi = self.v.min(axis=0), self.v.max(axis=0)
         self.scale = float(np.linalg.norm(hi - lo)) or 1.0
         self.embree = have_embree() if use_embree is None else bool(use_embree and have_embree())
         if self.embree:
             self._scene = _rtcs.EmbreeScene(robust=True)
             self._mesh = _EmbreeMesh(self._scene, self.v.astype(np.float32), self.f.astype(np.int32))
+
+    def _edges(self, pr=None):
+        """Corner 0, the edges from it and the unit geometric normal of faces ``pr`` (all faces
+        where None)."""
+        p = self.v[self.f if pr is None else self.f[pr]]
+        e1 = p[:, 1] - p[:, 0]
+        e2 = p[:, 2] - p[:, 0]
+        ng = np.cross(e1, e2)
+        return p[:, 0], e1, e2, ng / np.linalg.norm(ng, axis=1, keepdims=True).clip(1e-300)
 
     # ------------------------------------------------------------------------------------------
     def _candidates(self, o, d):
@@ -193,19 +197,20 @@ class MeshTracer:
         out = np.full(o.shape[0], -1, dtype=np.int64)
         best = np.full(o.shape[0], np.inf)
         nt = self.f.shape[0]
+        p0, e1, e2, _ = self._edges()
         step = max(1, 4_000_000 // max(nt, 1))
         for s in range(0, o.shape[0], step):
             oo = o[s : s + step, None, :]
             dd = d[s : s + step, None, :]
-            pv = np.cross(dd, self.e2[None])
-            det = np.sum(self.e1[None] * pv, axis=-1)
+            pv = np.cross(dd, e2[None])
+            det = np.sum(e1[None] * pv, axis=-1)
             with np.errstate(divide="ignore", invalid="ignore"):
                 inv = 1.0 / det
-                tv = oo - self.p0[None]
+                tv = oo - p0[None]
                 u = np.sum(tv * pv, axis=-1) * inv
-                qv = np.cross(tv, self.e1[None])
+                qv = np.cross(tv, e1[None])
                 v = np.sum(dd * qv, axis=-1) * inv
-                t = np.sum(self.e2[None] * qv, axis=-1) * inv
+                t = np.sum(e2[None] * qv, axis=-1) * inv
             ok = (det != 0) & (u >= 0) & (v >= 0) & (u + v <= 1) & (t > 0)
             t = np.where(ok, t, np.inf)
             j = np.argmin(t, axis=1)
@@ -252,8 +257,7 @@ class MeshTracer:
         if i.size:
             pr = prim[i]
             oo, dd = o[i], d[i]
-            face = self._face[pr]  # (k, 4, 3): p0, e1, e2, ng
-            p0, e1, e2 = face[:, 0], face[:, 1], face[:, 2]
+            p0, e1, e2, ngi = self._edges(pr)
             pv = _cross(dd, e2)
             det = _dot(e1, pv)
             tv = oo - p0
@@ -283,7 +287,6 @@ class MeshTracer:
             fn = self.n[self.f[pr]]  # (k, 3, 3) vertex normals
             nsi = w0[:, None] * fn[:, 0] + u[:, None] * fn[:, 1] + v[:, None] * fn[:, 2]
             ln = np.sqrt(_dot(nsi, nsi))[:, None]
-            ngi = face[:, 3]
             ns[i] = np.where(ln > 0, nsi / np.where(ln > 0, ln, 1), ngi)
             ng[i] = ngi
         p = o + np.where(hit, t, 0)[:, None] * d
