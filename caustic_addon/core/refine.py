@@ -109,7 +109,7 @@ class RayStore:
         self.ids = all_ids[order]
         self.rec = rec if self.rec is None else tp.PathRecord.concat([self.rec, rec])
         self.rec = self.rec.take(order)
-        self.key = self.rec.key()
+        self.key = np.concatenate([self.key, rec.key()])[order]  # the new rays' keys only
 
     def rows(self, ids) -> np.ndarray:
         """Rows of lattice rays ``ids`` (they must have been traced)."""

@@ -22,6 +22,10 @@ except Exception:  # noqa: BLE001
     _rtcs = None
 
 
+#: meshes of at most this many faces keep a per-face table for the hits (bigger ones gather)
+FACE_TABLE = 1 << 18
+
+
 def have_embree() -> bool:
     return _rtcs is not None
 
@@ -159,8 +163,10 @@ class MeshTracer:
         self.v = np.asarray(vertices, dtype=np.float64)
         self.f = np.asarray(faces, dtype=np.int64)
         self.n = vertex_normals(self.v, self.f) if normals is None else np.asarray(normals, np.float64)
-        # no per-face arrays here: a hit's triangle is gathered where it is hit, so the cost of a
-        # big mesh is Embree's build, not numpy work per triangle
+        # a table of every face's corner, edges and normal where the mesh is small; on a big mesh
+        # they are gathered per hit instead, so that its cost is Embree's build, not numpy work
+        # per triangle (the same numbers either way)
+        self._face = np.stack(self._edges(), axis=1) if self.f.shape[0] <= FACE_TABLE else None
         lo, hi = self.v.min(axis=0), self.v.max(axis=0)
         self.scale = float(np.linalg.norm(hi - lo)) or 1.0
         self.embree = have_embree() if use_embree is None else bool(use_embree and have_embree())
@@ -219,7 +225,7 @@ class MeshTracer:
             best[s : s + step] = tb
         return out
 
-    def intersect(self, o, d, offset: float = 0.0, exclude=None, nudge=None):
+    def intersect(self, o, d, offset: float = 0.0, exclude=None, nudge=None, smooth: bool = True):
         """First hit of rays ``o + t d`` (d unit, float64) with t > offset * scale.
 
         ``exclude`` (n,) triangle ids that may not be hit (the face a ray starts on). ``nudge``
@@ -227,7 +233,8 @@ class MeshTracer:
         surface a ray leaves, so that a ray running almost along the surface cannot start on its
         wrong side after rounding); the hit itself is recomputed from ``o``. Returns a
         dict: ``hit`` (bool), ``t``, ``prim``, ``b`` (barycentrics (n, 3)), ``p`` (point),
-        ``ns`` (smooth unit normal), ``ng`` (geometric unit normal, the faces' winding).
+        ``ns`` (smooth unit normal; zeros where ``smooth`` is False), ``ng`` (geometric unit
+        normal, the faces' winding).
         """
         o = np.asarray(o, dtype=np.float64)
         d = np.asarray(d, dtype=np.float64)
@@ -257,7 +264,11 @@ class MeshTracer:
         if i.size:
             pr = prim[i]
             oo, dd = o[i], d[i]
-            p0, e1, e2, ngi = self._edges(pr)
+            if self._face is not None:
+                face = self._face[pr]  # (k, 4, 3): p0, e1, e2, ng
+                p0, e1, e2, ngi = face[:, 0], face[:, 1], face[:, 2], face[:, 3]
+            else:
+                p0, e1, e2, ngi = self._edges(pr)
             pv = _cross(dd, e2)
             det = _dot(e1, pv)
             tv = oo - p0
@@ -284,10 +295,11 @@ class MeshTracer:
                 tt = np.where(good, tt, _dot(pnt - oo, dd))
             t[i] = tt
             b[i, 0], b[i, 1], b[i, 2] = w0, u, v
-            fn = self.n[self.f[pr]]  # (k, 3, 3) vertex normals
-            nsi = w0[:, None] * fn[:, 0] + u[:, None] * fn[:, 1] + v[:, None] * fn[:, 2]
-            ln = np.sqrt(_dot(nsi, nsi))[:, None]
-            ns[i] = np.where(ln > 0, nsi / np.where(ln > 0, ln, 1), ngi)
+            if smooth:
+                fn = self.n[self.f[pr]]  # (k, 3, 3) vertex normals
+                nsi = w0[:, None] * fn[:, 0] + u[:, None] * fn[:, 1] + v[:, None] * fn[:, 2]
+                ln = np.sqrt(_dot(nsi, nsi))[:, None]
+                ns[i] = np.where(ln > 0, nsi / np.where(ln > 0, ln, 1), ngi)
             ng[i] = ngi
         p = o + np.where(hit, t, 0)[:, None] * d
         return {"hit": hit, "t": t, "prim": np.where(hit, prim, -1), "b": b, "p": p, "ns": ns, "ng": ng}

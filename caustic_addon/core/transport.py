@@ -381,10 +381,10 @@ def trace(
         p, dd = pos[i], dirs[i]
         if first:
             g = glass.tracer.intersect(p, dd)
-            r = receivers.tracer.intersect(p, dd)
+            r = receivers.tracer.intersect(p, dd, smooth=False)
         else:
             g = glass.tracer.intersect(p, dd, offset=OFFSET, exclude=last_face[i], nudge=nudge[i])
-            r = receivers.tracer.intersect(p, dd, offset=OFFSET)
+            r = receivers.tracer.intersect(p, dd, offset=OFFSET, smooth=False)
         first = False
         tg = np.where(g["hit"], g["t"], np.inf)
         tr = np.where(r["hit"], r["t"], np.inf)
@@ -418,9 +418,10 @@ def trace(
         ka = glass.ka[top]
         absorbing = (seg > 0) & (top >= 0) & np.isfinite(seg)
         if absorbing.any():
-            a = np.where(absorbing[:, None], optics.beer_lambert(ka, seg[:, None]), 1.0)
-            books[i, _B["absorbed"]] += w[i] * (1 - a)
-            w[i] *= a
+            ja = i[absorbing]
+            a = optics.beer_lambert(ka[absorbing], seg[absorbing, None])
+            books[ja, _B["absorbed"]] += w[ja] * (1 - a)
+            w[ja] *= a
 
         # paths that end here without landing
         fate = np.full(i.size, -1, np.int8)
