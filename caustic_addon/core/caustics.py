@@ -102,7 +102,7 @@ ROUNDS = 4
 #: share of a tile's ray budget the refinement leaves to cutting the triangles where paths
 #: meet (what the refinement does not spend goes there too); the cut takes the triangles that
 #: carry most first, and gives the rest a third of their flux per corner
-CLIP_SHARE = 0.2
+CLIP_SHARE = 0.3
 #: ... estimated at this many rays per cell whose rays disagree (measured: about 50 on a glass
 #: ball's silhouette, where thin bands of grazing paths lie between the main ones)
 CLIP_RESERVE = 30
