@@ -83,3 +83,24 @@ def test_magnification_is_landing_area_over_parameter_area():
     mag, _ = C._magnification(P, np.array([[0, 1, 2]]), 10)
     # landing triangle (texels): legs 2 and 3 -> area 3; (s, t) triangle: legs 1, 1 -> area 0.5
     assert np.allclose(mag, 6.0)
+
+
+def test_plane_receivers_skipped_only_where_their_hit_could_not_be_nearest():
+    rec = tp.prepare_receivers([cs.plane_receiver(half=(1.0, 1.0))])
+    rng = np.random.default_rng(3)
+    n = 4000
+    p = rng.uniform(-1.5, 1.5, (n, 3)) + [0, 0, 1.0]
+    d = rng.normal(size=(n, 3))
+    d[: n // 4, 2] = 0.0  # some parallel to the plane
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    full = rec.tracer.intersect(p, d, offset=1e-7, smooth=False)
+    tg = np.where(rng.random(n) < 0.5, rng.uniform(0, 3, n), np.inf)
+    tg[:50] = np.where(full["hit"][:50], full["t"][:50], 1.0)  # ties with the receiver
+    got = tp._receiver_hits(rec, p, d, tg, 1e-7, 1.0)
+    skipped = ~got["hit"] & full["hit"]
+    assert skipped.any()  # it does skip some
+    # wherever the receiver could be nearest (up to the glass hit), the hits are the same
+    near = full["hit"] & (full["t"] <= tg + 1e-6)
+    assert not (skipped & near).any()
+    for k in ("hit", "t", "prim", "b", "p", "ng"):
+        assert np.array_equal(got[k][near | got["hit"]], full[k][near | got["hit"]]), k

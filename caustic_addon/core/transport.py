@@ -350,6 +350,46 @@ def _dot(a, b):
     return np.einsum("ij,ij->i", a, b)
 
 
+#: a ray is not tested against plane receivers whose plane it meets this much (relative to the
+#: glass's size) beyond its glass hit, or behind it: that hit could not be the nearest
+PLANE_SKIP = 1e-4
+
+
+def _receiver_hits(receivers: ReceiverSet, p, dd, tg, offset, scale):
+    """The receivers' hits of rays ``p + t dd`` whose glass hit is at ``tg`` (inf: none).
+    Where every receiver is a plane (an affine chart), rays that meet all of them behind their
+    start or well beyond their glass hit are not traced against them: those hits could not
+    be the nearest (the result is the same)."""
+    if any(c is None for c in receivers.affine):
+        return receivers.tracer.intersect(p, dd, offset=offset, smooth=False)
+    need = np.zeros(p.shape[0], bool)
+    margin = PLANE_SKIP * scale
+    for p0, nn, _ in receivers.affine:
+        den = dd @ nn
+        with np.errstate(divide="ignore", invalid="ignore"):
+            tt = ((p0 - p) @ nn) / den
+        # keep: not clearly behind, not clearly beyond the glass hit, or nearly parallel
+        need |= ~np.isfinite(tt) | (np.abs(den) < 1e-6) | ((tt > -margin) & (tt <= tg + margin))
+    if need.all():
+        return receivers.tracer.intersect(p, dd, offset=offset, smooth=False)
+    n = p.shape[0]
+    out = {
+        "hit": np.zeros(n, bool),
+        "t": np.full(n, np.inf),
+        "prim": np.full(n, -1, np.int64),
+        "b": np.zeros((n, 3)),
+        "p": p.copy(),
+        "ns": np.zeros((n, 3)),
+        "ng": np.zeros((n, 3)),
+    }
+    k = np.nonzero(need)[0]
+    if k.size:
+        sub = receivers.tracer.intersect(p[k], dd[k], offset=offset, smooth=False)
+        for key, val in sub.items():
+            out[key][k] = val
+    return out
+
+
 def trace(
     glass: GlassSet, receivers: ReceiverSet, o, d, channel: int = 1, cap: int = DEFAULT_CAP
 ) -> PathRecord:
@@ -381,12 +421,11 @@ def trace(
         p, dd = pos[i], dirs[i]
         if first:
             g = glass.tracer.intersect(p, dd)
-            r = receivers.tracer.intersect(p, dd, smooth=False)
         else:
             g = glass.tracer.intersect(p, dd, offset=OFFSET, exclude=last_face[i], nudge=nudge[i])
-            r = receivers.tracer.intersect(p, dd, offset=OFFSET, smooth=False)
-        first = False
         tg = np.where(g["hit"], g["t"], np.inf)
+        r = _receiver_hits(receivers, p, dd, tg, 0.0 if first else OFFSET, scale)
+        first = False
         tr = np.where(r["hit"], r["t"], np.inf)
         # a glass standing on the receiver touches it: there the receiver wins the tie (within
         # rounding), so a ray inside the glass lands where the two surfaces coincide
