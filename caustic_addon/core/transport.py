@@ -413,6 +413,7 @@ def trace(
     pos = o.copy()
     dirs = d.copy()
     ior_ch = glass.ior[:, channel]
+    tinted = bool((glass.color != 1).any())
     col = np.arange(cap + 1)
     alive = np.arange(n)
     first = True
@@ -584,10 +585,11 @@ def trace(
                 wj = w[jd]
                 books[jd[refr], _B["fresnel"]] += wj[refr] * R[refr, None]
                 wj[refr] *= T[refr, None]
-                enter_ok = entering & ~tir
-                c = glass.color[Xd[enter_ok]]
-                books[jd[enter_ok], _B["colour"]] += wj[enter_ok] * (1 - c)
-                wj[enter_ok] *= c
+                if tinted:  # (a colour of 1 changes nothing)
+                    enter_ok = entering & ~tir
+                    c = glass.color[Xd[enter_ok]]
+                    books[jd[enter_ok], _B["colour"]] += wj[enter_ok] * (1 - c)
+                    wj[enter_ok] *= c
                 w[jd] = wj
                 # commit the stack (not at TIR)
                 commit = ~tir
