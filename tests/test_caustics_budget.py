@@ -104,3 +104,18 @@ def test_plane_receivers_skipped_only_where_their_hit_could_not_be_nearest():
     assert not (skipped & near).any()
     for k in ("hit", "t", "prim", "b", "p", "ng"):
         assert np.array_equal(got[k][near | got["hit"]], full[k][near | got["hit"]]), k
+
+
+def test_splat_squares_is_the_exact_coverage_of_the_squares():
+    from caustic_addon.core.raster import inside_fraction, splat_exact, splat_squares
+
+    rng = np.random.default_rng(1)
+    m = 300
+    c, side, w = rng.uniform(-3, 35, (m, 2)), rng.uniform(0.1, 8, m), rng.uniform(0, 1, (m, 3))
+    img, off = splat_squares(c, side, w, 32, 30)
+    h = 0.5 * side[:, None]
+    q = np.stack([c + np.c_[-h, -h], c + np.c_[h, -h], c + np.c_[h, h], c + np.c_[-h, h]], 1)
+    tri, ww = np.concatenate([q[:, [0, 1, 2]], q[:, [0, 2, 3]]]), np.concatenate([w, w]) * 0.5
+    assert np.abs(img - splat_exact(tri, ww, 32, 30)).max() < 1e-12
+    assert np.allclose(off, (ww * (1 - inside_fraction(tri, 32, 30))[:, None]).sum(0), atol=1e-10)
+    assert off.min() > 0 and np.allclose(img.sum(axis=(0, 1)) + off, w.sum(0))

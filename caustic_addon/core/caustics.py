@@ -52,7 +52,7 @@ import numpy as np
 
 from . import rayspace
 from . import transport as tp
-from .raster import inside_fraction, splat_exact, splat_points, splat_supersampled
+from .raster import inside_fraction, splat_exact, splat_points, splat_squares, splat_supersampled
 from .refine import Lattice, RayStore, _mix_records, clip_mixed, compact, leaf_fans, refine
 from .scene import BakeResult, BakeSettings, CausticScene, SceneError
 from .tracing import MeshTracer
@@ -476,7 +476,11 @@ def _corner_shares(acc, frame, light, size, mask, P, tris, coverage, mag=None):
             img, off = splat_points(c[~sq], w[~sq], size, size)
             acc.flux += img
             acc.books["off_texture"] += off
-        if sq.any():
+        if sq.any() and coverage == "exact":
+            img, off = splat_squares(c[sq], side[sq], w[sq], size, size)
+            acc.flux += img
+            acc.books["off_texture"] += off
+        elif sq.any():
             h = 0.5 * side[sq, None]
             cc = c[sq]
             q = np.stack([cc + np.c_[-h, -h], cc + np.c_[h, -h], cc + np.c_[h, h], cc + np.c_[-h, h]], 1)

@@ -21,7 +21,14 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["splat_exact", "splat_supersampled", "splat_points", "signed_area", "inside_fraction"]
+__all__ = [
+    "splat_exact",
+    "splat_supersampled",
+    "splat_points",
+    "splat_squares",
+    "signed_area",
+    "inside_fraction",
+]
 
 
 def signed_area(p) -> np.ndarray:
@@ -179,6 +186,40 @@ def splat_points(p, weight, width: int, height: int):
         ww = w * f[:, None]
         _bincount_into(img, (r * width + c)[ok], ww[ok])
         off += ww[~ok].sum(axis=0)
+    return img.reshape(height, width, k), off
+
+
+def splat_squares(c, side, weight, width: int, height: int):
+    """Deposit ``weight`` (m, k) uniformly over axis-aligned squares centred at ``c`` (m, 2) with
+    sides ``side`` (m,) in texels, with exact texel coverage (separable: the overlap along x
+    times the overlap along y). Returns ``(image (height, width, k), off (k,))``: what fell
+    outside the grid."""
+    c = np.asarray(c, np.float64)
+    side = np.asarray(side, np.float64)
+    w = np.asarray(weight, np.float64).reshape(c.shape[0], -1)
+    k = w.shape[1]
+    img = np.zeros((height * width, k))
+    off = w.sum(axis=0)
+    for small in (True, False):  # a small window for most squares, a wide one for the rest
+        sel = (side <= 2.0) == small
+        if not sel.any():
+            continue
+        K = 3 if small else int(np.ceil(side[sel].max())) + 1
+        lo = c[sel] - 0.5 * side[sel, None]
+        hi = c[sel] + 0.5 * side[sel, None]
+        base = np.floor(lo).astype(np.int64)  # (q, 2)
+        j = base[:, None, :] + np.arange(K)[None, :, None]  # (q, K, 2) texel index per axis
+        ov = np.clip(np.minimum(hi[:, None], j + 1) - np.maximum(lo[:, None], j), 0.0, None)
+        ov /= side[sel, None, None]
+        ok = (j >= 0) & (j < np.array([width, height]))
+        ov = np.where(ok, ov, 0.0)
+        f = ov[:, None, :, 0] * ov[:, :, None, 1]  # (q, Ky, Kx)
+        idx = j[:, :, None, 1] * width + j[:, None, :, 0]
+        keep = f > 0
+        q = np.nonzero(keep)
+        ww = w[sel][q[0]] * f[keep][:, None]
+        _bincount_into(img, idx[keep], ww)
+        off -= ww.sum(axis=0)
     return img.reshape(height, width, k), off
 
 
