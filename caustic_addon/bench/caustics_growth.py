@@ -55,17 +55,24 @@ def _child(rays: int, size: int) -> None:
     print(json.dumps(out))
 
 
-def _time_bake(scene, rays, size):
-    t = time.perf_counter()
-    bake_caustics(scene, BakeSettings(rays=rays, size=size))
-    return time.perf_counter() - t
+def _time_bake(scene, rays, size, repeat=3):
+    """Best of ``repeat`` whole calls (the machine is shared: the best is the least disturbed)."""
+    best = float("inf")
+    for _ in range(repeat):
+        t = time.perf_counter()
+        bake_caustics(scene, BakeSettings(rays=rays, size=size))
+        best = min(best, time.perf_counter() - t)
+    return best
 
 
 def run(rays: int = 256, size: int = 128, mem_rays=(1024, 2048)) -> int:
     print(f"load average at start: {os.getloadavg()[0]:.1f} (2 shared cores)")
     base = S.make_scene("sphere-point")
     light, rec = base.light, base.receiver
-    print(f"\ntriangles: the numpy bake at {rays}^2 rays into {size}^2 texels (seconds: the whole call)")
+    print(
+        f"\ntriangles: the numpy bake at {rays}^2 rays into {size}^2 texels "
+        "(seconds: the whole call, best of 3)"
+    )
     print("| glass | triangles | seconds | vs the small one |\n|---|---|---|---|")
     pairs = []
     for rings in (96, 512):  # 2 * rings * (rings - 1) triangles: 36k and 1.0M
@@ -91,6 +98,8 @@ def run(rays: int = 256, size: int = 128, mem_rays=(1024, 2048)) -> int:
         small.setdefault(kind, sec)
         print(f"| {name} | {nf} | {sec:.2f} | {ratio} |")
 
+    if not mem_rays:
+        return 0
     print(
         f"\nmemory: the bunny at {', '.join(f'{m}^2' for m in mem_rays)} rays into {size}^2 texels, "
         "each in a fresh process"
