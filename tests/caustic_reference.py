@@ -1,4 +1,4 @@
-"""An independent reference for the caustic bake: an exact photon trace of TRANSPORT.md, histogrammed.
+"""An independent reference for the caustic bake: an exact photon trace of docs/TRANSPORT.md, histogrammed.
 
 Written apart from the bake (it reads only the scene dataclasses of ``caustic_addon.core.scene``,
 and of those only the plain fields: no ``Light.intensity``, no ``Light.spot_factor``): its own
@@ -28,7 +28,7 @@ Light model (Cycles' definitions, read from Blender's source, ``intern/cycles``)
 * every light times its colour, per channel; ``CausticScene.lights`` all traced, images summed,
   books per light in ``extra['books_per_light']``.
 
-Transport (TRANSPORT.md, every rule): a photon leaves the light, is intersected with every glass
+Transport (docs/TRANSPORT.md, every rule): a photon leaves the light, is intersected with every glass
 object and every receiver at once, and the nearest hit wins. A receiver hit after at least one
 glass event lands (two-sided receivers); before any, it is direct light and ends (booked as
 "missed_glass"). Glass events: MIRROR reflects about the shading normal (weight x colour);
@@ -64,7 +64,7 @@ import numpy as np
 from embreex import rtcore_scene
 from embreex.mesh_construction import TriangleMesh
 
-#: bumped when the transport changes (caches of reference images key on it): 2 = TRANSPORT.md
+#: bumped when the transport changes (caches of reference images key on it): 2 = docs/TRANSPORT.md
 VERSION = 2
 
 __all__ = ["Reference", "RefImage", "BOOKS", "rel_l1", "reference_noise", "cycles_spot_attenuation"]

@@ -1,4 +1,4 @@
-"""Hard glass for the GPU path-search tests, as plain arrays (each exercises one part of TRANSPORT.md).
+"""Hard glass for the GPU path-search tests, as plain arrays (each exercises one part of docs/TRANSPORT.md).
 
 * ``stacked``: two balls, one above the other, under a point light (light through both).
 * ``shell``: a hollow glass sphere (outer and inner surface, inner one inward-facing): four surfaces.

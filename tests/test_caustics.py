@@ -468,27 +468,26 @@ def test_glass_of_water_overlaps_the_glass_wall():
     assert r_glass_inner < r_water < 0.035  # the water's outer surface lies inside the wall
 
 
-def test_auto_bakes_with_numpy_where_the_gpu_passes_would_be_wrong():
-    """Today's GPU passes follow two surfaces and one reflection and drop TIR: 'auto' bakes a
-    prism that guides light by TIR, a mirror ring and the wine glass with numpy and says why."""
+def test_auto_bakes_tir_mirrors_and_concave_glass_on_the_gpu_as_numpy_does():
+    """The GPU path search follows the CPU bake's transport (TIR, mirrors, every surface): 'auto'
+    bakes a prism that guides light by TIR, a mirror beside a ball and the wine glass on the GPU, with no
+    note, and the image is the numpy bake's (same refinement and deposit, float32 paths)."""
     from caustic_addon.gpu.host import GPUUnavailable, get_host
 
     try:
         get_host("moderngl")
     except GPUUnavailable:
         pytest.skip("no GPU host here: 'auto' bakes with numpy anyway")
+    from gpu_scenes import SCENES
+
     v, f, n = cs.prism(length=1.2, side=0.5, center=(0, 0, 0.8))
     prism = CausticScene(
         [Glass(v, f, n, ior=1.5)], Light("SUN", direction=(0, 0.5, -1.0)), cs.plane_receiver(half=(2.0, 2.0))
     )
-    ring_v, ring_f, ring_n = cs.box([-0.5, -0.5, 0.2], [0.5, 0.5, 0.3])
-    mirror = CausticScene([Glass(ring_v, ring_f, ring_n, model="MIRROR")], Light("SUN"), cs.plane_receiver())
     st = BakeSettings(rays=32, size=16)
-    for sc, why in (
-        (prism, "total internal reflection"),
-        (mirror, "a mirror"),
-        (cs.wine_glass_scene(), "concave"),
-    ):
+    for sc in (prism, SCENES["mirror_dome"](), cs.wine_glass_scene()):
         r = bake_caustics(sc, st, backend="auto")
-        assert r.backend == "numpy" and why in r.extra["note"] and "baked with numpy" in r.extra["note"]
-    assert bake_caustics(cs.sphere_scene(segments=32, rings=16), st, backend="auto").backend != "numpy"
+        assert r.backend != "numpy" and "note" not in r.extra
+        ref = bake_caustics(sc, st, backend="numpy")
+        g, want = r.image[..., 1].astype(float), ref.image[..., 1].astype(float)
+        assert want.sum() > 0 and np.abs(g - want).sum() <= 0.01 * want.sum()

@@ -23,7 +23,6 @@ from caustic_addon.gpu.passes.caustics import (
     BOOKS,
     OFF_GLASS,
     CausticPasses,
-    _core_takes_a_tracer,
     _tri_flux,
     bake_caustics_gpu,
 )
@@ -209,12 +208,6 @@ def test_curved_receiver_is_baked_with_numpy_and_says_so(mgl):
 # any glass: the CPU bake's refinement and deposit on GPU records
 
 
-needs_core_tracer = pytest.mark.skipif(
-    not _core_takes_a_tracer(),
-    reason="core.caustics.bake_caustics takes no tracer yet (issue 11's work)",
-)
-
-
 def _wine():
     return cs.wine_glass_scene()
 
@@ -222,7 +215,6 @@ def _wine():
 # measured on llvmpipe at 128^2 rays, 64^2 texels: ball 5e-6 (point) / 3e-6 (sun), stacked balls
 # 6e-6, shell 4e-6, water in the tumbler 0.11%, wine glass 0.11% (float32 paths part from float64
 # ones in the few chaotic bands the bake gives a third per corner)
-@needs_core_tracer
 @pytest.mark.parametrize(
     "name,bound",
     [

@@ -5,7 +5,7 @@
 
 For each scene of ``bench/scenes.py`` (default: the ball under the point light and the 30 degree
 sun, the bunny, the wine glass, the glass of water): the reference is the independent photon
-trace of ``tests/caustic_reference.py`` (TRANSPORT.md: every surface, TIR followed), two halves
+trace of ``tests/caustic_reference.py`` (docs/TRANSPORT.md: every surface, TIR followed), two halves
 until their noise is under 0.5% or a time budget is spent, cached under ``--cache``. Then the
 numpy bake at each ray budget (seconds = the whole call, its Embree builds included; L1 against
 the reference; rays actually traced) and the stratified photon histogram of the same tracer at
@@ -91,7 +91,7 @@ def run_scene(name, scene, size, rays_list, photon_list, cache, ref_budget, log=
     R = ref["image"]
     print(
         f"\n{name}: {faces} glass faces, {size}^2 texels; reference 2 x {int(np.sqrt(ref['photons'] / 2))}^2 "
-        f"stratified photons (TRANSPORT.md), its own noise {100 * ref['noise']:.2f}% L1"
+        f"stratified photons (docs/TRANSPORT.md), its own noise {100 * ref['noise']:.2f}% L1"
     )
     print("| method | setting | seconds | L1 | rays traced |\n|---|---|---|---|---|")
     ours, images = [], {"reference": R}

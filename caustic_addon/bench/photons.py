@@ -1,7 +1,7 @@
 """Exact references and the photon-histogram baseline, both from the tests' photon tracer.
 
 The tracer is ``tests/caustic_reference.py`` (the caustics tests' independent exact trace of
-TRANSPORT.md: its own light model, Embree scene, Snell, Fresnel and medium stack, every surface
+docs/TRANSPORT.md: its own light model, Embree scene, Snell, Fresnel and medium stack, every surface
 and TIR followed, stratified jittered photons histogrammed into texels).
 It is loaded from the repository's ``tests/`` folder rather than copied, so the report, the tests
 and the caustics benchmark share one reference.

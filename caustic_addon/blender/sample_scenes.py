@@ -318,6 +318,8 @@ def build_studio_scene(scene=None):
     _camera(scene, (0.0, -1.9, table_z + 0.55), (78.0, 0.0, 0.0))
     out = _roles(scene, glass, light, table)
     out["backdrop"] = backdrop
+
+
 # --- glass as artists model it: a lathe line with Screw and Solidify ---------------------------------
 
 

@@ -1,6 +1,6 @@
 """The caustic bake on the CPU (numpy + Embree, no bpy, no GL): every surface, exact deposit.
 
-Pipeline (DESIGN §3, TRANSPORT.md), one pass per colour channel with dispersion, one otherwise:
+Pipeline (DESIGN §3, docs/TRANSPORT.md), one pass per colour channel with dispersion, one otherwise:
 
 1. :func:`fit_light_frame`: a perspective frustum from a point or spot light that just encloses
    the glass's bounding sphere, an orthographic box for a sun. A light inside that sphere is a
@@ -12,7 +12,7 @@ Pipeline (DESIGN §3, TRANSPORT.md), one pass per colour channel with dispersion
    the boundary clip together). The frame is cut into tiles of rays (each refined and deposited
    on its own, the budget shared by what a coarse pre-pass saw), so memory is the texture plus
    one tile whatever the budget.
-3. Each ray follows TRANSPORT.md (:func:`caustic_addon.core.transport.trace`): every glass
+3. Each ray follows docs/TRANSPORT.md (:func:`caustic_addon.core.transport.trace`): every glass
    object and receiver at each step, the medium stack, Snell and Fresnel, TIR followed,
    mirrors, absorption, up to ``settings.cap`` glass events. It returns one
    :class:`~caustic_addon.core.transport.PathRecord` per ray.

@@ -262,7 +262,7 @@ class CausticScene:
     """Glass, light and receiver. ``lights``: every light of a bake with several (each baked and
     summed); empty means just ``light``, and where it is given ``light`` is its first.
     ``receivers``: every receiver of a bake into several at once (each its own image, one pass of
-    rays, the nearest hit wins: TRANSPORT.md); empty means just ``receiver``, and where it is given
+    rays, the nearest hit wins: docs/TRANSPORT.md); empty means just ``receiver``, and where it is given
     ``receiver`` is its first."""
 
     glasses: list[Glass]

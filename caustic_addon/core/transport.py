@@ -1,10 +1,10 @@
-"""The light transport of TRANSPORT.md for a batch of rays: one record per ray (CPU tracer).
+"""The light transport of docs/TRANSPORT.md for a batch of rays: one record per ray (CPU tracer).
 
 This module is the per-ray trace and nothing else: rays in, :class:`PathRecord` out. The bake's
 refinement and deposit (:mod:`caustic_addon.core.caustics`) run on top of the record, so any
 tracer that fills the same record (the GPU passes of ``caustic_addon.gpu``) can drive them.
 
-A path (TRANSPORT.md): each segment is intersected with every glass object and every receiver,
+A path (docs/TRANSPORT.md): each segment is intersected with every glass object and every receiver,
 the nearest hit wins.
 
 * Receiver first (or within rounding of the glass hit, where a glass stands on the receiver):
@@ -353,7 +353,7 @@ def _dot(a, b):
 def trace(
     glass: GlassSet, receivers: ReceiverSet, o, d, channel: int = 1, cap: int = DEFAULT_CAP
 ) -> PathRecord:
-    """Trace rays ``o + t d`` (float64, d unit) from the light along TRANSPORT.md's paths.
+    """Trace rays ``o + t d`` (float64, d unit) from the light along docs/TRANSPORT.md's paths.
 
     ``channel`` picks the IOR (0, 1, 2 = R, G, B); weights and books are per channel.
     """

@@ -2,7 +2,7 @@
 
 Kept only as what ``caustic_addon.gpu.passes.caustics`` and its tests compare against (its
 status codes, per-ray fields and the uniform ray grid), until the GPU passes follow
-TRANSPORT.md's paths too (the GPU issue). The CPU bake no longer uses it: it traces with
+docs/TRANSPORT.md's paths too (the GPU issue). The CPU bake no longer uses it: it traces with
 :mod:`caustic_addon.core.transport` and deposits with :mod:`caustic_addon.core.refine`.
 """
 

@@ -1,4 +1,4 @@
-/* The light transport of TRANSPORT.md for one ray, in GLSL: the twin of caustic_addon/core/
+/* The light transport of docs/TRANSPORT.md for one ray, in GLSL: the twin of caustic_addon/core/
  * transport.py (trace), with the same fates, event codes and books. Every surface a ray meets,
  * a medium stack, TIR followed, mirrors, sheets, Beer-Lambert per segment, colour per entry, the
  * event cap; a planar receiver with an affine UV chart.

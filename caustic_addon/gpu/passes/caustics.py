@@ -104,13 +104,7 @@ class CausticPasses:
     ``set_scene(scene)`` uploads a localised scene (only what changed: a light drag uploads
     neither the glass's BVH nor the receiver); ``run(passes)`` bakes (``passes``: (IOR channel,
     colour mask) per ray pass, three with dispersion); ``image()`` reads the image back.
-    Where the CPU bake takes no tracer it is :class:`GridPasses`.
     """
-
-    def __new__(cls, host: Host, rays: int, size: int, supersample: int | None = None):
-        if cls is CausticPasses and not _core_takes_a_tracer():
-            return GridPasses(host, rays, size)
-        return super().__new__(cls)
 
     def __init__(self, host: Host, rays: int, size: int, supersample: int | None = None):
         self.host = host
@@ -399,12 +393,6 @@ class GPUTracer:
         self.paths.release()
 
 
-def _core_takes_a_tracer() -> bool:
-    import inspect
-
-    return "trace_rays" in inspect.signature(cc.bake_caustics).parameters
-
-
 def bake_caustics_gpu(
     scene: CausticScene, settings: BakeSettings | None, host: Host, driver: str | None = None
 ) -> BakeResult:
@@ -415,10 +403,9 @@ def bake_caustics_gpu(
     (:func:`caustic_addon.core.caustics.bake_caustics`) on the GPU path search's records
     (:class:`GPUTracer`): the numpy bake's image but for float32 paths; ``'passes'`` runs
     :class:`GridPasses` (the path search over the whole grid, subdivision, the GPU deposit).
-    Default: ``'core'`` where the CPU bake takes a tracer."""
+    Default: ``'core'``."""
     settings = settings or BakeSettings()
-    if driver is None:
-        driver = "core" if _core_takes_a_tracer() else "passes"
+    driver = driver or "core"
     if driver == "passes":
         return _bake_grid(scene, settings, host)
     if driver != "core":

@@ -1,7 +1,7 @@
 """The path search on a GPU host: every ray from the light followed through the glass to the receiver.
 
 One full-screen pass per ray batch (``glsl/transport.glsl``: the light transport of
-TRANSPORT.md, the twin of :func:`caustic_addon.core.transport.trace`, every surface met found
+docs/TRANSPORT.md, the twin of :func:`caustic_addon.core.transport.trace`, every surface met found
 exactly by traversing the glass's BVH, ``glsl/bvh.glsl`` / :mod:`caustic_addon.gpu.bvh`). Rays
 are the light frame's ``rays x rays`` grid (pixel (i, j) is grid ray (s_i, t_j), as
 :func:`caustic_addon.core.caustics._grid`), or any frame parameters (s, t), or any rays (o, d),
@@ -53,7 +53,7 @@ from ..host import Host, ShaderSpec
 
 __all__ = ["TRACE", "PathSearch", "merged_glass", "record_from_slots", "to_path_record", "EVENT_CAP"]
 
-EVENT_CAP = tp.DEFAULT_CAP  #: glass events a path may have (TRANSPORT.md, point 4)
+EVENT_CAP = tp.DEFAULT_CAP  #: glass events a path may have (docs/TRANSPORT.md, point 4)
 #: each segment starts at least this far (relative to the glass's size) off the surface it leaves
 #: (and 8 float32 ulps of the hit point's coordinates: transport.glsl tp_offset)
 START_OFFSET = 1e-7
