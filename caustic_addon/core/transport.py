@@ -88,6 +88,7 @@ __all__ = [
     "BOOKS",
     "DEFAULT_CAP",
     "MODEL_CODES",
+    "merged_glass",
     "PathRecord",
     "GlassSet",
     "ReceiverSet",
@@ -233,7 +234,10 @@ class GlassSet:
         return self.tracer.scale
 
 
-def prepare_glass(glasses) -> GlassSet:
+def merged_glass(glasses):
+    """Every glass as one mesh: vertices, faces, unit vertex normals (the glass's own where it
+    has them), the glass index of each face and its smooth patch (faces connected through shared
+    vertices)."""
     vs, fs, ns, gof = [], [], [], []
     off = 0
     for k, g in enumerate(glasses):
@@ -245,9 +249,13 @@ def prepare_glass(glasses) -> GlassSet:
             ns.append(vertex_normals(g.vertices, g.faces))
         gof.append(np.full(g.faces.shape[0], k, np.int32))
         off += g.vertices.shape[0]
-    v, f, n = np.concatenate(vs), np.concatenate(fs), np.concatenate(ns)
-    gof = np.concatenate(gof)
-    patch = face_components(f).astype(np.int32)
+    f = np.concatenate(fs)
+    return np.concatenate(vs), f, np.concatenate(ns), np.concatenate(gof), face_components(f)
+
+
+def prepare_glass(glasses) -> GlassSet:
+    v, f, n, gof, patch = merged_glass(glasses)
+    patch = patch.astype(np.int32)
     obj_of_patch = np.zeros(int(patch.max()) + 1, np.int32)
     obj_of_patch[patch] = gof
 

@@ -39,25 +39,14 @@ class _Glass:
 
 
 def _prepare_glass(glasses) -> _Glass:
-    vs, fs, ns, gof = [], [], [], []
-    off = 0
-    for k, g in enumerate(glasses):
-        vs.append(g.vertices)
-        fs.append(g.faces + off)
-        if g.normals is not None and g.normals.shape == g.vertices.shape:
-            ns.append(g.normals / np.linalg.norm(g.normals, axis=1, keepdims=True).clip(1e-300))
-        else:
-            from .tracing import vertex_normals
+    from .transport import merged_glass
 
-            ns.append(vertex_normals(g.vertices, g.faces))
-        gof.append(np.full(g.faces.shape[0], k))
-        off += g.vertices.shape[0]
-    v, f, n = np.concatenate(vs), np.concatenate(fs), np.concatenate(ns)
+    v, f, n, gof, patch = merged_glass(glasses)
     tracer = MeshTracer(v, f, n)
     return _Glass(
         tracer=tracer,
-        glass_of_face=np.concatenate(gof),
-        patch=face_components(f),
+        glass_of_face=gof.astype(np.int64),
+        patch=patch,
         ior=np.array([g.ior for g in glasses]),
         ka=np.array([g.absorption for g in glasses]),
         color=np.array([g.color for g in glasses]),

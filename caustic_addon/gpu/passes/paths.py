@@ -47,7 +47,6 @@ from ...core import caustics as cc
 from ...core import transport as tp
 from ...core.raster import splat_exact
 from ...core.scene import SceneError
-from ...core.tracing import face_components, vertex_normals
 from ..bvh import FACE_ROW, NODE_ROW, GlassTextures, pack_glass
 from ..host import Host, ShaderSpec
 
@@ -160,23 +159,7 @@ def v4(a, w=0.0):
     return np.array([*np.asarray(a, float)[:3], w])
 
 
-def merged_glass(glasses):
-    """Every glass of a (localised) scene as one mesh: vertices, faces, unit vertex normals, the
-    glass index of each face and its smooth patch (faces connected through shared vertices), as
-    :func:`caustic_addon.core.transport.prepare_glass` numbers them."""
-    vs, fs, ns, gof = [], [], [], []
-    off = 0
-    for k, g in enumerate(glasses):
-        vs.append(g.vertices)
-        fs.append(g.faces + off)
-        if g.normals is not None and g.normals.shape == g.vertices.shape:
-            ns.append(g.normals / np.linalg.norm(g.normals, axis=1, keepdims=True).clip(1e-300))
-        else:
-            ns.append(vertex_normals(g.vertices, g.faces))
-        gof.append(np.full(g.faces.shape[0], k))
-        off += g.vertices.shape[0]
-    f = np.concatenate(fs)
-    return np.concatenate(vs), f, np.concatenate(ns), np.concatenate(gof), face_components(f)
+merged_glass = tp.merged_glass
 
 
 def materials(glasses) -> np.ndarray:
