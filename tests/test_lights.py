@@ -188,6 +188,23 @@ def test_a_light_that_cannot_reach_the_glass_is_one_sentence():
         bake_caustics(_ball(spot), BakeSettings(rays=16, size=8))
 
 
+def test_an_area_light_samples_books_balance():
+    """Each patch of an area light emits with its cosine and spread: the books' emitted flux (from
+    the light model) must carry that profile, as the ray triangles' flux does, or the received
+    flux exceeds the emitted (it did: 0.54 W received of 0.22 W 'emitted' on the studio sample)."""
+    L = Light(
+        "AREA", position=(0.2, 0.1, 2.0), direction=(-0.1, 0.0, -1.0), power=300.0, size=0.4, spread=1.2
+    )
+    sc = _ball(L)
+    st = BakeSettings(rays=48, size=32)
+    for s in light_samples(L, 2, sc.glasses):
+        r = caustics.bake_caustics(CausticScene(sc.glasses, s, sc.receiver), st)
+        assert s.area_patch and 0 < r.flux_received <= r.flux_emitted
+        # measured 6.6e-4: a ray triangle's flux takes the profile's mean over its corners, the
+        # emitted flux its integral (48^2 rays); without the profile it was -1.4
+        assert np.abs(r.extra["imbalance"]).max() < 2e-3
+
+
 def test_several_lights_are_baked_and_summed_with_books_per_light():
     a = Light("POINT", position=(0.3, 0.0, 4.0), power=600.0, name="Key")
     b = Light(
