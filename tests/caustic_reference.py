@@ -360,8 +360,9 @@ class Reference:
     (world space) and tells each one's fate, for closed-form tests.
     """
 
-    def __init__(self, scene, size, cap=16, eps=2e-6):
+    def __init__(self, scene, size, cap=16, eps=2e-6, cache=True):
         self.sc = scene
+        self.cache = bool(cache)  #: False: never a cached image (benchmarks time the tracing)
         self.size = int(size)
         self.cap = int(cap)
         self.glasses = list(scene.glasses)
@@ -726,7 +727,16 @@ class Reference:
         }
 
     def run(self, m, seed=0, channels=(0, 1, 2), stratified=True, chunk=1 << 19):
-        """m x m photons (stratified, or independent uniform with ``stratified=False``)."""
+        """m x m photons (stratified, or independent uniform with ``stratified=False``).
+
+        Deterministic for a seed, so kept on disk (:func:`_cached`) where ``CAUSTIC_REFERENCE_CACHE``
+        names a folder: keyed by this file's source, numpy's version, every field of the scene and
+        every argument, so the second suite of CI (bpy 4.2) reuses the first's photons."""
+        args = (self.size, self.cap, self.eps, m, seed, tuple(channels), stratified, chunk)
+        run = lambda: self._run(m, seed, channels, stratified, chunk)  # noqa: E731
+        return _cached((self.sc, args), run) if self.cache else run()
+
+    def _run(self, m, seed, channels, stratified, chunk):
         rng = np.random.default_rng(seed)
         s = self.size
         nrec = len(self.receivers)
@@ -812,6 +822,58 @@ class Reference:
         books = {c: {k: 0.5 * (a.books[c][k] + b.books[c][k]) for k in BOOKS} for c in channels}
         extra = {"noise": noise, "halves": (a.images, b.images)}
         return RefImage(mean, books, a.photons + b.photons, extra=extra), noise
+
+
+def _digest(h, x):
+    """Feed ``x`` (dataclasses, arrays, numbers, strings, sequences, dicts) into hash ``h``."""
+    import dataclasses
+
+    if dataclasses.is_dataclass(x) and not isinstance(x, type):
+        h.update(type(x).__name__.encode())
+        for f in dataclasses.fields(x):
+            h.update(f.name.encode())
+            _digest(h, getattr(x, f.name))
+    elif isinstance(x, np.ndarray):
+        h.update(str((x.dtype.str, x.shape)).encode())
+        h.update(np.ascontiguousarray(x).tobytes())
+    elif isinstance(x, (list, tuple)):
+        h.update(f"[{len(x)}".encode())
+        for y in x:
+            _digest(h, y)
+    elif isinstance(x, dict):
+        for k in sorted(x, key=repr):
+            _digest(h, k)
+            _digest(h, x[k])
+    else:
+        h.update(repr(x).encode())
+
+
+def _cached(key, compute):
+    """``compute()`` once per key in the folder ``$CAUSTIC_REFERENCE_CACHE`` (no folder: always)."""
+    import hashlib
+    import os
+    import pickle
+
+    folder = os.environ.get("CAUSTIC_REFERENCE_CACHE")
+    if not folder:
+        return compute()
+    h = hashlib.sha256()
+    with open(__file__, "rb") as fh:
+        h.update(fh.read())
+    from importlib.metadata import version
+
+    _digest(h, (np.__version__, version("embreex"), key))
+    path = os.path.join(folder, h.hexdigest()[:32] + ".pkl")
+    if os.path.exists(path):
+        with open(path, "rb") as fh:
+            return pickle.load(fh)
+    out = compute()
+    os.makedirs(folder, exist_ok=True)
+    tmp = f"{path}.{os.getpid()}.tmp"
+    with open(tmp, "wb") as fh:
+        pickle.dump(out, fh)
+    os.replace(tmp, path)
+    return out
 
 
 def rel_l1(a, b):

@@ -63,7 +63,7 @@ def exact_reference(scene, size, m=1024, target=0.005, budget_s=120.0, max_m=163
     keeps the last (largest) pair.
     """
     cr = load_reference_module()
-    ref = cr.Reference(scene, size)
+    ref = cr.Reference(scene, size, cache=False)
     t0 = time.perf_counter()
     hist = []
     while True:
@@ -105,7 +105,7 @@ class PhotonHistogram:
     """The photon-histogram baseline on ``scene`` at ``size`` x ``size`` texels."""
 
     def __init__(self, scene, size, stratified=False):
-        self.ref = load_reference_module().Reference(scene, size)
+        self.ref = load_reference_module().Reference(scene, size, cache=False)
         self.stratified = bool(stratified)
 
     def run(self, m, seed=0):
