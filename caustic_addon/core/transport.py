@@ -1,10 +1,10 @@
-"""The light transport of TRANSPORT.md for a batch of rays: one record per ray (CPU tracer).
+"""The light transport of docs/TRANSPORT.md for a batch of rays: one record per ray (CPU tracer).
 
 This module is the per-ray trace and nothing else: rays in, :class:`PathRecord` out. The bake's
 refinement and deposit (:mod:`caustic_addon.core.caustics`) run on top of the record, so any
 tracer that fills the same record (the GPU passes of ``caustic_addon.gpu``) can drive them.
 
-A path (TRANSPORT.md): each segment is intersected with every glass object and every receiver,
+A path (docs/TRANSPORT.md): each segment is intersected with every glass object and every receiver,
 the nearest hit wins.
 
 * Receiver first (or within rounding of the glass hit, where a glass stands on the receiver):
@@ -88,6 +88,7 @@ __all__ = [
     "BOOKS",
     "DEFAULT_CAP",
     "MODEL_CODES",
+    "merged_glass",
     "PathRecord",
     "GlassSet",
     "ReceiverSet",
@@ -233,7 +234,10 @@ class GlassSet:
         return self.tracer.scale
 
 
-def prepare_glass(glasses) -> GlassSet:
+def merged_glass(glasses):
+    """Every glass as one mesh: vertices, faces, unit vertex normals (the glass's own where it
+    has them), the glass index of each face and its smooth patch (faces connected through shared
+    vertices)."""
     vs, fs, ns, gof = [], [], [], []
     off = 0
     for k, g in enumerate(glasses):
@@ -245,9 +249,13 @@ def prepare_glass(glasses) -> GlassSet:
             ns.append(vertex_normals(g.vertices, g.faces))
         gof.append(np.full(g.faces.shape[0], k, np.int32))
         off += g.vertices.shape[0]
-    v, f, n = np.concatenate(vs), np.concatenate(fs), np.concatenate(ns)
-    gof = np.concatenate(gof)
-    patch = face_components(f).astype(np.int32)
+    f = np.concatenate(fs)
+    return np.concatenate(vs), f, np.concatenate(ns), np.concatenate(gof), face_components(f)
+
+
+def prepare_glass(glasses) -> GlassSet:
+    v, f, n, gof, patch = merged_glass(glasses)
+    patch = patch.astype(np.int32)
     obj_of_patch = np.zeros(int(patch.max()) + 1, np.int32)
     obj_of_patch[patch] = gof
 
@@ -393,7 +401,7 @@ def _receiver_hits(receivers: ReceiverSet, p, dd, tg, offset, scale):
 def trace(
     glass: GlassSet, receivers: ReceiverSet, o, d, channel: int = 1, cap: int = DEFAULT_CAP
 ) -> PathRecord:
-    """Trace rays ``o + t d`` (float64, d unit) from the light along TRANSPORT.md's paths.
+    """Trace rays ``o + t d`` (float64, d unit) from the light along docs/TRANSPORT.md's paths.
 
     ``channel`` picks the IOR (0, 1, 2 = R, G, B); weights and books are per channel.
     """
