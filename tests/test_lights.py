@@ -211,7 +211,7 @@ def test_several_lights_are_baked_and_summed_with_books_per_light():
         CausticScene(sc.glasses, b, sc.receiver, lights=[a, b])
 
 
-def test_several_receivers_keep_scene_receiver_and_are_refused_until_the_transport_bakes_them():
+def test_several_receivers_keep_scene_receiver():
     sc = _ball(Light("POINT", position=(0.0, 0.0, 4.0)))
     wall = cs.plane_receiver(center=(0.0, 1.0, 1.0), half=(1.0, 1.0))
     two = CausticScene(sc.glasses, sc.light, sc.receiver, receivers=[sc.receiver, wall])
@@ -221,8 +221,8 @@ def test_several_receivers_keep_scene_receiver_and_are_refused_until_the_transpo
     assert np.allclose(loc.receivers[1].vertices + loc.origin, wall.vertices)
     with pytest.raises(SceneError, match="first of CausticScene.receivers"):
         CausticScene(sc.glasses, sc.light, wall, receivers=[sc.receiver, wall])
-    with pytest.raises(SceneError, match="several receivers at once"):
-        bake_caustics(two, BakeSettings(rays=8, size=4))
+    # baked (tests/test_receivers.py): one image per receiver
+    assert len(bake_caustics(two, BakeSettings(rays=8, size=4)).images) == 2
 
 
 def test_an_area_light_on_the_gpu_host_matches_numpy():

@@ -13,6 +13,7 @@ import os
 
 import numpy as np
 
+from ..core.caustic_scenes import cyclorama  # noqa: F401  (the backdrop, bpy-free)
 from . import samples
 
 WATER_FILE = "caustics_water.blend"
@@ -245,38 +246,6 @@ def build_dispersion_scene(scene=None):
 # --- the studio: glass on a table against a curved backdrop under an area light ---------------------
 
 
-def cyclorama(width=1.6, depth=0.5, height=0.7, radius=0.25, z=0.0, y0=-0.1, nu=16, arc=12):
-    """A photo backdrop: a sheet lying on the table (from ``y0`` back to where the cove starts),
-    curving up through a quarter cylinder of ``radius`` into a wall; its UV map runs along the width
-    (u) and the sheet's length (v), so texels are square in the world wherever it bends.
-
-    Returns (vertices (n, 3), quads (m, 4), uv per quad corner (m, 4, 2)).
-    """
-    flat = depth - radius
-    wall = height - radius
-    # the profile in (y, z) by arc length s: flat part, the quarter circle, the wall
-    s_flat = np.linspace(0.0, flat, 5)
-    ang = np.linspace(0.0, 0.5 * np.pi, arc + 1)[1:]
-    s_arc = flat + radius * ang
-    s_wall = flat + radius * 0.5 * np.pi + np.linspace(0.0, wall, 6)[1:]
-    prof_y = np.concatenate([y0 + s_flat, y0 + flat + radius * np.sin(ang), np.full(s_wall.size, y0 + depth)])
-    prof_z = np.concatenate(
-        [np.zeros(s_flat.size), radius * (1 - np.cos(ang)), radius + (s_wall - s_arc[-1])]
-    )
-    s_all = np.concatenate([s_flat, s_arc, s_wall])
-    length = s_all[-1]
-    x = np.linspace(-0.5 * width, 0.5 * width, nu + 1)
-    X, J = np.meshgrid(x, np.arange(s_all.size), indexing="ij")
-    verts = np.stack([X, prof_y[J], z + prof_z[J]], axis=-1).reshape(-1, 3)
-    nv = s_all.size
-    i, j = np.meshgrid(np.arange(nu), np.arange(nv - 1), indexing="ij")
-    a = (i * nv + j).reshape(-1)
-    quads = np.stack([a, a + nv, a + nv + 1, a + 1], axis=1)  # counter-clockwise seen from the front
-    scale = max(width, length)
-    uvv = np.stack([(X + 0.5 * width) / scale, s_all[J] / scale], axis=-1).reshape(-1, 2)
-    return verts, quads, uvv[quads]
-
-
 def build_studio_scene(scene=None):
     """A glass paperweight on a table against a curved backdrop (a cyclorama), lit by a disk area
     light up to the front left: the caustic falls on the table and climbs the backdrop's cove.
@@ -318,6 +287,8 @@ def build_studio_scene(scene=None):
     _camera(scene, (0.0, -1.9, table_z + 0.55), (78.0, 0.0, 0.0))
     out = _roles(scene, glass, light, table)
     out["backdrop"] = backdrop
+
+
 # --- glass as artists model it: a lathe line with Screw and Solidify ---------------------------------
 
 

@@ -11,6 +11,8 @@ import numpy as np
 from .scene import CausticScene, Glass, Light, Receiver
 
 __all__ = [
+    "cyclorama",
+    "studio_scene",
     "uv_sphere",
     "box",
     "plane_receiver",
@@ -368,3 +370,54 @@ def water_glass_scene(fill=0.07, overlap=0.0005, kind="POINT", light=(0.2, -0.1,
     else:
         lt = Light("POINT", position=light, power=100.0)
     return CausticScene([glass, water], lt, plane_receiver(half=(half, half)))
+
+
+def cyclorama(width=1.6, depth=0.5, height=0.7, radius=0.25, z=0.0, y0=-0.1, nu=16, arc=12):
+    """A photo backdrop: a sheet lying on the table (from ``y0`` back to where the cove starts),
+    curving up through a quarter cylinder of ``radius`` into a wall; its UV map runs along the width
+    (u) and the sheet's length (v), so texels are square in the world wherever it bends.
+
+    Returns (vertices (n, 3), quads (m, 4), uv per quad corner (m, 4, 2)).
+    """
+    flat = depth - radius
+    wall = height - radius
+    # the profile in (y, z) by arc length s: flat part, the quarter circle, the wall
+    s_flat = np.linspace(0.0, flat, 5)
+    ang = np.linspace(0.0, 0.5 * np.pi, arc + 1)[1:]
+    s_arc = flat + radius * ang
+    s_wall = flat + radius * 0.5 * np.pi + np.linspace(0.0, wall, 6)[1:]
+    prof_y = np.concatenate([y0 + s_flat, y0 + flat + radius * np.sin(ang), np.full(s_wall.size, y0 + depth)])
+    prof_z = np.concatenate(
+        [np.zeros(s_flat.size), radius * (1 - np.cos(ang)), radius + (s_wall - s_arc[-1])]
+    )
+    s_all = np.concatenate([s_flat, s_arc, s_wall])
+    length = s_all[-1]
+    x = np.linspace(-0.5 * width, 0.5 * width, nu + 1)
+    X, J = np.meshgrid(x, np.arange(s_all.size), indexing="ij")
+    verts = np.stack([X, prof_y[J], z + prof_z[J]], axis=-1).reshape(-1, 3)
+    nv = s_all.size
+    i, j = np.meshgrid(np.arange(nu), np.arange(nv - 1), indexing="ij")
+    a = (i * nv + j).reshape(-1)
+    quads = np.stack([a, a + nv, a + nv + 1, a + 1], axis=1)  # counter-clockwise seen from the front
+    scale = max(width, length)
+    uvv = np.stack([(X + 0.5 * width) / scale, s_all[J] / scale], axis=-1).reshape(-1, 2)
+    return verts, quads, uvv[quads]
+
+
+def studio_scene(light=None, segments=64, rings=32, table_z=0.75):
+    """The studio sample without Blender (``blender.sample_scenes.build_studio_scene``): a glass
+    ball of 0.12 m on a 1.6 m table, a cyclorama backdrop lying on the table behind it (1 mm
+    above), both receivers (table first); ``light`` defaults to a 150 W point light where the
+    sample's softbox is."""
+    from .scene import CausticScene, Glass, Light, Receiver
+
+    v, f, n = uv_sphere(0.12, segments, rings, center=(0.0, -0.05, table_z + 0.12))
+    table = plane_receiver(center=(0.0, 0.0, table_z), half=(0.8, 0.8))
+    table.name = "Table"
+    bv, bq, buv = cyclorama(z=table_z + 0.001, y0=0.05)
+    tri = np.concatenate([bq[:, [0, 1, 2]], bq[:, [0, 2, 3]]])
+    tuv = np.concatenate([buv[:, [0, 1, 2]], buv[:, [0, 2, 3]]])
+    backdrop = Receiver(bv, tri, tuv, name="Backdrop")
+    if light is None:
+        light = Light("POINT", position=(-0.35, -0.55, table_z + 0.75), power=150.0, name="Softbox")
+    return CausticScene([Glass(v, f, n, name="Paperweight")], light, table, receivers=[table, backdrop])

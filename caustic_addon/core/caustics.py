@@ -27,6 +27,13 @@ Pipeline (DESIGN §3, TRANSPORT.md), one pass per colour channel with dispersion
    path; one with three paths (rare after refinement) gives each corner a third of its flux,
    deposited at the corner's landing (``extra['flux_approx']`` says how much). Each texel is
    divided by its world-space area.
+5. Several receivers (``CausticScene.receivers``): one pass of rays for all; each ray triangle is
+   deposited into the image of the receiver its corners landed on (the receiver is part of the
+   path signature, so a triangle whose corners landed on different receivers is cut along the
+   boundary like any other), and each receiver's texels are divided by its own texel areas (on an
+   affine receiver's outline, by the texel's area less what other receivers on its plane cover).
+   ``BakeResult.images`` has one image per receiver, ``extra['receivers']`` their books
+   (received, off_texture, off_outline per receiver; the totals are in ``extra['books']``).
 
 Flux books (W per channel, ``extra['books']``), each summed where it happens: ``emitted`` from
 the light model (I x the frustum's solid angle, the spot cone integrated numerically, or S x the
@@ -293,8 +300,8 @@ def _mem_available() -> float:
 BYTES_PER_TEXEL = 200
 
 
-def _check_memory(size: int) -> None:
-    need = float(size) * size * BYTES_PER_TEXEL + TILE_RAYS * 3 * tp.BYTES_PER_RAY
+def _check_memory(size: int, receivers: int = 1) -> None:
+    need = float(size) * size * BYTES_PER_TEXEL * receivers + TILE_RAYS * 3 * tp.BYTES_PER_RAY
     avail = _mem_available()
     if need > 0.8 * avail:
         raise SceneError(
@@ -337,11 +344,13 @@ def _tile_budgets(tiles, n0, depth, budget, trace_st, size, tol, flux_fn):
 
 @dataclass
 class _Acc:
-    """What one pass adds up: the flux image, the books, counters."""
+    """What one pass adds up: the flux image per receiver (k, size, size, 3), the books (and
+    what landed off each receiver's texture), counters."""
 
     flux: np.ndarray
     books: dict
     approx: np.ndarray
+    off_texture: np.ndarray  #: (k, 3)
     triangles: int = 0
     leaves: int = 0
     rays: int = 0
@@ -370,18 +379,26 @@ def _deposit(acc: _Acc, frame, light, size, mask, P, tris, coverage):
     t = tris[landed]
     w = F[landed] * P.field("weight", t.reshape(-1)).reshape(-1, 3, 3).mean(axis=1)
     uv = P.field("uv", t.reshape(-1)).reshape(-1, 3, 2) * size
-    _splat(acc, uv, w, size, coverage)
+    # one path at the three corners (or compact on one island): one receiver, corner 0's
+    _splat(acc, uv, w, size, coverage, P.field("receiver", t[:, 0]))
     acc.triangles += int(landed.sum())
 
 
-def _splat(acc, uv, w, size, coverage, chunk=200_000):
-    for a in range(0, uv.shape[0], chunk):
-        p, ww = uv[a : a + chunk], w[a : a + chunk]
-        acc.books["off_texture"] += (ww * (1 - inside_fraction(p, size, size))[:, None]).sum(axis=0)
-        if coverage == "exact":
-            acc.flux += splat_exact(p, ww, size, size)
-        else:
-            acc.flux += splat_supersampled(p, ww, size, size, coverage)
+def _splat(acc, uv, w, size, coverage, receiver, chunk=200_000):
+    """Landing triangles ``uv`` (q, 3, 2) in texels carrying ``w`` (q, 3) into the flux image of
+    their ``receiver`` (q,)."""
+    for k in np.unique(receiver):
+        on = receiver == k
+        uk, wk = uv[on], w[on]
+        for a in range(0, uk.shape[0], chunk):
+            p, ww = uk[a : a + chunk], wk[a : a + chunk]
+            off = (ww * (1 - inside_fraction(p, size, size))[:, None]).sum(axis=0)
+            acc.books["off_texture"] += off
+            acc.off_texture[k] += off
+            if coverage == "exact":
+                acc.flux[k] += splat_exact(p, ww, size, size)
+            else:
+                acc.flux[k] += splat_supersampled(p, ww, size, size, coverage)
 
 
 def _corner_shares(acc, frame, light, size, mask, P, tris, coverage):
@@ -398,9 +415,9 @@ def _corner_shares(acc, frame, light, size, mask, P, tris, coverage):
     near &= (P.field("receiver", tris) == P.field("receiver", tris)[:, :1]).all(axis=1)
     near &= np.linalg.norm(uv.max(axis=1) - uv.min(axis=1), axis=1) <= FALLBACK_TEXELS
     if near.any():
-        before = acc.flux.sum(axis=(0, 1)) + acc.books["off_texture"]
+        before = acc.flux.sum(axis=(0, 1, 2)) + acc.books["off_texture"]
         _deposit(acc, frame, light, size, mask, P, tris[near], coverage)
-        acc.approx += acc.flux.sum(axis=(0, 1)) + acc.books["off_texture"] - before
+        acc.approx += acc.flux.sum(axis=(0, 1, 2)) + acc.books["off_texture"] - before
         tris = tris[~near]
         if tris.shape[0] == 0:
             return
@@ -411,9 +428,14 @@ def _corner_shares(acc, frame, light, size, mask, P, tris, coverage):
     ok = P.field("fate", rows) == tp.LANDED
     if ok.any():
         w = Fr[ok] * P.field("weight", rows[ok])
-        img, off = splat_points(P.field("uv", rows[ok]) * size, w, size, size)
-        acc.flux += img
-        acc.books["off_texture"] += off
+        uv = P.field("uv", rows[ok]) * size
+        rk = P.field("receiver", rows[ok])
+        for k in np.unique(rk):  # each corner into the receiver it landed on
+            on = rk == k
+            img, off = splat_points(uv[on], w[on], size, size)
+            acc.flux[k] += img
+            acc.books["off_texture"] += off
+            acc.off_texture[k] += off
         acc.approx += w.sum(axis=0)
 
 
@@ -600,6 +622,47 @@ def _bake_tile(acc, store, frame, light, size, mask, tol, budget, coverage, flux
     acc.rays += store.traced
 
 
+def _covered_by_others(receiver, chart, others, size):
+    """World area [m^2] in each of ``receiver``'s texels that other receivers on its plane
+    cover (mapped through its affine ``chart``): no ray lands there on the extended plane."""
+    p0, n, A = chart
+    scale = float(np.ptp(receiver.vertices, axis=0).max()) or 1.0
+    out = np.zeros((size, size))
+    for o in others:
+        pl = o.plane()
+        if pl is None or abs(abs(float(pl[1] @ n)) - 1) > 1e-9 or abs(float((pl[0] - p0) @ n)) > 1e-9 * scale:
+            continue
+        p = o.vertices[o.faces]
+        wa = 0.5 * np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1)
+        uv = np.concatenate([p - p0, np.ones(p.shape[:2] + (1,))], axis=2) @ A
+        out += splat_exact(uv * size, wa, size, size)
+    return out
+
+
+def _resolve(flux, receiver, chart, size, others=()):
+    """One receiver's image [W/m^2] from the flux landed in its texels: (image, texel world
+    area, flux landed off its outline (3,)). ``others``: the bake's other receivers."""
+    area = texel_world_area(receiver, size)
+    typical = area[area > 0].mean() if (area > 0).any() else 1.0
+    on = area > 1e-9 * typical
+    if chart is not None:
+        # the affine chart extends the plane past the receiver's outline, so a texel on the
+        # outline holds the flux over its whole world area (less what other receivers on the
+        # plane cover: rays land on those first): divide by that; the part of it beyond the
+        # outline did not land on the receiver
+        j = chart[2][:3].T  # d(uv)/d(world), (2, 3)
+        full = 1.0 / (np.sqrt(max(np.linalg.det(j @ j.T), 1e-300)) * size * size)
+        if others:
+            full = np.maximum(full - _covered_by_others(receiver, chart, others, size), area)
+        full = np.where(on, np.broadcast_to(full, area.shape), 1.0)
+        image = np.where(on[..., None], flux / full[..., None], 0.0)
+        off = (flux * (1 - np.where(on, area / full, 0.0))[..., None]).sum(axis=(0, 1))
+    else:
+        image = np.where(on[..., None], flux / np.where(on, area, 1)[..., None], 0.0)
+        off = (flux * ~on[..., None]).sum(axis=(0, 1))
+    return image, area, off
+
+
 def bake_caustics(
     scene: CausticScene, settings: BakeSettings, coverage: str = "exact", trace_rays=None
 ) -> BakeResult:
@@ -619,7 +682,7 @@ def bake_caustics(
         raise SceneError(f"Need at least 2x2 rays and 1x1 texels (got rays={n}, size={size}).")
     if coverage not in ("exact", "supersample"):
         raise ValueError(f"unknown coverage {coverage!r}")
-    _check_memory(size)
+    _check_memory(size, len(scene.all_receivers))
     cap = int(settings.cap)
     tol = float(settings.tolerance)
     depth = int(settings.depth)
@@ -627,7 +690,8 @@ def bake_caustics(
     sc = scene.localized()
     timings = {}
     G = tp.prepare_glass(sc.glasses)
-    R = tp.prepare_receivers([sc.receiver])
+    receivers = sc.all_receivers
+    R = tp.prepare_receivers(receivers)
     frame = fit_light_frame(sc.light, sc.glasses, G.tracer)
     light = sc.light
     timings["prepare"] = time.perf_counter() - t0
@@ -641,7 +705,10 @@ def bake_caustics(
     passes = [(0, [0]), (1, [1]), (2, [2])] if dispersive else [(1, [0, 1, 2])]
     books = {name: np.zeros(3) for name in BOOK_LINES}
     books["emitted"] = emitted_flux(frame, light)
-    acc = _Acc(flux=np.zeros((size, size, 3)), books=books, approx=np.zeros(3))
+    nrec = len(receivers)
+    acc = _Acc(
+        flux=np.zeros((nrec, size, size, 3)), books=books, approx=np.zeros(3), off_texture=np.zeros((nrec, 3))
+    )
     n0 = max(2, n // COARSE)
     budget = n * n
     tiles = _tiles(n0, budget)
@@ -667,23 +734,24 @@ def bake_caustics(
     timings["trace"] = t_trace[0]
     timings["refine_and_deposit"] = time.perf_counter() - t2 - t_trace[0]
 
-    area = texel_world_area(sc.receiver, size)
-    typical = area[area > 0].mean() if (area > 0).any() else 1.0
-    on = area > 1e-9 * typical
-    chart = R.affine[0]
-    flux_img = acc.flux
-    if chart is not None:
-        # the affine chart extends the plane past the receiver's outline, so a texel on the
-        # outline holds the flux over its whole world area: divide by that; the part of it
-        # beyond the outline did not land on the receiver
-        j = chart[2][:3].T  # d(uv)/d(world), (2, 3)
-        full = 1.0 / (np.sqrt(max(np.linalg.det(j @ j.T), 1e-300)) * size * size)
-        image = np.where(on[..., None], flux_img / full, 0.0)
-        books["off_outline"] += (flux_img * (1 - np.where(on, area / full, 0.0))[..., None]).sum(axis=(0, 1))
-    else:
-        image = np.where(on[..., None], flux_img / np.where(on, area, 1)[..., None], 0.0)
-        books["off_outline"] += (flux_img * ~on[..., None]).sum(axis=(0, 1))
-    books["received"] = (image * area[..., None]).sum(axis=(0, 1))
+    images, areas, per_rec = [], [], []
+    for k, rec in enumerate(receivers):
+        others = receivers[:k] + receivers[k + 1 :]
+        image, area, off_outline = _resolve(acc.flux[k], rec, R.affine[k], size, others)
+        books["off_outline"] += off_outline
+        received = (image * area[..., None]).sum(axis=(0, 1))
+        books["received"] += received
+        images.append(image.astype(np.float32))
+        areas.append(area)
+        per_rec.append(
+            {
+                "name": rec.name,
+                "received": received,
+                "off_texture": acc.off_texture[k],
+                "off_outline": off_outline,
+            }
+        )
+    image, area = images[0], areas[0]
     others = sum(books[k] for k in BOOK_LINES if k != "emitted")
     em = books["emitted"]
     imbalance = np.where(em > 0, (em - others) / np.where(em > 0, em, 1), 0.0)
@@ -691,7 +759,8 @@ def bake_caustics(
     dropped = sum(books[k] for k in DROPPED)
     lost = sum(books[k] for k in LOST)
     return BakeResult(
-        image=image.astype(np.float32),
+        image=image,
+        images=images if nrec > 1 else [],
         flux_emitted=float(reached.mean()),
         flux_received=float(books["received"].mean()),
         flux_dropped=float(dropped.mean()),
@@ -712,6 +781,8 @@ def bake_caustics(
             "triangles": acc.triangles,
             "tiles": len(tiles),
             "texel_area": area,
+            "texel_areas": areas,
+            "receivers": per_rec,
             "timings": timings,
             "light_frame": frame,
             "origin": sc.origin,

@@ -321,7 +321,13 @@ def ideal_light(light: Light) -> Light:
 
 
 def plan_light(light: Light, glasses, receiver, settings) -> LightPlan:
-    """Samples per axis from the blur at the texel size (or ``settings.light_samples``), rays each."""
+    """Samples per axis from the blur at the texel size (or ``settings.light_samples``), rays each.
+
+    ``receiver``: one, or a list (a bake into several): the one whose blur spans most texels."""
+    if isinstance(receiver, (list, tuple)):
+        plans = [plan_light(light, glasses, rc, settings) for rc in receiver]
+        ratio = [p.blur / p.texel if np.isfinite(p.texel) and p.texel > 0 else 0.0 for p in plans]
+        return plans[int(np.argmax(ratio))]
     _check_reaches(light, glasses)
     rays = int(settings.rays)
     if not light.has_extent:
@@ -369,19 +375,23 @@ def bake_lights(scene: CausticScene, settings, bake_one) -> BakeResult:
     One light without extent is ``bake_one(scene, settings)`` itself (the same image, bitwise).
     """
     t0 = time.perf_counter()
-    if len(scene.all_receivers) > 1:
-        raise SceneError(
-            "Baking several receivers at once needs the bake on the full transport (issue 11), "
-            "which is not in this version; bake them one at a time."
-        )
     lights = scene.all_lights
-    plans = [plan_light(L, scene.glasses, scene.receiver, settings) for L in lights]
+    recs = scene.all_receivers
+    plans = [plan_light(L, scene.glasses, recs if len(recs) > 1 else recs[0], settings) for L in lights]
+
+    def one(light):
+        return CausticScene(
+            scene.glasses, light, recs[0], scene.origin, receivers=list(recs) if len(recs) > 1 else []
+        )
+
     if len(lights) == 1 and plans[0].count == 1 and plans[0].samples[0] is lights[0]:
-        r = bake_one(CausticScene(scene.glasses, lights[0], scene.receiver, scene.origin), settings)
+        r = bake_one(one(lights[0]), settings)
         r.extra["light_samples"] = 1
         r.extra["lights"] = [_light_books(lights[0], plans[0], [r], r.seconds)]
         return r
     image = None
+    images = None
+    per_rec = None
     rgb = None
     first = None
     per_light = []
@@ -391,9 +401,20 @@ def bake_lights(scene: CausticScene, settings, bake_one) -> BakeResult:
         tl = time.perf_counter()
         results = []
         for s in plan.samples:
-            r = bake_one(CausticScene(scene.glasses, s, scene.receiver, scene.origin), st)
+            r = bake_one(one(s), st)
             first = first or r
             image = r.image.astype(np.float64) if image is None else image + r.image
+            if r.images:
+                im = [np.asarray(x, np.float64) for x in r.images]
+                images = im if images is None else [a + b for a, b in zip(images, im, strict=True)]
+            if r.extra.get("receivers"):
+                pr = r.extra["receivers"]
+                if per_rec is None:
+                    per_rec = [dict(x) for x in pr]
+                else:
+                    for acc, x in zip(per_rec, pr, strict=True):
+                        for key in ("received", "off_texture", "off_outline"):
+                            acc[key] = acc[key] + x[key]
             rgb = _sum_rgb(rgb, r.extra.get("flux_rgb"))
             results.append(r)
             for k in ("note", "warning"):
@@ -410,9 +431,15 @@ def bake_lights(scene: CausticScene, settings, bake_one) -> BakeResult:
     )
     if rgb is not None:
         extra["flux_rgb"] = rgb
+    if per_rec is not None:
+        extra["receivers"] = per_rec
+    for k in ("texel_areas",):
+        if k in first.extra:
+            extra[k] = first.extra[k]
     tot = {k: sum(b[k] for b in per_light) for k in ("emitted", "received", "dropped", "lost")}
     return BakeResult(
         image=image.astype(np.float32),
+        images=[x.astype(np.float32) for x in images] if images is not None else [],
         flux_emitted=tot["emitted"],
         flux_received=tot["received"],
         flux_dropped=tot["dropped"],

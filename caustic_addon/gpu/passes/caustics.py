@@ -46,6 +46,8 @@ __all__ = ["CausticPasses", "GridPasses", "GPUTracer", "bake_caustics_gpu", "sup
 
 def supported(scene: CausticScene) -> str | None:
     """None when the GPU passes handle ``scene``, else why not (one phrase)."""
+    if len(scene.all_receivers) > 1:
+        return "several receivers"
     rc = cc._prepare_receiver(scene.receiver)
     if rc.affine is None:
         return "receiver is not a plane with an affine UV map"
