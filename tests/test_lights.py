@@ -265,3 +265,19 @@ def test_a_large_light_reaching_into_the_glass_sphere_is_one_sentence():
     big = Light("AREA", position=(0.0, 0.0, 1.7), power=100.0, size=0.8, name="Softbox")
     with pytest.raises(SceneError, match=r"^Light 'Softbox' reaches into the bounding sphere of the glass"):
         bake_caustics(_ball(big), BakeSettings(rays=16, size=64))
+
+
+def test_an_area_lights_books_balance():
+    """The emitted flux of an area light's patch is the integral of its cosine (and spread) over
+    the frustum: received + dropped + lost = emitted (it was the patch's I x solid angle, without
+    the cosine, and received came out 18x what reached the glass)."""
+    sc = _ball(Light("POINT", position=(0.0, 0.0, 4.0)))
+    light = Light(
+        "AREA", position=(0.3, 0.0, 3.0), direction=(-0.1, 0.0, -1.0), power=500.0, shape="DISK", size=0.4
+    )
+    r = bake_caustics(
+        CausticScene(sc.glasses, light, sc.receiver), BakeSettings(rays=48, size=16, light_samples=2)
+    )
+    assert r.extra["light_samples"] == 4
+    assert 0 < r.flux_received < r.flux_emitted
+    assert r.flux_received + r.flux_dropped + r.flux_lost == pytest.approx(r.flux_emitted, rel=1e-3)
