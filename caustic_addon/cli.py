@@ -8,7 +8,8 @@
                             [--source NAME [--extrusion X] [--max-ray-distance X] [--cage NAME]]
                             [--png-radius R | --png-range C] [--png-bits 8|16]
                             [--png-maps curvature,convexity,concavity] [--save OUT.blend] [--json]
-    python -m caustic_addon caustics [SCENE.blend] [--glass NAME[,NAME...]] [--light NAME] [--receiver NAME]
+    python -m caustic_addon caustics [SCENE.blend] [--glass NAME[,NAME...]] [--light NAME]
+                            [--receiver NAME[,NAME...]]
                             [--rays N] [--size N] [--backend auto|blender|moderngl|numpy] [--ior N]
                             [--absorption KA[,KA,KA]] [--dispersion|--no-dispersion] [--abbe V]
                             [--epsilon E] [--energy-scale S] [--margin N]
@@ -92,7 +93,11 @@ def _parser() -> argparse.ArgumentParser:
     roles = k.add_argument_group("roles", "default: the scene's Caustics panel fields, else the selection")
     roles.add_argument("--glass", help="glass mesh object name(s), comma-separated")
     roles.add_argument("--light", help="light object (point, spot, sun or area)")
-    roles.add_argument("--receiver", help="mesh with a UV map to bake into")
+    roles.add_argument(
+        "--receiver",
+        help="mesh with a UV map to bake into; several, comma-separated, bake at once (one EXR each: "
+        "--out OUT.exr writes OUT_<receiver>.exr)",
+    )
     s = k.add_argument_group("settings", "default: the scene's caustic settings (the Caustics panel)")
     s.add_argument("--rays", type=_positive_int, help="ray grid is N x N")
     s.add_argument("--size", type=_positive_int, help="texture is N x N texels")
@@ -342,12 +347,12 @@ def cmd_curvature(args) -> int:
     return 0
 
 
-def _names(text: str | None) -> list[str] | None:
+def _names(text: str | None, flag: str = "--glass") -> list[str] | None:
     if text is None:
         return None
     names = [n.strip() for n in text.split(",") if n.strip()]
     if not names:
-        raise CliError("--glass needs at least one object name.", 2)
+        raise CliError(f"{flag} needs at least one object name.", 2)
     return names
 
 
@@ -391,7 +396,7 @@ def cmd_caustics(args) -> int:
     settings = context.scene.caustic
     try:
         roles = caustic_bake.named_roles(
-            context, settings, _names(args.glass), args.light, args.receiver, label
+            context, settings, _names(args.glass), args.light, _names(args.receiver, "--receiver"), label
         )
         if args.frames is not None:
             return _bake_frames(args, context, settings, roles, where)

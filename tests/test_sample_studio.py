@@ -23,6 +23,9 @@ def test_studio_sample_roles():
         objs = bpy.data.objects
         assert objs["Softbox"].data.type == "AREA" and objs["Softbox"].data.shape == "DISK"
         assert objs["Table"].data.uv_layers and objs["Backdrop"].data.uv_layers
+        # both receivers bake at once: the scene's Receiver Collection holds them
+        coll = bpy.data.collections["Receivers"]
+        assert sorted(o.name for o in coll.objects) == ["Backdrop", "Table"]
         # the backdrop curves: its vertices are not on one plane
         v = np.array([list(p.co) for p in objs["Backdrop"].data.vertices])
         assert np.ptp(v[:, 2]) > 0.5 and np.ptp(v[:, 1]) > 0.3

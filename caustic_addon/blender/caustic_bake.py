@@ -4,7 +4,8 @@
 is what the panel and its operators do around that:
 
 - **Roles** live on ``scene.caustic`` as object fields (``glass`` or ``glass_collection``,
-  ``light`` or ``light_collection``, ``receiver``). :func:`resolve_roles` takes them from there,
+  ``light`` or ``light_collection``, ``receiver`` or ``receiver_collection``: several receivers
+  baked at once, each into its own image and material). :func:`resolve_roles` takes them from there,
   or from the selection when a field is empty, and :func:`check_roles` says in one sentence what
   is wrong. Nothing is written to the file until a bake has succeeded: a failing bake leaves the
   .blend as it was.
@@ -102,6 +103,15 @@ def light_objects(settings) -> list:
     return [o for o in coll.all_objects if o.type == "LIGHT"]
 
 
+def receiver_objects(settings) -> list:
+    """The meshes of ``receiver_collection`` (every mesh in it but glass), or [] when none is set."""
+    coll = getattr(settings, "receiver_collection", None)
+    if coll is None:
+        return []
+    glass = set(glass_objects(settings))
+    return [o for o in coll.all_objects if o.type == "MESH" and o not in glass]
+
+
 def resolve_roles(context, settings) -> Roles:
     """Roles from the settings' fields; empty fields are filled from the selection (not written).
 
@@ -114,7 +124,10 @@ def resolve_roles(context, settings) -> Roles:
     if getattr(settings, "light_collection", None) is not None and not lights:
         raise SceneError(f"The light collection '{settings.light_collection.name}' has no lights.")
     light = lights[0] if lights else settings.light
-    receiver = settings.receiver
+    receivers = receiver_objects(settings)
+    if getattr(settings, "receiver_collection", None) is not None and not receivers:
+        raise SceneError(f"The receiver collection '{settings.receiver_collection.name}' has no meshes.")
+    receiver = receivers[0] if receivers else settings.receiver
     if not glass or light is None or receiver is None:
         try:
             picked = extract.roles_from_selection(context)
@@ -134,7 +147,13 @@ def resolve_roles(context, settings) -> Roles:
             raise SceneError("No receiver set: pick the mesh the caustic falls on (it needs a UV map).")
         if light is None:
             raise SceneError("No light set: pick a light.")
-    roles = Roles(list(glass), light, receiver, lights if len(lights) > 1 else [])
+    roles = Roles(
+        list(glass),
+        light,
+        receiver,
+        lights if len(lights) > 1 else [],
+        receivers if len(receivers) > 1 else [],
+    )
     check_roles(roles, context.scene)
     if settings.glass_collection is None and len(roles.glass) > 1:
         raise SceneError(
@@ -174,14 +193,13 @@ def check_roles(roles: Roles, scene=None) -> None:
     for obj, what in (
         [(g, "glass") for g in roles.glass]
         + [(L, "light") for L in roles.all_lights]
-        + [
-            (roles.receiver, "receiver"),
-        ]
+        + [(r, "receiver") for r in roles.all_receivers]
     ):
         if in_scene is not None and obj not in in_scene:
             raise SceneError(f"The {what} '{obj.name}' is not in the scene '{scene.name}'.")
-    if roles.receiver in roles.glass:
-        raise SceneError(f"'{roles.receiver.name}' cannot be both the glass and the receiver.")
+    for r in roles.all_receivers:
+        if r in roles.glass:
+            raise SceneError(f"'{r.name}' cannot be both the glass and the receiver.")
     for L in roles.all_lights:
         problem = extract.light_problem(L, roles.glass)
         if problem:
@@ -195,13 +213,14 @@ def check_roles(roles: Roles, scene=None) -> None:
                 f"The glass '{g.name}' has no transmissive or mirror material "
                 "(use a Glass BSDF, a Principled BSDF with Transmission, or a metallic one)."
             )
-    problem = _mesh_problem(roles.receiver, "receiver")
-    if problem:
-        raise SceneError(problem)
-    if not roles.receiver.data.uv_layers:
-        raise SceneError(
-            f"The receiver '{roles.receiver.name}' has no UV map: add one (UV > Unwrap) to bake into."
-        )
+    for r in roles.all_receivers:
+        problem = _mesh_problem(r, "receiver")
+        if problem:
+            raise SceneError(problem)
+        if not r.data.uv_layers:
+            what = "The mesh" if roles.receivers else "The receiver"
+            where = " in the Receiver Collection" if roles.receivers else ""
+            raise SceneError(f"{what} '{r.name}'{where} has no UV map: add one (UV > Unwrap) to bake into.")
 
 
 def named_roles(context, settings, glass_names=None, light_name=None, receiver_name=None, where="the scene"):
@@ -216,7 +235,11 @@ def named_roles(context, settings, glass_names=None, light_name=None, receiver_n
             pass
     glass_names = glass_names or [g.name for g in glass_objects(settings)] or None
     light_name = light_name or (settings.light.name if settings.light is not None else None)
-    receiver_name = receiver_name or (settings.receiver.name if settings.receiver is not None else None)
+    receiver_name = (
+        receiver_name
+        or [r.name for r in receiver_objects(settings)]
+        or (settings.receiver.name if settings.receiver is not None else None)
+    )
     roles = extract.roles_from_names(glass_names, light_name, receiver_name, objects, where)
     check_roles(roles, context.scene)
     return roles
@@ -234,7 +257,7 @@ def store_roles(settings, roles: Roles) -> None:
             settings.glass = roles.glass[0]
     if getattr(settings, "light_collection", None) is None and settings.light != roles.light:
         settings.light = roles.light
-    if settings.receiver != roles.receiver:
+    if getattr(settings, "receiver_collection", None) is None and settings.receiver != roles.receiver:
         settings.receiver = roles.receiver
 
 
@@ -681,12 +704,16 @@ class BakeInfo:
     eff: Effective | None = None
     roles: Roles | None = None
     png: str | None = None
+    images: list = field(default_factory=list)  #: every receiver's image (a bake into several)
+    paths: list = field(default_factory=list)  #: every receiver's EXR (None: packed)
+    pngs: list = field(default_factory=list)
 
     def summary(self) -> str:
         text = extract.result_summary(self.result, self.receiver)
         text += f"; total {self.seconds:.2f} s"
-        if self.path:
-            text += f"; wrote {self.path}"
+        written = [p for p in (self.paths or [self.path]) if p]
+        if written:
+            text += f"; wrote {', '.join(written)}"
         return text
 
     def warning(self) -> str | None:
@@ -697,7 +724,8 @@ class BakeInfo:
     def lines(self) -> list[str]:
         r = self.result
         out = [
-            f"{self.image.name}: {r.size}x{r.size}, {r.rays}x{r.rays} rays",
+            f"{', '.join(i.name for i in (self.images or [self.image]))}: {r.size}x{r.size}, "
+            f"{r.rays}x{r.rays} rays",
             f"{self.seconds:.2f} s ({r.backend})",
             f"emitted {r.flux_emitted:.4g} W, received {r.flux_received:.4g} W",
             extract.light_sample_text(r),
@@ -712,25 +740,42 @@ class BakeInfo:
         out["image"] = self.image.name if self.image is not None else None
         out["exr"] = self.path
         out["png"] = self.png
+        if len(self.images) > 1:
+            per = self.result.extra.get("receivers", []) if isinstance(self.result.extra, dict) else []
+            out["images"] = [i.name for i in self.images]
+            out["exrs"] = list(self.paths)
+            out["pngs"] = list(self.pngs)
+            out["received_per_receiver"] = {p["name"]: float(np.mean(p["received"])) for p in per}
         out["settings"] = self.eff.as_dict() if self.eff else None
         out.update(extra)
         return out
 
 
 def compute(context, roles: Roles, eff: Effective):
-    """Extract, override, bake; returns (result, image array (size, size, 3), covered mask)."""
+    """Extract, override, bake; returns (result, image arrays (size, size, 3), one per receiver)."""
     cs = extract.scene_from_objects(
-        roles.glass, roles.lights or roles.light, roles.receiver, context.evaluated_depsgraph_get()
+        roles.glass,
+        roles.lights or roles.light,
+        roles.receivers or roles.receiver,
+        context.evaluated_depsgraph_get(),
     )
     apply_overrides(cs, eff)
     result = extract.run_bake(cs, eff.bake_settings(), eff.backend)
-    img = np.asarray(result.image, dtype=np.float32)[:, :, :3] * np.float32(eff.energy_scale)
-    area = result.extra.get("texel_area") if isinstance(result.extra, dict) else None
-    if area is not None and eff.margin > 0:
-        img = dilate(img, np.asarray(area) > 0, eff.margin)
-    if not np.isfinite(img).all():
-        raise SceneError("The caustic bake produced NaN or infinite texels; nothing was stored.")
-    return result, img
+    extra = result.extra if isinstance(result.extra, dict) else {}
+    raw = result.images if roles.receivers else [result.image]
+    n = len(roles.all_receivers)
+    if len(raw) != n:
+        raise SceneError(f"The caustic bake returned {len(raw)} images for {n} receivers.")
+    areas = extra.get("texel_areas") if roles.receivers else [extra.get("texel_area")]
+    imgs = []
+    for im, area in zip(raw, areas or [None] * n, strict=True):
+        img = np.asarray(im, dtype=np.float32)[:, :, :3] * np.float32(eff.energy_scale)
+        if area is not None and eff.margin > 0:
+            img = dilate(img, np.asarray(area) > 0, eff.margin)
+        if not np.isfinite(img).all():
+            raise SceneError("The caustic bake produced NaN or infinite texels; nothing was stored.")
+        imgs.append(img)
+    return result, imgs
 
 
 def check_outputs(*paths) -> None:
@@ -751,19 +796,39 @@ def bake_frame(context, roles: Roles, eff: Effective, exr_path=None, png_path=No
 
     Every caustic bake of a Blender scene comes through here: :func:`bake` (the operator, Bake
     Preview, the command line, the demo) and the frame ranges (:class:`FrameBake`, the command
-    line's ``--frames``). Returns ``(result, image)``; raises SceneError with one sentence.
+    line's ``--frames``). ``exr_path``, ``png_path``: one file, or one per receiver. Returns
+    ``(result, images)`` (one per receiver); raises SceneError with one sentence.
     """
     from . import imageio
 
-    result, img = compute(context, roles, eff)
+    result, imgs = compute(context, roles, eff)
+    exrs, pngs = _per_receiver(exr_path, imgs), _per_receiver(png_path, imgs)
     try:
-        if exr_path:
-            write_exr_atomic(exr_path, img, _exr_attributes(eff, result))
-        if png_path:
-            imageio.write_png(png_path, img)
+        for img, exr, png in zip(imgs, exrs, pngs, strict=True):
+            if exr:
+                write_exr_atomic(exr, img, _exr_attributes(eff, result))
+            if png:
+                imageio.write_png(png, img)
     except imageio.ImageIOError as exc:
         raise SceneError(str(exc)) from exc
-    return result, img
+    return result, imgs
+
+
+def _per_receiver(paths, items) -> list:
+    if isinstance(paths, (list, tuple)):
+        return list(paths)
+    return [paths] + [None] * (len(items) - 1)
+
+
+def receiver_paths(path: str | None, receivers) -> list:
+    """One file per receiver from the file a single bake would write: itself for one receiver;
+    for several ``<stem>_<receiver><ext>`` next to it (``out.exr`` -> ``out_Table.exr``, ...)."""
+    if path is None:
+        return [None] * len(receivers)
+    if len(receivers) == 1:
+        return [path]
+    stem, ext = os.path.splitext(path)
+    return [f"{stem}_{r.name}{ext}" for r in receivers]
 
 
 def _exr_attributes(eff: Effective, result) -> dict:
@@ -773,20 +838,32 @@ def _exr_attributes(eff: Effective, result) -> dict:
     return out
 
 
-def store_result(roles: Roles, eff: Effective, img: np.ndarray, path: str | None, frames=None):
-    """Put the baked pixels into the image (packed, or the EXR just written) and the material."""
+def store_result(roles: Roles, eff: Effective, img, path, frames=None):
+    """Put the baked pixels into each receiver's image (packed, or the EXR just written) and its
+    material. ``img``, ``path``: one, or a list with one per receiver. Returns the first image
+    (:func:`store_results` returns them all)."""
+    return store_results(roles, eff, img, path, frames)[0]
+
+
+def store_results(roles: Roles, eff: Effective, imgs, paths, frames=None) -> list:
     from . import imageio
 
-    name = image_name(roles.receiver.name)
-    if path is None:
-        image = imageio.to_blender_image(name, img)
-    else:
-        image = _load_file_image(name, path, sequence=frames is not None)
-    if eff.add_to_material:
-        uv = roles.receiver.data.uv_layers.active.name
-        for mat in _receiver_materials(roles.receiver, create=True):
-            extend_material(mat, image, uv, emission_strength(mat, 1.0), frames=frames)
-    return image
+    recs = roles.all_receivers
+    imgs = list(imgs) if isinstance(imgs, (list, tuple)) else [imgs] * len(recs)
+    paths = _per_receiver(paths, recs)
+    out = []
+    for rec, img, path in zip(recs, imgs, paths, strict=True):
+        name = image_name(rec.name)
+        if path is None:
+            image = imageio.to_blender_image(name, img)
+        else:
+            image = _load_file_image(name, path, sequence=frames is not None)
+        if eff.add_to_material:
+            uv = rec.data.uv_layers.active.name
+            for mat in _receiver_materials(rec, create=True):
+                extend_material(mat, image, uv, emission_strength(mat, 1.0), frames=frames)
+        out.append(image)
+    return out
 
 
 def bake(
@@ -820,19 +897,34 @@ def bake(
     eff.rays = int(rays) or eff.rays
     eff.size = int(size) or eff.size
     eff.override(**(overrides or {}))
-    path = None
+    recs = roles.all_receivers
+    paths = [None] * len(recs)
     if exr_path:
         eff.output, eff.exr_path = "EXR", exr_path
-        path = os.path.abspath(exr_path)
+        paths = receiver_paths(os.path.abspath(exr_path), recs)
     elif eff.output == "EXR":
-        path = output_path(eff.exr_path, roles.receiver.name)
-    check_outputs(path, png_path)
-    result, img = bake_frame(context, roles, eff, path, png_path)
-    image = store_result(roles, eff, img, path)
+        paths = [output_path(eff.exr_path, r.name) for r in recs]
+    pngs = receiver_paths(png_path, recs)
+    check_outputs(*paths, *pngs)
+    result, imgs = bake_frame(context, roles, eff, paths, pngs)
+    images = store_results(roles, eff, imgs, paths)
     if resolved:
         store_roles(settings, roles)
     seconds = time.perf_counter() - t0
-    return BakeInfo(result, image, path, roles.receiver.name, seconds, eff=eff, roles=roles, png=png_path)
+    names = ", ".join(r.name for r in recs)
+    return BakeInfo(
+        result,
+        images[0],
+        paths[0],
+        names,
+        seconds,
+        eff=eff,
+        roles=roles,
+        png=pngs[0],
+        images=images,
+        paths=paths,
+        pngs=pngs,
+    )
 
 
 def parse_frames(text: str) -> list[int]:
@@ -892,6 +984,11 @@ class FrameBake:
             roles = resolve_roles(context, settings)
         else:
             check_roles(roles, context.scene)
+        if roles.receivers:
+            raise SceneError(
+                "A frame range bakes one receiver at a time: clear the Receiver Collection "
+                f"(or name one receiver) to bake '{roles.receivers[0].name}' alone."
+            )
         self.roles = roles
         self.eff = effective_settings(settings, prefs).override(**(overrides or {}))
         if frames is None:

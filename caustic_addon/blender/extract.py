@@ -473,7 +473,8 @@ def read_light(obj, depsgraph=None) -> Light:
 def scene_from_objects(glass_objects, light_object, receiver_object, depsgraph=None) -> CausticScene:
     """Read the three roles into a :class:`CausticScene`; raises :class:`SceneError` (one sentence).
 
-    ``light_object`` is one light object or a list of them (each baked, the images summed)."""
+    ``light_object`` is one light object or a list of them (each baked, the images summed);
+    ``receiver_object`` one mesh or a list (a bake into several at once, each its own image)."""
     glass_objects = list(glass_objects or [])
     if not glass_objects:
         raise SceneError(
@@ -487,9 +488,19 @@ def scene_from_objects(glass_objects, light_object, receiver_object, depsgraph=N
         raise SceneError("No light given: the light collection has no lights.")
     lights = [read_light(o, depsgraph) for o in (light_object if several else [light_object])]
     glasses = [read_glass(g, depsgraph) for g in glass_objects]
-    receiver = read_receiver(receiver_object, depsgraph)
+    rec_objs = list(receiver_object) if isinstance(receiver_object, (list, tuple)) else [receiver_object]
+    if not rec_objs:
+        raise SceneError("No receiver given: the receiver collection has no meshes.")
+    for r in rec_objs:
+        if any(g == r for g in glass_objects):
+            raise SceneError(f"'{r.name}' cannot be both the glass and a receiver.")
+    receivers = [read_receiver(o, depsgraph) for o in rec_objs]
     return CausticScene(
-        glasses=glasses, light=lights[0], receiver=receiver, lights=lights if len(lights) > 1 else []
+        glasses=glasses,
+        light=lights[0],
+        receiver=receivers[0],
+        lights=lights if len(lights) > 1 else [],
+        receivers=receivers if len(receivers) > 1 else [],
     )
 
 
@@ -503,10 +514,18 @@ class Roles:
     receiver: object
     #: every light of a bake with several (a Light Collection); empty: just ``light``, its first
     lights: list = field(default_factory=list)
+    #: every receiver of a bake into several (a Receiver Collection); empty: just ``receiver``, its first
+    receivers: list = field(default_factory=list)
 
     @property
     def all_lights(self) -> list:
         return list(self.lights) if self.lights else ([self.light] if self.light is not None else [])
+
+    @property
+    def all_receivers(self) -> list:
+        return (
+            list(self.receivers) if self.receivers else ([self.receiver] if self.receiver is not None else [])
+        )
 
     def names(self) -> dict:
         out = {
@@ -516,6 +535,8 @@ class Roles:
         }
         if self.lights:
             out["lights"] = [o.name for o in self.lights]
+        if self.receivers:
+            out["receivers"] = [o.name for o in self.receivers]
         return out
 
 
@@ -587,6 +608,11 @@ def roles_from_names(glass_names, light_name, receiver_name, objects, where="the
         light = get(light_name, "light")
     else:
         light = _pick_light([o for o in objects if o.type == "LIGHT"], where[0].upper() + where[1:])
+    if isinstance(receiver_name, (list, tuple)) and len(receiver_name) > 1:
+        receivers = [get(n, "receiver") for n in receiver_name]
+        return Roles(glass, light, receivers[0], receivers=receivers)
+    if isinstance(receiver_name, (list, tuple)):
+        receiver_name = receiver_name[0] if receiver_name else None
     if receiver_name:
         receiver = get(receiver_name, "receiver")
     else:

@@ -250,8 +250,8 @@ def build_studio_scene(scene=None):
     """A glass paperweight on a table against a curved backdrop (a cyclorama), lit by a disk area
     light up to the front left: the caustic falls on the table and climbs the backdrop's cove.
 
-    Roles: the glass, the area light and the table as receiver (the backdrop is a second mesh with
-    its own UV map, to bake into as well)."""
+    Roles: the glass, the area light, and a Receiver Collection 'Receivers' holding the table and
+    the backdrop (each its own UV map and image), baked at once; the table is also the Receiver."""
     import bmesh
     import bpy
 
@@ -286,7 +286,19 @@ def build_studio_scene(scene=None):
     light.rotation_euler = Vector((-d).tolist()).to_track_quat("Z", "Y").to_euler()
     _camera(scene, (0.0, -1.9, table_z + 0.55), (78.0, 0.0, 0.0))
     out = _roles(scene, glass, light, table)
+    # both receivers in one Receiver Collection: the table and the backdrop bake at once (the
+    # backdrop's sheet lies on the table and takes the light that falls on it first)
+    coll = bpy.data.collections.new("Receivers")
+    scene.collection.children.link(coll)
+    for obj in (table, backdrop):
+        coll.objects.link(obj)
+        scene.collection.objects.unlink(obj)
+    settings = getattr(scene, "caustic", None)
+    if settings is not None:
+        settings.receiver_collection = coll
     out["backdrop"] = backdrop
+    out["receivers"] = coll
+    return out
 
 
 # --- glass as artists model it: a lathe line with Screw and Solidify ---------------------------------

@@ -220,14 +220,21 @@ class CAUSTIC_OT_remove_bake(bpy.types.Operator):
 
     def execute(self, context):
         settings = _settings(context)
+        receivers = caustic_bake.receiver_objects(settings)
         receiver = settings.receiver or context.active_object
-        if receiver is None or receiver.type != "MESH":
-            return _fail(self, context, ValueError("No receiver set: pick the mesh whose bake to remove."))
-        if not caustic_bake.remove_bake(receiver):
-            self.report({"INFO"}, f"'{receiver.name}' has no caustic bake to remove.")
+        if not receivers:
+            if receiver is None or receiver.type != "MESH":
+                return _fail(
+                    self, context, ValueError("No receiver set: pick the mesh whose bake to remove.")
+                )
+            receivers = [receiver]
+        removed = [r for r in receivers if caustic_bake.remove_bake(r)]
+        names = ", ".join(f"'{r.name}'" for r in (removed or receivers))
+        if not removed:
+            self.report({"INFO"}, f"{names} has no caustic bake to remove.")
             return {"CANCELLED"}
         settings.caustic_last_result = ""
-        text = f"Removed the caustic bake of '{receiver.name}'"
+        text = f"Removed the caustic bake of {names}"
         caustic_bake.set_status(context.scene, "INFO", text)
         self.report({"INFO"}, text)
         return {"FINISHED"}

@@ -49,7 +49,9 @@ class CAUSTIC_PT_caustics(bpy.types.Panel):
         if settings.light_collection is None:
             col.prop(settings, "light")
         col.prop(settings, "light_collection")
-        col.prop(settings, "receiver")
+        if settings.receiver_collection is None:
+            col.prop(settings, "receiver")
+        col.prop(settings, "receiver_collection")
         problem = _roles_problem(context, settings)
         if problem:
             box = layout.box()
@@ -147,8 +149,10 @@ class CAUSTIC_PT_caustics_output(bpy.types.Panel):
         col.prop(settings, "caustic_output")
         col.prop(settings, "caustic_exr_path")
         col.prop(settings, "add_to_material")
-        receiver = settings.receiver
-        if receiver is not None:
+        receivers = caustic_bake.receiver_objects(settings) or (
+            [settings.receiver] if settings.receiver is not None else []
+        )
+        for receiver in receivers:
             col.label(text=f"Image: {caustic_bake.image_name(receiver.name)}", icon="IMAGE_DATA")
 
 

@@ -211,6 +211,12 @@ class CausticSettings(bpy.types.PropertyGroup):
         poll=ui_callback(_poll_mesh),
         description="The mesh the caustic falls on; it is baked into its active UV map",
     )
+    receiver_collection: bpy.props.PointerProperty(
+        name="Receiver Collection",
+        type=bpy.types.Collection,
+        description="Several receivers (floor, wall, table top): every mesh in this collection, baked "
+        "at once with one pass of rays, each into its own image <receiver>_caustics (instead of Receiver)",
+    )
 
     # --- caustics: the paper's settings ---
     caustic_rays: bpy.props.IntProperty(
