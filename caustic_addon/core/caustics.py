@@ -238,8 +238,9 @@ def emitted_flux(frame: LightFrame, light, cells: int = 1024) -> np.ndarray:
     """Flux (3,) [W] the light sends into the frame's window, from the light model alone.
 
     Point: I x the frustum's solid angle (exact); spot (and an area light's patch, whose factor is
-    its cosine and spread profile): I x the integral of Blender's spot factor over the frustum (exact solid angle per cell of a ``cells``^2 grid, the factor at the
-    cell's centre); sun: S x the window's area.
+    its cosine and spread profile): I x the integral of the factor over the frustum (exact solid
+    angle per cell of a ``cells``^2 grid, the factor at the cell's centre); sun: S x the window's
+    area.
     """
     if frame.kind == "ORTHOGRAPHIC":
         return (2 * frame.half) ** 2 * light.strength * light.color
