@@ -121,3 +121,18 @@ def test_bench_gpu_round_trips_its_scenes_and_runs_on_saved_data(tmp_path, capsy
     assert len(row) == 1 and "64²" in row[0], out
     l1 = float(row[0].split("%")[0].split()[-1])
     assert l1 < 5.0, row  # the GPU bake of the saved ball against its saved numpy bake
+
+
+def test_bench_caustics_several_receivers_section(capsys):
+    """`bench caustics` prints the several-receivers rows: CPU time as a ratio to one receiver and
+    each image's L1 against the photon trace with both receivers (tiny sizes here)."""
+    from caustic_addon.bench.caustics import receivers_section
+
+    rows = receivers_section(16, 32, photons=128, rounds=1)
+    out = capsys.readouterr().out
+    assert "table + backdrop at once" in out and "at once / table alone" in out
+    assert [r["bake"] for r in rows] == ["table alone", "backdrop alone", "table + backdrop at once"]
+    both = rows[2]
+    assert both["ratio"] > 0 and np.isfinite(both["l1_Table"]) and np.isfinite(both["l1_Backdrop"])
+    # the table baked alone keeps the light the backdrop takes first: far from the scene with both
+    assert rows[0]["l1_Table"] > 5 * both["l1_Table"]

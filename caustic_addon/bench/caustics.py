@@ -1,7 +1,7 @@
 """Caustic benchmark: the numpy bake against photon histograms at equal time, against an exact trace.
 
 ``python -m caustic_addon bench caustics [--quick] [--scenes a,b] [--size N] [--rays 128,256,512]
-[--cache DIR] [--gpu moderngl,blender] [--plot PNG]``
+[--cache DIR] [--gpu moderngl,blender] [--plot PNG] [--receivers yes|no|only]``
 
 For each scene of ``bench/scenes.py`` (default: the ball under the point light and the 30 degree
 sun, the bunny, the wine glass, the glass of water): the reference is the independent photon
@@ -13,6 +13,10 @@ a range of photon counts (seconds = the trace and histogram after its Embree bui
 line per scene compares at equal time: the histogram's error at our time (log-log interpolation
 of its curve) and the time it needs for our error. Every figure comes from this one run; the
 machine's load goes in the header (2 shared cores: times are noisy, ratios less so).
+
+Last, several receivers in one bake (:func:`receivers_section`): the studio's table and backdrop
+baked alone and at once, the CPU time of each and its ratio to one receiver, and each image's L1
+against the photon trace with both receivers present.
 """
 
 from __future__ import annotations
@@ -129,6 +133,65 @@ def run_scene(name, scene, size, rays_list, photon_list, cache, ref_budget, log=
     return {"name": name, "ours": ours, "hist": hist, "ref": ref, "images": images}
 
 
+def receivers_section(size, rays, photons=1024, rounds=3, log=print):
+    """Several receivers in one bake against one: the studio's table and backdrop (a 150 W point
+    light where the sample's softbox is) baked alone and at once, CPU time (process time, the
+    Embree builds included; the best of ``rounds`` interleaved rounds) and L1 of each image against
+    the photon trace with both receivers present. Returns the rows."""
+    import sys
+
+    sys.path.insert(0, str(ROOT / "tests"))
+    from caustic_reference import Reference
+
+    from ..core.caustic_scenes import studio_scene
+    from ..core.scene import CausticScene
+
+    sc = studio_scene()
+    table, backdrop = sc.receivers
+    bakes = {
+        "table alone": CausticScene(sc.glasses, sc.light, table),
+        "backdrop alone": CausticScene(sc.glasses, sc.light, backdrop),
+        "table + backdrop at once": sc,
+    }
+    st = BakeSettings(rays=rays, size=size)
+    t0 = time.perf_counter()
+    ref = Reference(sc, size)
+    pair, noise = ref.pair(photons, seed=1, channels=(1,))
+    t_ref = time.perf_counter() - t0
+    cpu = {k: np.inf for k in bakes}
+    images = {}
+    for _ in range(rounds):
+        for k, scene in bakes.items():
+            c0 = time.process_time()
+            r = bake_caustics(scene, st)
+            cpu[k] = min(cpu[k], time.process_time() - c0)
+            images[k] = r.images or [r.image]
+    truth = {"Table": pair.images[0, ..., 1], "Backdrop": pair.images[1, ..., 1]}
+    log(
+        f"\nseveral receivers (the studio: paperweight, table, cyclorama backdrop; 150 W point light), "
+        f"{rays}^2 rays, {size}^2 texels each; photon trace with both receivers {photons}^2 x 2 "
+        f"({t_ref:.0f} s, noise {100 * noise[1]:.2f}%)"
+    )
+    log(f"| bake | CPU s (best of {rounds}) | ratio to the table alone | L1 table | L1 backdrop |")
+    log("|---|---|---|---|---|")
+    rows = []
+    for k in bakes:
+        imgs = images[k]
+        names = {"table alone": ["Table"], "backdrop alone": ["Backdrop"]}.get(k, ["Table", "Backdrop"])
+        err = {n: rel_l1(im[..., 1], truth[n]) for n, im in zip(names, imgs, strict=True)}
+        cells = [f"{100 * err[n]:.2f}%" if n in err else "-" for n in ("Table", "Backdrop")]
+        ratio = cpu[k] / cpu["table alone"]
+        log(f"| {k} | {cpu[k]:.2f} | {ratio:.2f}x | {cells[0]} | {cells[1]} |")
+        rows.append({"bake": k, "cpu": cpu[k], "ratio": ratio, **{f"l1_{n}": e for n, e in err.items()}})
+    both = cpu["table + backdrop at once"]
+    log(
+        f"at once / table alone: {both / cpu['table alone']:.2f}x (target <= 1.5x); at once / both "
+        f"alone: {both / (cpu['table alone'] + cpu['backdrop alone']):.2f}x. The table baked alone "
+        "holds the light the backdrop takes first (its L1 against the scene with both)."
+    )
+    return rows
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(
         prog="python -m caustic_addon bench caustics", description=__doc__.split("\n")[0]
@@ -145,6 +208,12 @@ def main(argv=None) -> int:
     )
     ap.add_argument("--gpu", default="", help="GPU hosts to time as well (moderngl,blender)")
     ap.add_argument("--plot", metavar="PNG", help="images side by side")
+    ap.add_argument(
+        "--receivers",
+        choices=("yes", "no", "only"),
+        default="yes",
+        help="the several-receivers section (the studio's table and backdrop at once vs one): yes, no, only",
+    )
     args = ap.parse_args(argv)
     if not os.environ.get("CAUSTIC_MODELS"):
         for c in (ROOT.parent / "shared" / "models", ROOT.parent.parent / "shared" / "models"):
@@ -167,6 +236,8 @@ def main(argv=None) -> int:
         rays = tuple(int(x) for x in args.rays.split(","))
     print(f"load average at start: {os.getloadavg()[0]:.1f} (2 shared cores)")
     out = []
+    if args.receivers == "only":
+        names = ()
     for name in names:
         try:
             scene = S.make_scene(name)
@@ -176,6 +247,8 @@ def main(argv=None) -> int:
         out.append(run_scene(name, scene, size, rays, phot, Path(args.cache), args.ref_budget))
         for hname in [h for h in args.gpu.split(",") if h]:
             _gpu_rows(hname, name, scene, size, rays, out[-1]["ref"]["image"])
+    if args.receivers != "no":
+        receivers_section(size, 256 if args.quick else 512)
     print(f"\nload average at the end: {os.getloadavg()[0]:.1f}")
     if args.plot:
         _plot(args.plot, out)
