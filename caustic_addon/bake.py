@@ -5,9 +5,10 @@
 passes (:mod:`caustic_addon.gpu.passes.caustics`: the same transport, exact hits on the glass's
 BVH, exact deposit): ``'auto'`` runs them on the host :func:`caustic_addon.gpu.host.get_host` finds
 (Blender's gpu inside Blender, else moderngl). The choice between numpy and a GPU host is made
-here, once: a scene the GPU passes do not take (a receiver that is not a plane with an affine UV
-map), or ``'auto'`` where no host can draw, is baked with numpy, with a note in
-``BakeResult.extra['note']`` saying why. Hosts are made once per process and kept.
+here, once: a scene the GPU passes do not take (flat receivers with affine UV maps on more than
+one plane: the GPU path search extends one plane past its outline; receivers of any shape, and
+several at once, it takes), or ``'auto'`` where no host can draw, is baked with numpy, with a note
+in ``BakeResult.extra['note']`` saying why. Hosts are made once per process and kept.
 
 A light with extent (a radius, a sun's angle, an area light) is baked as light samples, each an
 ideal light baked as above, summed (:mod:`caustic_addon.core.lights`); ``extra['light_samples']``

@@ -17,7 +17,7 @@ from caustic_addon.core import caustics as cc
 from caustic_addon.core import optics
 from caustic_addon.core import transport as tp
 from caustic_addon.core.raster import splat_exact
-from caustic_addon.core.scene import BakeSettings, SceneError
+from caustic_addon.core.scene import BakeSettings, CausticScene, SceneError
 from caustic_addon.gpu.host import ShaderSpec
 from caustic_addon.gpu.passes.caustics import (
     BOOKS,
@@ -26,6 +26,7 @@ from caustic_addon.gpu.passes.caustics import (
     _core_takes_a_tracer,
     _tri_flux,
     bake_caustics_gpu,
+    supported,
 )
 from caustic_addon.gpu.passes.refine import BUDGET, DEPTH, refine
 from caustic_addon.gpu.passes.resolve import texel_scale
@@ -192,17 +193,53 @@ def test_backend_dispatch(mgl):
     assert bake_caustics(sc, st, backend="auto").backend in ("moderngl", "blender")
 
 
-def test_curved_receiver_is_baked_with_numpy_and_says_so(mgl):
-    """The choice is made once, in caustic_addon.bake: the GPU passes refuse what they cannot bake."""
+def _bowl(n=24, depth=0.3):
+    """A bowl (z = depth r^2 over [-1, 1]^2) with a planar-projection UV map: a curved receiver."""
+    rec = cs.plane_receiver(half=(1.0, 1.0), nx=n, ny=n)
+    v = rec.vertices.copy()
+    v[:, 2] = depth * (v[:, 0] ** 2 + v[:, 1] ** 2)
+    return type(rec)(v, rec.faces, rec.uv, name="Bowl")
+
+
+@pytest.mark.parametrize("which", ["bowl", "cyclorama", "table+backdrop"])
+def test_curved_and_several_receivers_bake_on_the_gpu_as_numpy(host, which):
+    """Issue 13: the GPU path search hits any receiver mesh exactly (its own BVH, the UV at the
+    hit), several at once; the image equals the numpy bake's within 1% L1 (measured ~0.04%)."""
+    studio = cs.studio_scene()
+    if which == "bowl":
+        ball = cs.sphere_scene(segments=32, rings=16)
+        sc = CausticScene(ball.glasses, ball.light, _bowl())
+    elif which == "cyclorama":
+        sc = CausticScene(studio.glasses, studio.light, studio.receivers[1])
+    else:
+        sc = studio
+    assert supported(sc) is None
+    st = BakeSettings(rays=64, size=32)
+    a = cc.bake_caustics(sc, st)
+    b = bake_caustics(sc, st, backend=host.name)
+    assert b.backend == host.name and "note" not in b.extra
+    for x, y in zip(a.images or [a.image], b.images or [b.image], strict=True):
+        assert x.sum() > 0
+        err = rel_l1(y[..., 1], x[..., 1])
+        print(f"{which} on {host.name}: L1 {err:.5f}")
+        assert err < 0.01
+    assert b.flux_received == pytest.approx(a.flux_received, rel=1e-3)
+
+
+def test_what_the_gpu_passes_do_not_take_is_baked_with_numpy_and_says_so(mgl):
+    """The choice is made once, in caustic_addon.bake: affine receivers on two planes (the GPU path
+    search extends one plane past its outline) go to numpy with a note; the all-GPU deposit
+    (GridPasses) still takes one flat receiver with an affine UV map."""
     sc = cs.sphere_scene(segments=16, rings=8)
-    rec2 = cs.plane_receiver(half=(1.0, 1.0), nx=4, ny=4)
-    v = rec2.vertices.copy()
-    v[:, 2] = 0.1 * v[:, 0] ** 2
-    sc.receiver = type(rec2)(v, rec2.faces, rec2.uv)
-    r = bake_caustics(sc, BakeSettings(rays=16, size=8), backend="moderngl")
-    assert r.backend == "numpy" and "affine" in r.extra["note"]
+    wall = cs.plane_receiver(center=(0.0, 1.0, 1.0), half=(1.0, 1.0), z_axis=(0.0, -1.0, 0.0))
+    two = CausticScene(sc.glasses, sc.light, sc.receiver, receivers=[sc.receiver, wall])
+    r = bake_caustics(two, BakeSettings(rays=16, size=8), backend="moderngl")
+    assert r.backend == "numpy" and "more than one plane" in r.extra["note"]
+    assert len(r.images) == 2
     with pytest.raises(SceneError, match="affine"):
-        bake_caustics_gpu(sc, BakeSettings(rays=16, size=8), mgl)
+        bake_caustics_gpu(
+            CausticScene(sc.glasses, sc.light, _bowl(4)), BakeSettings(rays=16, size=8), mgl, "passes"
+        )
 
 
 # ---------------------------------------------------------------------------------------------

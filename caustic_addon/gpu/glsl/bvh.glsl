@@ -57,8 +57,10 @@ bool bvh_triangle(int f, vec3 o, vec3 d, out float t, out vec3 bary)
 }
 
 /* nearest face hit by o + t d with t_lo < t < t_hi, not face ``exclude``: true and (t, face,
- * barycentrics) when there is one. ``visits`` counts the nodes read (for the benchmark). */
-bool bvh_closest(vec3 o, vec3 d, float t_lo, float t_hi, int exclude, out float t_hit, out int f_hit, out vec3 b_hit, inout int visits)
+ * barycentrics) when there is one. ``visits`` counts the nodes read (for the benchmark).
+ * ``root``: the tree's root node (the textures may hold a second tree after the glass's: the
+ * receivers', its nodes and faces indexed absolutely). */
+bool bvh_closest_from(int root, vec3 o, vec3 d, float t_lo, float t_hi, int exclude, out float t_hit, out int f_hit, out vec3 b_hit, inout int visits)
 {
   vec3 inv_d;
   inv_d.x = abs(d.x) > 1e-30 ? 1.0 / d.x : (d.x < 0.0 ? -1e30 : 1e30);
@@ -67,7 +69,7 @@ bool bvh_closest(vec3 o, vec3 d, float t_lo, float t_hi, int exclude, out float 
   int stack_n[BVH_STACK];
   float stack_t[BVH_STACK];
   int sp = 0;
-  int node = 0;
+  int node = root;
   t_hit = t_hi;
   f_hit = -1;
   b_hit = vec3(0.0);
@@ -75,8 +77,10 @@ bool bvh_closest(vec3 o, vec3 d, float t_lo, float t_hi, int exclude, out float 
     visits++;
     vec4 a0 = bvh_node_texel(node, 0), a1 = bvh_node_texel(node, 1);
     vec4 c0 = bvh_node_texel(node, 2), c1 = bvh_node_texel(node, 3);
-    float ta = bvh_box(a0.xyz, a1.xyz, o, inv_d, t_hit);
-    float tc = bvh_box(c0.xyz, c1.xyz, o, inv_d, t_hit);
+    // an empty child (ref -1, count 0: the second child of a one-leaf tree's root) is never
+    // entered (its inverted box would pass the slab test: min/max swap its bounds)
+    float ta = (a0.w < 0.0 && a1.w <= 0.0) ? 1e30 : bvh_box(a0.xyz, a1.xyz, o, inv_d, t_hit);
+    float tc = (c0.w < 0.0 && c1.w <= 0.0) ? 1e30 : bvh_box(c0.xyz, c1.xyz, o, inv_d, t_hit);
     // leaves: test their faces now
     for (int side = 0; side < 2; side++) {
       vec4 lo = side == 0 ? a0 : c0;
@@ -136,4 +140,10 @@ bool bvh_closest(vec3 o, vec3 d, float t_lo, float t_hi, int exclude, out float 
     b_hit = b / (b.x + b.y + b.z);
   }
   return f_hit >= 0;
+}
+
+/* the tree whose root is node 0 (the glass) */
+bool bvh_closest(vec3 o, vec3 d, float t_lo, float t_hi, int exclude, out float t_hit, out int f_hit, out vec3 b_hit, inout int visits)
+{
+  return bvh_closest_from(0, o, d, t_lo, t_hi, exclude, t_hit, f_hit, b_hit, visits);
 }

@@ -1,13 +1,16 @@
 /* The light transport of TRANSPORT.md for one ray, in GLSL: the twin of caustic_addon/core/
  * transport.py (trace), with the same fates, event codes and books. Every surface a ray meets,
  * a medium stack, TIR followed, mirrors, sheets, Beer-Lambert per segment, colour per entry, the
- * event cap; a planar receiver with an affine UV chart.
+ * event cap; receivers of any shape, several at once (exact hits on their own BVH).
  *
  * Needs bvh.glsl and optics.glsl, and (declared by the program) samplers tex_mat (per glass
  * object g: texel (g, 0) = IOR R, G, B and model (0 SOLID, 1 SHEET, 2 MIRROR), (g, 1) = Ka,
- * (g, 2) = colour) and tex_rmask (1 where the receiver lies, over its UV bounding box; the plane
- * is a surface only there, except for a path's last segment, as in core/transport.py).
- * Names start with tp_.
+ * (g, 2) = colour). The receivers are a second tree in the BVH textures, root ``rroot`` (-1:
+ * none); a receiver face's texels are p0 + receiver index, p1 + UV island, p2 + its face index in
+ * the receiver set, then the UVs of its three corners (xy). A planar receiver with an affine UV
+ * chart extends past its outline for a path's last segment that meets nothing else (as in
+ * core/transport.py): the plane through plane_p with normal plane_n, UV = (plane_uv * vec4(p -
+ * plane_p, 1)).xy, when ``use_plane``. Names start with tp_.
  *
  * Events are coded patch * 8 + kind as in core/transport.py and stored in TP_EV_FLOATS = 6
  * floats: two per float ((c0 + 1) + 4096 (c1 + 1)) when ``pack2`` (every code below 4095), else
@@ -38,6 +41,7 @@ struct TPResult {
   uint key;
   float ev[TP_EV_FLOATS];
   vec2 uv;        /* landing UV (fate LANDED) */
+  int rface;      /* the receiver face landed on (-1: on the extended plane, or not landed) */
   vec3 weight;    /* what lands (LANDED), else what was still travelling where the path ended */
   vec3 fresnel;   /* reflected shares lost on the way */
   vec3 absorbed;  /* Beer-Lambert */
@@ -73,18 +77,6 @@ vec3 tp_offset(vec3 p, vec3 ng, vec3 d, float floor_off)
   return p + (dot(d, ng) > 0.0 ? off : -off) * ng;
 }
 
-/* is the receiver under UV ``uv``? (its mask over the UV bounding box ``box`` = (u0, v0, u1, v1)) */
-bool tp_on_receiver(vec2 uv, vec4 box)
-{
-  vec2 f = (uv - box.xy) / (box.zw - box.xy);
-  if (!(f.x >= 0.0 && f.y >= 0.0 && f.x <= 1.0 && f.y <= 1.0)) {
-    return false;
-  }
-  ivec2 sz = textureSize(tex_rmask, 0);
-  ivec2 q = min(ivec2(f * vec2(sz)), sz - 1);
-  return texelFetch(tex_rmask, q, 0).x > 0.5;
-}
-
 void tp_event(inout TPResult r, int code, bool pack2)
 {
   int k = r.events - 1;  // already counted
@@ -107,10 +99,10 @@ void tp_end(inout TPResult r, int fate)
 
 /* Trace ray (o, d) for IOR channel ``ch``: ``off`` the least start offset after each event,
  * ``contact`` how far behind a glass hit a receiver hit still wins (a glass standing on it),
- * ``max_events`` the cap; the receiver is the plane through plane_p with normal plane_n,
- * UV = (plane_uv * vec4(p - plane_p, 1)).xy, where tex_rmask says (box: its UV bounds).
- * (Parameter names differ from every uniform's: Blender's host defines uniforms as macros.) */
-TPResult tp_trace(vec3 o, vec3 d, int ch, float off, float contact, int max_events, bool pack2, vec3 plane_p, vec3 plane_n, mat4 plane_uv, vec4 box)
+ * ``max_events`` the cap; the receivers' tree at ``rroot``, the extended plane where
+ * ``use_plane`` (see above). (Parameter names differ from every uniform's: Blender's host defines
+ * uniforms as macros.) */
+TPResult tp_trace(vec3 o, vec3 d, int ch, float off, float contact, int max_events, bool pack2, int rroot, bool use_plane, vec3 plane_p, vec3 plane_n, mat4 plane_uv)
 {
   TPResult r;
   r.fate = TP_MISSED_GLASS;
@@ -120,6 +112,7 @@ TPResult tp_trace(vec3 o, vec3 d, int ch, float off, float contact, int max_even
     r.ev[k] = 0.0;
   }
   r.uv = vec2(0.0);
+  r.rface = -1;
   r.weight = vec3(1.0);
   r.fresnel = vec3(0.0);
   r.absorbed = vec3(0.0);
@@ -139,18 +132,30 @@ TPResult tp_trace(vec3 o, vec3 d, int ch, float off, float contact, int max_even
     int f;
     vec3 b;
     bool hit = bvh_closest(o, d, t_start, 1e30, exclude, t, f, b, r.visits);
-    float t_p = dot(plane_p - o, plane_n) / dot(d, plane_n);
-    bool plane = t_p > 0.0 && !(isinf(t_p) || isnan(t_p));
-    vec2 uv_p = vec2(0.0);
-    if (plane) {
-      uv_p = (plane_uv * vec4(o + t_p * d - plane_p, 1.0)).xy;
-      plane = abs(uv_p.x) < 1e6 && abs(uv_p.y) < 1e6;
-    }
-    bool rec = plane && tp_on_receiver(uv_p, box) && (!hit || t_p <= t + contact);
+    // the receivers: the nearest face up to a hair behind the glass hit (a glass standing on one)
+    float t_r = 0.0;
+    int f_r = -1;
+    vec3 b_r = vec3(0.0);
+    bool rec = rroot >= 0
+               && bvh_closest_from(rroot, o, d, step == 0 ? 0.0 : t_start, hit ? t + contact : 1e30, -1, t_r, f_r, b_r, r.visits);
     int top = depth > 0 ? media[depth - 1] : -1;
     int top_model = top >= 0 ? int(texelFetch(tex_mat, ivec2(top, 0), 0).w + 0.5) : 3;
     // nothing hit: a path's last segment may still land on the plane past the receiver's outline
-    bool extended = !hit && !rec && plane && r.events > 0 && top_model != 0;
+    float t_p = 0.0;
+    vec2 uv_p = vec2(0.0);
+    bool extended = false;
+    if (!hit && !rec && use_plane && r.events > 0 && top_model != 0) {
+      t_p = dot(plane_p - o, plane_n) / dot(d, plane_n);
+      extended = t_p > 0.0 && !(isinf(t_p) || isnan(t_p));
+      if (extended) {
+        uv_p = (plane_uv * vec4(o + t_p * d - plane_p, 1.0)).xy;
+        extended = abs(uv_p.x) < 1e6 && abs(uv_p.y) < 1e6;
+      }
+    }
+    if (rec) {
+      t_p = t_r;
+      uv_p = b_r.x * bvh_face_texel(f_r, 3).xy + b_r.y * bvh_face_texel(f_r, 4).xy + b_r.z * bvh_face_texel(f_r, 5).xy;
+    }
     bool lands = rec || extended;
     // Beer-Lambert over the segment in the current medium
     // (the book from Ka and the length, the weight through optics.glsl: each where it happens,
@@ -167,6 +172,13 @@ TPResult tp_trace(vec3 o, vec3 d, int ch, float off, float contact, int max_even
         return r;
       }
       r.uv = uv_p;
+      if (rec) {
+        r.rface = int(bvh_face_texel(f_r, 2).w + 0.5);
+        int k = int(bvh_face_texel(f_r, 0).w + 0.5);
+        if (k > 0) {
+          r.key = tp_mix(r.key, uint(k) + 0xFFFF0000u);  // the receiver (the first: as before)
+        }
+      }
       tp_end(r, TP_LANDED);
       return r;
     }

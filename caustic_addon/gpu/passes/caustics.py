@@ -1,7 +1,8 @@
 """The caustic bake on a GPU host (issue 12): the GPU path search under the CPU bake's refinement.
 
-For a planar receiver with an affine UV map (the GPU passes' receiver; :mod:`caustic_addon.bake`
-sends any other scene to numpy before it gets here) and any glass:
+For any glass and any receivers (any shape, several at once: exact hits on the receivers' own
+BVH, the UV at the hit; :func:`supported` says what is left to numpy; :class:`GridPasses` still
+takes one planar receiver with an affine UV map):
 
 * :func:`bake_caustics_gpu` (``driver='core'``, the default): the CPU bake
   (:func:`caustic_addon.core.caustics.bake_caustics`: adaptive ray grid, refinement where corners'
@@ -45,7 +46,27 @@ __all__ = ["CausticPasses", "GridPasses", "GPUTracer", "bake_caustics_gpu", "sup
 
 
 def supported(scene: CausticScene) -> str | None:
-    """None when the GPU passes handle ``scene``, else why not (one phrase)."""
+    """None when the GPU bake (the path search under the CPU bake's refinement and deposit)
+    handles ``scene``, else why not (one phrase). Receivers of any shape, several at once; of
+    the planar ones with an affine UV map (whose plane extends past the outline for a path's last
+    segment) all must lie on one plane, as the GPU path search has one such plane."""
+    charts = [tp._affine_chart(r) for r in scene.all_receivers]
+    first = next((c for c in charts if c is not None), None)
+    for c in charts:
+        if c is None or c is first:
+            continue
+        scale = max(float(np.ptp(r.vertices, axis=0).max()) for r in scene.all_receivers) or 1.0
+        if (
+            abs(abs(float(c[1] @ first[1])) - 1) > 1e-9
+            or abs(float((c[0] - first[0]) @ first[1])) > 1e-9 * scale
+        ):
+            return "flat receivers with affine UV maps on more than one plane"
+    return None
+
+
+def grid_supported(scene: CausticScene) -> str | None:
+    """None when :class:`GridPasses` (the all-GPU deposit) handle ``scene``: one planar receiver
+    with an affine UV map, else why not."""
     if len(scene.all_receivers) > 1:
         return "several receivers"
     rc = cc._prepare_receiver(scene.receiver)
@@ -151,8 +172,7 @@ class CausticPasses:
             self.tracer = GPUTracer(self.host, sc)
         else:
             self.tracer.paths.set_glass(sc.glasses)
-            rc = cc._prepare_receiver(sc.receiver)
-            self.tracer.paths.set_receiver(sc.receiver, rc.plane, rc.affine)
+            self.tracer.paths.set_receivers(sc.all_receivers)
         self.scene = sc
         self.geometry = True
         self.timings["upload"] = time.perf_counter() - t0
@@ -216,7 +236,7 @@ class GridPasses:
 
     def set_scene(self, sc: CausticScene, emitted: np.ndarray | None = None):
         """Upload a localised scene. ``emitted``: :func:`grid_emitted` when already known."""
-        why = supported(sc)
+        why = grid_supported(sc)
         if why is not None:
             raise SceneError(f"The GPU passes cannot bake this scene ({why}).")
         t0 = time.perf_counter()
@@ -383,8 +403,7 @@ class GPUTracer:
         self.paths.cap = int(cap)
         self.paths.set_glass(sc.glasses)
         c, r = cc.glass_bounds(sc.glasses)
-        rc = cc._prepare_receiver(sc.receiver)
-        self.paths.set_receiver(sc.receiver, rc.plane, rc.affine)
+        self.paths.set_receivers(sc.all_receivers)
         # rays come as (o, d): the frame only fills the uniforms
         self.paths.set_frame(cc.LightFrame("ORTHOGRAPHIC", c, np.eye(3)[0], np.eye(3)[1], np.eye(3)[2], r), r)
         self.rays = 0  #: rays traced
@@ -422,6 +441,9 @@ def bake_caustics_gpu(
     if driver is None:
         driver = "core" if _core_takes_a_tracer() else "passes"
     if driver == "passes":
+        why = grid_supported(scene)
+        if why is not None:
+            raise SceneError(f"The GPU passes cannot bake this scene ({why}).")
         return _bake_grid(scene, settings, host)
     if driver != "core":
         raise ValueError(f"unknown driver {driver!r}: 'core' or 'passes'")

@@ -58,8 +58,9 @@ void main()
   vec4 w0 = texelFetch(tex_w, c0, 0), w1 = texelFetch(tex_w, c1, 0), w2 = texelFetch(tex_w, c2, 0);
   float k0 = texelFetch(tex_key, c0, 0).w, k1 = texelFetch(tex_key, c1, 0).w;
   float k2 = texelFetch(tex_key, c2, 0).w;
-  bool ok = a0.z == 0.0 && a1.z == 0.0 && a2.z == 0.0 && w0.w == w1.w && w1.w == w2.w && k0 == k1
-            && k1 == k2;
+  // landed (fate 0; z = fate + 8 (receiver face + 1)) at all three corners
+  bool ok = mod(a0.z, 8.0) == 0.0 && mod(a1.z, 8.0) == 0.0 && mod(a2.z, 8.0) == 0.0
+            && w0.w == w1.w && w1.w == w2.w && k0 == k1 && k1 == k2;
   v_w = vec4(0.0);
   v_tri = vec4(0.0);
   v_tri2 = vec4(0.0);

@@ -12,7 +12,8 @@ A pass writes six float32 RGBA targets (Blender's framebuffers take no more), th
 ====  =====================================  ========================================
 slot  xyz                                    w
 ====  =====================================  ========================================
-0     landing u, v; fate                     glass events
+0     landing u, v; fate + 8 (receiver       glass events
+      face + 1)
 1     weight R, G, B (landed or carried)     low 16 bits of the path hash
 2     Fresnel book R, G, B                   high 16 bits of the path hash
 3     absorbed book R, G, B (or exit origin) event codes 0 (or 0, 1)
@@ -31,9 +32,11 @@ are exact for paths of up to 12 events when the glass has fewer than 512 smoothi
 codes per float), else up to 6; a longer path's next two event columns hold the GPU's 32-bit
 path hash instead, so that :meth:`PathRecord.key` still tells paths apart.
 
-:class:`PathSearch` keeps the glass (BVH, faces, materials), the light frame and the receiver on
-the GPU between passes; only what changed is uploaded again (a light drag re-uploads nothing but
-the frame's uniforms).
+:class:`PathSearch` keeps the glass (BVH, faces, materials), the light frame and the receivers
+(their own BVH, after the glass's in the same textures: any shape, several at once, exact hits
+with the UV at the hit; an affine planar receiver also extends past its outline for a path's
+last segment, as the CPU tracer's) on the GPU between passes; only what changed is uploaded
+again (a light drag re-uploads nothing but the frame's uniforms).
 """
 
 from __future__ import annotations
@@ -60,7 +63,7 @@ START_OFFSET = 1e-7
 #: a receiver hit this close behind a glass hit wins (a glass standing on the receiver), relative
 #: to the glass's size: core/transport.py's CONTACT (1e-9) is below float32's resolution
 CONTACT = 1e-6
-MASK_SIZE = 512  #: the receiver's outline mask over its UV bounding box, texels per axis
+MASK_SIZE = 512  #: the receiver's outline mask over its UV bounding box, texels per axis (tests)
 
 FRAME_UNIFORMS = (
     ("vec4", "frame_o"),
@@ -122,9 +125,9 @@ void main()
     out_ev = vec4(0.0);
     return;
   }
-  TPResult r = tp_trace(o, d, u_channel, u_offset, u_contact, u_cap, u_pack2 != 0, rec_p0.xyz,
-                        rec_n.xyz, rec_a, rec_box);
-  out_hit = vec4(r.uv, float(r.fate), float(r.events));
+  TPResult r = tp_trace(o, d, u_channel, u_offset, u_contact, u_cap, u_pack2 != 0, u_rroot,
+                        u_plane != 0, rec_p0.xyz, rec_n.xyz, rec_a);
+  out_hit = vec4(r.uv, float(r.fate) + 8.0 * float(r.rface + 1), float(r.events));
   out_w = vec4(r.weight, float(r.key & 65535u));
   out_fr = vec4(r.fresnel, float(r.key >> 16));
   out_ab = vec4(u_exit != 0 ? r.exit_o : r.absorbed, r.ev[0]);
@@ -139,7 +142,8 @@ void main()
         ("mat4", "rec_a"),
         ("vec4", "rec_p0"),
         ("vec4", "rec_n"),
-        ("vec4", "rec_box"),
+        ("int", "u_rroot"),
+        ("int", "u_plane"),
         ("int", "u_channel"),
         ("int", "u_cap"),
         ("int", "u_ray_mode"),
@@ -148,7 +152,7 @@ void main()
         ("float", "u_offset"),
         ("float", "u_contact"),
     ),
-    samplers=("tex_faces", "tex_nodes", "tex_mat", "tex_rmask", "tex_ray_a", "tex_ray_b"),
+    samplers=("tex_faces", "tex_nodes", "tex_mat", "tex_ray_a", "tex_ray_b"),
     libraries=("optics", "bvh", "transport"),
     defines=(("FACE_ROW", str(FACE_ROW)), ("NODE_ROW", str(NODE_ROW))),
 )
@@ -228,7 +232,11 @@ class PathSearch:
         self.glass_key = None
         self.receiver_key = None
         self.glass: GlassTextures | None = None
-        self.t_faces = self.t_nodes = self.t_mat = self.t_mask = None
+        self.t_faces = self.t_nodes = self.t_mat = None
+        self.receivers: tp.ReceiverSet | None = None
+        self._rec_tex = None  #: the receivers' (faces, nodes) texel arrays before the offsets
+        self.plane_k = -1  #: the receiver whose plane extends past its outline (-1: none)
+        self.rroot = -1
         self.frame_uniforms = None
         self.frame = None
         self.receiver_uniforms = None
@@ -260,17 +268,14 @@ class PathSearch:
         if changed:
             h.release(*reversed(self._glass_objs))
             self._glass_objs = []
-            self.t_mat = None
+            self.t_mat = self.t_faces = self.t_nodes = None
             v, f, n, gof, patch = merged_glass(glasses)
             self.glass = pack_glass(v, f, n, gof, patch)
             self.scale = float(np.linalg.norm(v.max(axis=0) - v.min(axis=0))) or 1.0
             self.pack2 = int(patch.max()) * 8 + 4 + 1 < 4096
-            gt = self.glass
-            self.t_faces = h.texture(gt.faces.shape[1], gt.faces.shape[0], gt.faces)
-            self.t_nodes = h.texture(gt.nodes.shape[1], gt.nodes.shape[0], gt.nodes)
-            self._glass_objs += [self.t_faces, self.t_nodes]
             self.glass_key = key
             self.uploads["glass"] += 1
+            self._upload_trees()
         mat = materials(glasses)
         if self.t_mat is not None:
             h.release(self.t_mat)
@@ -289,32 +294,85 @@ class PathSearch:
             "frame_p": np.array([frame.half, 1.0 if frame.kind == "ORTHOGRAPHIC" else 0.0, n, radius]),
         }
 
-    def set_receiver(self, receiver, plane, affine) -> bool:
-        """A planar receiver with an affine UV chart: ``plane`` = (point, unit normal), ``affine``
-        (4, 2): uv = [p, 1] @ A. True when it changed (its outline mask is uploaded only then)."""
-        if affine is None:
-            raise SceneError("the GPU path search needs a planar receiver with an affine UV map")
-        p0, nn = plane
-        A = np.zeros((4, 4))
-        A[0] = affine[:, 0]
-        A[1] = affine[:, 1]
+    def _upload_trees(self):
+        """The glass's tree and faces, then the receivers' (their node and face indices moved past
+        the glass's), in one pair of textures."""
+        h = self.host
+        h.release(*[t for t in (self.t_faces, self.t_nodes) if t is not None])
+        for t in (self.t_faces, self.t_nodes):
+            if t in self._glass_objs:
+                self._glass_objs.remove(t)
+        gt = self.glass
+        faces, nodes = gt.faces, gt.nodes
+        self.rroot = -1
+        if self._rec_tex is not None:
+            rf, rn = self._rec_tex
+            face_off = gt.faces.shape[0] * FACE_ROW
+            node_off = gt.nodes.shape[0] * NODE_ROW
+            rn = rn.reshape(-1, 4, 4).copy()
+            for c in range(2):
+                ref, cnt = rn[:, 2 * c, 3], rn[:, 2 * c + 1, 3]
+                inner = (cnt == 0) & (ref >= 0)
+                leaf = cnt > 0
+                ref[inner] += node_off
+                ref[leaf] += face_off
+            if node_off + rn.shape[0] >= 1 << 24 or face_off + rf.shape[0] * FACE_ROW >= 1 << 24:
+                raise SceneError("The glass and the receivers have too many faces for the GPU passes (2^24).")
+            faces = np.concatenate([faces, rf])
+            nodes = np.concatenate([nodes, rn.reshape(-1, 4 * NODE_ROW, 4).astype(np.float32)])
+            self.rroot = node_off
+        self.t_faces = h.texture(faces.shape[1], faces.shape[0], faces)
+        self.t_nodes = h.texture(nodes.shape[1], nodes.shape[0], nodes)
+        self._glass_objs += [self.t_faces, self.t_nodes]
+
+    def set_receivers(self, receivers) -> bool:
+        """Upload the receivers (localised, any shape, several at once: :class:`~caustic_addon.core.
+        transport.ReceiverSet` numbering). The first planar one with an affine UV chart extends past
+        its outline for a path's last segment (as the CPU tracer); another affine one must lie on
+        its plane. True when they changed (the receivers' BVH is built only then)."""
+        receivers = list(receivers)
         key = hashlib.sha1(
             b"".join(
-                np.ascontiguousarray(a).tobytes() for a in (receiver.vertices, receiver.faces, receiver.uv)
+                np.ascontiguousarray(a).tobytes() for r in receivers for a in (r.vertices, r.faces, r.uv)
             )
         ).hexdigest()
         changed = key != self.receiver_key
         if changed:
-            self.host.release(*self._receiver_objs)
-            mask, box = receiver_mask(receiver)
-            self.t_mask = self.host.texture(mask.shape[1], mask.shape[0], mask[..., None])
-            self._receiver_objs = [self.t_mask]
-            self.box = box
+            R = tp.prepare_receivers(receivers)
+            v = np.concatenate([r.vertices for r in receivers])
+            offs = np.cumsum([0] + [r.vertices.shape[0] for r in receivers])[:-1]
+            f = np.concatenate([r.faces + o for r, o in zip(receivers, offs, strict=True)])
+            if f.shape[0] >= 1 << 21:
+                raise SceneError(f"The receivers have {f.shape[0]} faces; the GPU passes take at most 2^21.")
+            packed = pack_glass(v, f, np.zeros_like(v), R.receiver_of_face, R.island)
+            o = packed.order
+            ft = packed.faces.reshape(-1, 6, 4).copy()
+            m = f.shape[0]
+            ft[:m, 3:, :] = 0.0
+            ft[:m, 3:, :2] = R.uv[o]
+            self._rec_tex = (ft.reshape(packed.faces.shape).astype(np.float32), packed.nodes)
+            self.receivers = R
+            self.receiver_triangles = v[f]
             self.receiver_key = key
             self.uploads["receiver"] += 1
-        self.receiver_uniforms = {"rec_a": A, "rec_p0": v4(p0), "rec_n": v4(nn), "rec_box": self.box}
+            if self.glass is not None:
+                self._upload_trees()
+        R = self.receivers
+        ks = [k for k, a in enumerate(R.affine) if a is not None]
+        self.plane_k = ks[0] if ks else -1
+        A = np.zeros((4, 4))
+        p0 = nn = np.zeros(3)
+        if ks:
+            p0, nn, chart = R.affine[ks[0]]
+            A[0], A[1] = chart[:, 0], chart[:, 1]
+        self.receiver_uniforms = {"rec_a": A, "rec_p0": v4(p0), "rec_n": v4(nn), "u_plane": int(bool(ks))}
         self.receiver_plane = (np.asarray(p0, float), np.asarray(nn, float))
         return changed
+
+    def set_receiver(self, receiver, plane=None, affine=None) -> bool:
+        """One receiver (``plane`` and ``affine`` are accepted for old callers: the chart is
+        found again)."""
+        return self.set_receivers([receiver])
 
     # passes --------------------------------------------------------------------------------
     def targets(self, width: int, height: int):
@@ -327,6 +385,7 @@ class PathSearch:
 
     def _uniforms(self, channel, mode, n, exit_rays=False):
         u = dict(self.frame_uniforms, **self.receiver_uniforms)
+        u["u_rroot"] = int(self.rroot)
         u["frame_p"] = u["frame_p"].copy()
         u["frame_p"][2] = n
         u.update(
@@ -345,7 +404,6 @@ class PathSearch:
             "tex_faces": self.t_faces,
             "tex_nodes": self.t_nodes,
             "tex_mat": self.t_mat,
-            "tex_rmask": self.t_mask,
             "tex_ray_a": a or self.t_dummy,
             "tex_ray_b": b or self.t_dummy,
         }
@@ -450,7 +508,8 @@ def record_from_slots(slots, exit_rays: bool = False) -> dict:
     :func:`to_path_record` makes the CPU tracer's record of it."""
     hit, w, fr, ab, co, evx = slots
     n = hit.shape[0]
-    fate = np.rint(hit[:, 2]).astype(np.int64)
+    code = np.rint(hit[:, 2]).astype(np.int64)
+    fate = code % 8
     key32 = np.rint(w[:, 3]).astype(np.int64) + (np.rint(fr[:, 3]).astype(np.int64) << 16)
     carried = w[:, :3].astype(np.float64)
     landed = fate == tp.LANDED
@@ -468,6 +527,7 @@ def record_from_slots(slots, exit_rays: bool = False) -> dict:
     out = {
         "key": key32,
         "fate": fate,
+        "rface": np.where(fate == tp.LANDED, code // 8 - 1, -1),
         "n_events": np.rint(hit[:, 3]).astype(np.int64),
         "uv": np.where(landed[:, None], hit[:, :2], 0.0).astype(np.float64),
         "weight": np.where(landed[:, None], carried, 0.0),
@@ -497,8 +557,16 @@ def to_path_record(flat: dict, search: PathSearch) -> tp.PathRecord:
     rec.n_events[:] = flat["n_events"]
     rec.events[:] = _decode_events(flat["events"], flat["n_events"], search.pack2, cap, flat["key"])
     landed = flat["fate"] == tp.LANDED
-    rec.receiver[landed] = 0
-    rec.island[landed] = 0
+    R = search.receivers
+    rface = flat.get("rface", np.full(n, -1))
+    on_face = landed & (rface >= 0)
+    on_plane = landed & (rface < 0)
+    rec.receiver[on_face] = R.receiver_of_face[rface[on_face]]
+    rec.island[on_face] = R.island[rface[on_face]]
+    if on_plane.any():  # the extended plane past an affine receiver's outline
+        k = search.plane_k
+        rec.receiver[on_plane] = k
+        rec.island[on_plane] = R.island[np.nonzero(R.receiver_of_face == k)[0][0]]
     rec.uv[:] = flat["uv"]
     rec.weight[:] = flat["weight"]
     rec.books[:] = flat["books"]
@@ -506,10 +574,18 @@ def to_path_record(flat: dict, search: PathSearch) -> tp.PathRecord:
         return rec
     rec.exit_o[:] = flat["exit_o"]
     rec.exit_d[:] = flat["exit_d"]
-    if landed.any():
+    if on_plane.any():
         p0, nn = search.receiver_plane
-        o, d = rec.exit_o[landed], rec.exit_d[landed]
+        o, d = rec.exit_o[on_plane], rec.exit_d[on_plane]
         with np.errstate(divide="ignore", invalid="ignore"):
-            rec.t_r[landed] = ((p0 - o) @ nn) / (d @ nn)
-        rec.n_r[landed] = nn
+            rec.t_r[on_plane] = ((p0 - o) @ nn) / (d @ nn)
+        rec.n_r[on_plane] = nn
+    if on_face.any():  # the face's plane (geometric normal, unit)
+        tri = search.receiver_triangles[rface[on_face]]
+        ng = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+        ng /= np.linalg.norm(ng, axis=1, keepdims=True).clip(1e-300)
+        o, d = rec.exit_o[on_face], rec.exit_d[on_face]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            rec.t_r[on_face] = np.einsum("ij,ij->i", tri[:, 0] - o, ng) / np.einsum("ij,ij->i", d, ng)
+        rec.n_r[on_face] = ng
     return rec
