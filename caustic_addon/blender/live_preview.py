@@ -306,7 +306,7 @@ def update_preview(depsgraph, roles, eff, pv, force: bool = False) -> bool:
         sc = cs.localized()
         why = supported(sc)
         if why is not None:
-            raise SceneError(f"The live preview needs a flat receiver with an affine UV map ({why}).")
+            raise SceneError(f"The live preview cannot show this scene on the GPU ({why}).")
         t1 = time.perf_counter()
         p = state.passes
         p.set_scene(sc, emitted=p.emitted if keep_emitted else None)
