@@ -1,7 +1,7 @@
 """Exact references and the photon-histogram baseline, both from the tests' photon tracer.
 
 The tracer is ``tests/caustic_reference.py`` (the caustics tests' independent exact trace of
-TRANSPORT.md: its own light model, Embree scene, Snell, Fresnel and medium stack, every surface
+docs/TRANSPORT.md: its own light model, Embree scene, Snell, Fresnel and medium stack, every surface
 and TIR followed, stratified jittered photons histogrammed into texels).
 It is loaded from the repository's ``tests/`` folder rather than copied, so the report, the tests
 and the caustics benchmark share one reference.
@@ -63,7 +63,7 @@ def exact_reference(scene, size, m=1024, target=0.005, budget_s=120.0, max_m=163
     keeps the last (largest) pair.
     """
     cr = load_reference_module()
-    ref = cr.Reference(scene, size)
+    ref = cr.Reference(scene, size, cache=False)
     t0 = time.perf_counter()
     hist = []
     while True:
@@ -105,7 +105,7 @@ class PhotonHistogram:
     """The photon-histogram baseline on ``scene`` at ``size`` x ``size`` texels."""
 
     def __init__(self, scene, size, stratified=False):
-        self.ref = load_reference_module().Reference(scene, size)
+        self.ref = load_reference_module().Reference(scene, size, cache=False)
         self.stratified = bool(stratified)
 
     def run(self, m, seed=0):

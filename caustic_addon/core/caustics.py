@@ -1,6 +1,6 @@
 """The caustic bake on the CPU (numpy + Embree, no bpy, no GL): every surface, exact deposit.
 
-Pipeline (DESIGN §3, TRANSPORT.md), one pass per colour channel with dispersion, one otherwise:
+Pipeline (DESIGN §3, docs/TRANSPORT.md), one pass per colour channel with dispersion, one otherwise:
 
 1. :func:`fit_light_frame`: a perspective frustum from a point or spot light that just encloses
    the glass's bounding sphere, an orthographic box for a sun. A light inside that sphere is a
@@ -12,7 +12,7 @@ Pipeline (DESIGN §3, TRANSPORT.md), one pass per colour channel with dispersion
    the boundary clip together). The frame is cut into tiles of rays (each refined and deposited
    on its own, the budget shared by what a coarse pre-pass saw), so memory is the texture plus
    one tile whatever the budget.
-3. Each ray follows TRANSPORT.md (:func:`caustic_addon.core.transport.trace`): every glass
+3. Each ray follows docs/TRANSPORT.md (:func:`caustic_addon.core.transport.trace`): every glass
    object and receiver at each step, the medium stack, Snell and Fresnel, TIR followed,
    mirrors, absorption, up to ``settings.cap`` glass events. It returns one
    :class:`~caustic_addon.core.transport.PathRecord` per ray.
@@ -237,14 +237,14 @@ def _rect_solid_angle(frame, s0, t0, s1, t1):
 def emitted_flux(frame: LightFrame, light, cells: int = 1024) -> np.ndarray:
     """Flux (3,) [W] the light sends into the frame's window, from the light model alone.
 
-    Point: I x the frustum's solid angle (exact); spot (and an area light's patch, whose factor is
-    its cosine and spread profile): I x the integral of the factor over the frustum (exact solid
-    angle per cell of a ``cells``^2 grid, the factor at the cell's centre); sun: S x the window's
-    area.
+    Point: I x the frustum's solid angle (exact); spot: I x the integral of Blender's spot
+    factor over the frustum (exact solid angle per cell of a ``cells``^2 grid, the factor at the
+    cell's centre), and so for a patch of an area light (its cosine and spread profile); sun: S x
+    the window's area.
     """
     if frame.kind == "ORTHOGRAPHIC":
         return (2 * frame.half) ** 2 * light.strength * light.color
-    if light.kind != "SPOT" and not light.area_patch:
+    if light.kind != "SPOT" and not getattr(light, "area_patch", False):
         return float(_rect_solid_angle(frame, -1.0, -1.0, 1.0, 1.0)) * light.intensity * light.color
     e = np.linspace(-1.0, 1.0, cells + 1)
     c = 0.5 * (e[1:] + e[:-1])
