@@ -128,9 +128,10 @@ def test_bench_caustics_several_receivers_section(capsys):
     each image's L1 against the photon trace with both receivers (tiny sizes here)."""
     from caustic_addon.bench.caustics import receivers_section
 
-    rows = receivers_section(16, 32, photons=128, rounds=1)
+    rows = receivers_section(16, 32, photons=128, rounds=1, gpu=("moderngl",))
     out = capsys.readouterr().out
     assert "table + backdrop at once" in out and "at once / table alone" in out
+    assert "the same on the GPU host moderngl" in out or "moderngl: unavailable" in out
     assert [r["bake"] for r in rows] == ["table alone", "backdrop alone", "table + backdrop at once"]
     both = rows[2]
     assert both["ratio"] > 0 and np.isfinite(both["l1_Table"]) and np.isfinite(both["l1_Backdrop"])

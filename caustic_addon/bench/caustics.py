@@ -133,11 +133,12 @@ def run_scene(name, scene, size, rays_list, photon_list, cache, ref_budget, log=
     return {"name": name, "ours": ours, "hist": hist, "ref": ref, "images": images}
 
 
-def receivers_section(size, rays, photons=1024, rounds=3, log=print):
+def receivers_section(size, rays, photons=1024, rounds=3, log=print, gpu=()):
     """Several receivers in one bake against one: the studio's table and backdrop (a 150 W point
     light where the sample's softbox is) baked alone and at once, CPU time (process time, the
     Embree builds included; the best of ``rounds`` interleaved rounds) and L1 of each image against
-    the photon trace with both receivers present. Returns the rows."""
+    the photon trace with both receivers present. ``gpu``: host names whose bakes are timed too
+    (wall time, best of ``rounds``; L1 against the numpy image). Returns the rows."""
     import sys
 
     sys.path.insert(0, str(ROOT / "tests"))
@@ -189,7 +190,35 @@ def receivers_section(size, rays, photons=1024, rounds=3, log=print):
         f"alone: {both / (cpu['table alone'] + cpu['backdrop alone']):.2f}x. The table baked alone "
         "holds the light the backdrop takes first (its L1 against the scene with both)."
     )
+    for hname in gpu:
+        _receivers_gpu_rows(hname, bakes, st, images, rounds, log)
     return rows
+
+
+def _receivers_gpu_rows(hname, bakes, st, images, rounds, log):
+    from ..bake import bake_caustics as bake_any
+    from ..gpu.host import GPUUnavailable, get_host
+
+    try:
+        host = get_host(hname)
+    except GPUUnavailable as e:
+        log(f"  GPU {hname}: unavailable ({e})")
+        return
+    log(f"\nthe same on the GPU host {hname} ({getattr(host, 'renderer', '')}): wall s, best of {rounds}")
+    log("| bake | wall s | ratio to the table alone | L1 vs numpy (each image) |\n|---|---|---|---|")
+    wall = {k: np.inf for k in bakes}
+    err = {}
+    for _ in range(rounds):
+        for k, scene in bakes.items():
+            t0 = time.perf_counter()
+            r = bake_any(scene, st, backend=hname)
+            wall[k] = min(wall[k], time.perf_counter() - t0)
+            imgs = r.images or [r.image]
+            err[k] = [rel_l1(b[..., 1], a[..., 1]) for a, b in zip(images[k], imgs, strict=True)]
+            err[k + " backend"] = r.backend
+    for k in bakes:
+        e = ", ".join(f"{100 * x:.3f}%" for x in err[k])
+        log(f"| {k} ({err[k + ' backend']}) | {wall[k]:.2f} | {wall[k] / wall['table alone']:.2f}x | {e} |")
 
 
 def main(argv=None) -> int:
@@ -248,7 +277,7 @@ def main(argv=None) -> int:
         for hname in [h for h in args.gpu.split(",") if h]:
             _gpu_rows(hname, name, scene, size, rays, out[-1]["ref"]["image"])
     if args.receivers != "no":
-        receivers_section(size, 256 if args.quick else 512)
+        receivers_section(size, 256 if args.quick else 512, gpu=[h for h in args.gpu.split(",") if h])
     print(f"\nload average at the end: {os.getloadavg()[0]:.1f}")
     if args.plot:
         _plot(args.plot, out)
