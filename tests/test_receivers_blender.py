@@ -124,3 +124,35 @@ def test_the_studio_sample_bakes_table_and_backdrop_at_once_from_the_command_lin
         img = imageio.read_exr(path)["G"]
         assert np.isfinite(img).all() and img.max() > 0
     assert sum(info["received_per_receiver"].values()) == pytest.approx(info["flux_received"], rel=1e-6)
+
+
+class _Layout:
+    """Records what a panel draws (props and labels); every other layout call returns itself."""
+
+    def __init__(self, log):
+        object.__setattr__(self, "log", log)
+
+    def __setattr__(self, name, value):
+        pass
+
+    def __getattr__(self, name):
+        return lambda *a, **k: self
+
+    def prop(self, data, name, **_):
+        assert hasattr(data, name), name
+        self.log.append(("prop", name))
+        return self
+
+    def label(self, text="", **_):
+        self.log.append(("label", text))
+        return self
+
+
+def test_the_panels_show_the_receiver_collection_and_each_image(studio):
+    log = []
+    fake = type("P", (), {"layout": _Layout(log)})()
+    bpy.types.CAUSTIC_PT_caustics.draw(fake, bpy.context)
+    assert ("prop", "receiver_collection") in log and ("prop", "receiver") not in log
+    log.clear()
+    bpy.types.CAUSTIC_PT_caustics_output.draw(fake, bpy.context)
+    assert ("label", "Image: Table_caustics") in log and ("label", "Image: Backdrop_caustics") in log
