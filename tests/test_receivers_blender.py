@@ -156,3 +156,14 @@ def test_the_panels_show_the_receiver_collection_and_each_image(studio):
     log.clear()
     bpy.types.CAUSTIC_PT_caustics_output.draw(fake, bpy.context)
     assert ("label", "Image: Table_caustics") in log and ("label", "Image: Backdrop_caustics") in log
+
+
+def test_remove_bake_takes_every_receivers_bake_out(studio):
+    settings = studio.caustic
+    caustic_bake.bake(bpy.context, settings)
+    assert {"Table_caustics", "Backdrop_caustics"} <= {i.name for i in bpy.data.images}
+    assert bpy.ops.caustic.remove_bake() == {"FINISHED"}
+    assert not {"Table_caustics", "Backdrop_caustics"} & {i.name for i in bpy.data.images}
+    for name in ("Table", "Backdrop"):
+        mat = bpy.data.objects[name].material_slots[0].material
+        assert not [n for n in mat.node_tree.nodes if n.get(caustic_bake.TAG)]
