@@ -156,7 +156,7 @@ def receivers_section(size, rays, photons=1024, rounds=3, log=print, gpu=()):
     }
     st = BakeSettings(rays=rays, size=size)
     t0 = time.perf_counter()
-    ref = Reference(sc, size)
+    ref = Reference(sc, size, cache=False)  # benchmarks trace their reference (never a cached image)
     pair, noise = ref.pair(photons, seed=1, channels=(1,))
     t_ref = time.perf_counter() - t0
     cpu = {k: np.inf for k in bakes}
