@@ -94,10 +94,35 @@ def test_receivers_named_on_the_command_line_override_the_collection(studio):
         caustic_bake.named_roles(bpy.context, settings, None, "Key", ["Table", "Floor"])
 
 
-def test_an_empty_receiver_collection_and_a_frame_range_are_one_sentence(studio):
+def test_a_frame_range_bakes_every_receiver_into_its_own_sequence(studio, tmp_path):
     settings = studio.caustic
-    with pytest.raises(SceneError, match=r"^A frame range bakes one receiver at a time: [^.]*\.$"):
-        caustic_bake.FrameBake(bpy.context, settings, frames=[1])
+    pattern = str(tmp_path / "studio.####.exr")
+    job = caustic_bake.FrameBake(bpy.context, settings, frames=[1, 2], pattern=pattern)
+    while job.step():
+        pass
+    names = sorted(os.listdir(tmp_path))
+    want = [f"studio_{r}.{f:04d}.exr" for r in ("Backdrop", "Table") for f in (1, 2)]
+    assert names == want
+    # each receiver's image plays its own sequence
+    for r in ("Table", "Backdrop"):
+        img = bpy.data.images[f"{r}_caustics"]
+        assert img.source == "SEQUENCE" and img.filepath.endswith(f"studio_{r}.0001.exr")
+    d = job.as_dict()
+    assert d["receiver_files"][1] == [
+        str(tmp_path / "studio_Table.0002.exr"),
+        str(tmp_path / "studio_Backdrop.0002.exr"),
+    ]
+    # resume: a frame is done when every receiver's file is there
+    os.remove(tmp_path / "studio_Backdrop.0002.exr")
+    again = caustic_bake.FrameBake(bpy.context, settings, frames=[1, 2], pattern=pattern, resume=True)
+    while again.step():
+        pass
+    assert again.skipped == [1] and again.baked == [2]
+    assert (tmp_path / "studio_Backdrop.0002.exr").is_file()
+
+
+def test_an_empty_receiver_collection_is_one_sentence(studio):
+    settings = studio.caustic
     settings.receiver_collection = bpy.data.collections.new("Nothing")
     with pytest.raises(SceneError, match=r"^The receiver collection 'Nothing' has no meshes\.$"):
         caustic_bake.resolve_roles(bpy.context, settings)

@@ -820,6 +820,16 @@ def _per_receiver(paths, items) -> list:
     return [paths] + [None] * (len(items) - 1)
 
 
+def receiver_patterns(pattern: str, receivers) -> list:
+    """A frame range's file pattern per receiver: itself for one; for several the receiver's name
+    after the file name's first part (``DIR/NAME.####.exr`` -> ``DIR/NAME_Table.####.exr``)."""
+    if len(receivers) == 1:
+        return [pattern]
+    folder, name = os.path.split(pattern)
+    base, dot, rest = name.partition(".")
+    return [os.path.join(folder, f"{base}_{r.name}{dot}{rest}") for r in receivers]
+
+
 def receiver_paths(path: str | None, receivers) -> list:
     """One file per receiver from the file a single bake would write: itself for one receiver;
     for several ``<stem>_<receiver><ext>`` next to it (``out.exr`` -> ``out_Table.exr``, ...)."""
@@ -984,11 +994,6 @@ class FrameBake:
             roles = resolve_roles(context, settings)
         else:
             check_roles(roles, context.scene)
-        if roles.receivers:
-            raise SceneError(
-                "A frame range bakes one receiver at a time: clear the Receiver Collection "
-                f"(or name one receiver) to bake '{roles.receivers[0].name}' alone."
-            )
         self.roles = roles
         self.eff = effective_settings(settings, prefs).override(**(overrides or {}))
         if frames is None:
@@ -998,15 +1003,19 @@ class FrameBake:
                 raise SceneError(f"The frame range {start}-{end} is empty.")
             frames = range(start, end + 1)
         self.frames = [int(f) for f in frames]
+        recs = roles.all_receivers
         if pattern:
             self.eff.output, self.eff.exr_path = "EXR", pattern
-            self.paths = [os.path.normpath(frame_path(os.path.abspath(pattern), f)) for f in self.frames]
+            pats = receiver_patterns(os.path.abspath(pattern), recs)
+            #: per frame, one file per receiver
+            self.receiver_paths = [[os.path.normpath(frame_path(p, f)) for p in pats] for f in self.frames]
         else:
-            self.paths = [
-                output_path(self.eff.exr_path or "//caustics/", self.roles.receiver.name, f)
+            self.receiver_paths = [
+                [output_path(self.eff.exr_path or "//caustics/", r.name, f) for r in recs]
                 for f in self.frames
             ]
-        check_outputs(self.paths[0])
+        self.paths = [ps[0] for ps in self.receiver_paths]  #: per frame, the first receiver's file
+        check_outputs(*self.receiver_paths[0])
         self.resume = resume
         self.store = store
         self.done: list[str] = []  #: files of the frames finished (baked or found complete)
@@ -1027,14 +1036,15 @@ class FrameBake:
         if self.finished:
             return False
         i = len(self.done)
-        frame, path = self.frames[i], self.paths[i]
+        frame, path, paths = self.frames[i], self.paths[i], self.receiver_paths[i]
         if self.resume:
-            remove_stale_partials(path)
-        if self.resume and os.path.isfile(path):
+            for p in paths:
+                remove_stale_partials(p)
+        if self.resume and all(os.path.isfile(p) for p in paths):
             self.skipped.append(frame)
         else:
             self.scene.frame_set(frame)
-            result, _img = bake_frame(self.context, self.roles, self.eff, path)
+            result, _img = bake_frame(self.context, self.roles, self.eff, paths)
             self.rays += int(result.rays) ** 2
             self.baked.append(frame)
             self.results.append(result)
@@ -1051,7 +1061,10 @@ class FrameBake:
         self.finished = True
         self.scene.frame_set(self.original_frame)
         if self.done and self.store:
-            store_result(self.roles, self.eff, None, self.done[0], frames=(self.frames[0], len(self.done)))
+            first = self.receiver_paths[0]
+            store_results(
+                self.roles, self.eff, [None] * len(first), first, frames=(self.frames[0], len(self.done))
+            )
             if self.resolved:
                 store_roles(self.settings, self.roles)
 
@@ -1065,7 +1078,8 @@ class FrameBake:
         kept = f", {len(self.skipped)} already there" if self.skipped else ""
         return (
             f"Baked {len(self.done) - len(self.skipped)} of {len(self.frames)} frames{state}{kept} "
-            f"of '{self.roles.receiver.name}' in {seconds:.1f} s, {self.rays} rays in all; first file {first}"
+            f"of {', '.join(repr(r.name) for r in self.roles.all_receivers)} in {seconds:.1f} s, "
+            f"{self.rays} rays in all; first file {first}"
         )
 
     def as_dict(self, **extra) -> dict:
@@ -1075,6 +1089,11 @@ class FrameBake:
             "baked": self.baked,
             "skipped": self.skipped,
             "files": self.done,
+            **(
+                {"receiver_files": self.receiver_paths[: len(self.done)]}
+                if len(self.roles.all_receivers) > 1
+                else {}
+            ),
             "seconds": time.perf_counter() - self.t0,
             "backend": sorted({str(r.backend) for r in self.results}),
             **self.roles.names(),
