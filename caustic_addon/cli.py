@@ -416,7 +416,7 @@ def cmd_caustics(args) -> int:
         print(json.dumps(info.as_dict(**extra)))
     else:
         print(info.summary())
-        for path in (args.png, args.save):
+        for path in [*(info.pngs or [args.png]), args.save]:
             if path:
                 print(f"wrote {path}")
     return 0
