@@ -200,7 +200,7 @@ def _bowl(n=24, depth=0.3):
     return type(rec)(v, rec.faces, rec.uv, name="Bowl")
 
 
-@pytest.mark.parametrize("which", ["bowl", "cyclorama", "table+backdrop"])
+@pytest.mark.parametrize("which", ["bowl", "cyclorama", "table+backdrop", "two strips"])
 def test_curved_and_several_receivers_bake_on_the_gpu_as_numpy(host, which):
     """Issue 13: the GPU path search hits any receiver mesh exactly (its own BVH, the UV at the
     hit), several at once; the image equals the numpy bake's within 1% L1 (measured ~0.04%)."""
@@ -210,6 +210,10 @@ def test_curved_and_several_receivers_bake_on_the_gpu_as_numpy(host, which):
         sc = CausticScene(ball.glasses, ball.light, _bowl())
     elif which == "cyclorama":
         sc = CausticScene(studio.glasses, studio.light, studio.receivers[1])
+    elif which == "two strips":  # coplanar affine receivers, their seam through the caustic
+        from test_receivers import _halves
+
+        sc = _halves()[1]
     else:
         sc = studio
     assert supported(sc) is None
