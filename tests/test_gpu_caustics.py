@@ -210,10 +210,12 @@ def test_curved_and_several_receivers_bake_on_the_gpu_as_numpy(host, which):
         sc = CausticScene(ball.glasses, ball.light, _bowl())
     elif which == "cyclorama":
         sc = CausticScene(studio.glasses, studio.light, studio.receivers[1])
-    elif which == "two strips":  # coplanar affine receivers, their seam through the caustic
-        from test_receivers import _halves
+    elif which == "two strips":  # coplanar affine receivers, the seam and B's free edge in the caustic
+        from test_receivers import _strip
 
-        sc = _halves()[1]
+        ball = cs.sphere_scene(segments=32, rings=16)
+        a, b = _strip(-1.0, 0.0, "A"), _strip(0.0, 0.3, "B")
+        sc = CausticScene(ball.glasses, ball.light, a, receivers=[a, b])
     else:
         sc = studio
     assert supported(sc) is None

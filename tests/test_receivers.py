@@ -66,6 +66,23 @@ def test_two_floors_side_by_side_bake_as_the_floor_they_make():
     assert two.extra["texel_areas"][0][32, 35] == pytest.approx(e * (2 / 64) ** 2, rel=1e-9)
 
 
+@pytest.mark.parametrize("b_first", [False, True])
+def test_a_strips_free_edge_through_the_caustic_keeps_its_outline_texels(b_first):
+    """Strip B's far edge (x = 0.3) cuts the ball's caustic inside the texture: a ray triangle
+    straddling it lands past the outline on the extended plane, which must be B's (the nearest
+    receiver), whichever receiver comes first (it was A's when first: -0.2% of the flux, 0.27% L1)."""
+    sc = cs.sphere_scene(segments=48, rings=24)
+    u, a, b = _strip(-1.0, 0.3, "U"), _strip(-1.0, 0.0, "A"), _strip(0.0, 0.3, "B")
+    recs = [b, a] if b_first else [a, b]
+    st = BakeSettings(rays=256, size=64)
+    one = bake_caustics(CausticScene(sc.glasses, sc.light, u), st)
+    two = bake_caustics(CausticScene(sc.glasses, sc.light, recs[0], receivers=recs), st)
+    err = rel_l1(_texel_flux(two), _texel_flux(one))
+    print(f"free edge, {'B' if b_first else 'A'} first: L1 {err:.5f}")
+    assert err < 0.002  # measured 0.07%
+    assert two.flux_received == pytest.approx(one.flux_received, rel=2e-4)  # measured 5e-5
+
+
 def test_several_receivers_with_light_samples_keep_each_receivers_image():
     light = Light("POINT", position=(0.0, 0.0, 4.0), power=1000.0, radius=0.1)
     one_sc, two_sc = _halves(light)

@@ -289,6 +289,22 @@ class ReceiverSet:
     island: np.ndarray  #: per face
     affine: list
     names: list
+    boxes: np.ndarray | None = None  #: (k, 2, 3) each receiver's bounding box (min, max)
+
+    def nearest_box(self, p, candidates, allowed=None) -> np.ndarray:
+        """For points ``p`` (n, 3): the receiver of ``candidates`` (a list of indices) whose
+        bounding box is nearest (the first on a tie); ``allowed`` (len(candidates), n): which
+        candidates each point may take (at least one per point)."""
+        best = np.full(p.shape[0], -1, np.int64)
+        dbest = np.full(p.shape[0], np.inf)
+        for j, k in enumerate(candidates):
+            lo, hi = self.boxes[k]
+            dist = np.linalg.norm(np.maximum(np.maximum(lo - p, p - hi), 0.0), axis=1)
+            ok = np.ones(p.shape[0], bool) if allowed is None else allowed[j]
+            better = ok & ((dist < dbest) | (best < 0))
+            best = np.where(better, k, best)
+            dbest = np.where(better, dist, dbest)
+        return best
 
 
 def _affine_chart(rec):
@@ -347,6 +363,12 @@ def prepare_receivers(receivers) -> ReceiverSet:
         island=np.concatenate(isl).astype(np.int32),
         affine=aff,
         names=[r.name for r in receivers],
+        boxes=np.array(
+            [
+                [r.vertices[np.unique(r.faces)].min(0), r.vertices[np.unique(r.faces)].max(0)]
+                for r in receivers
+            ]
+        ),
     )
 
 
@@ -410,15 +432,25 @@ def trace(
         plane_k = np.full(i.size, -1)
         cand = none & (nev > 0) & (top_model != MODEL_CODES["SOLID"])
         if cand.any():
-            for k, chart in enumerate(receivers.affine):
-                if chart is None:
-                    continue
-                p0, nn, _ = chart
+            charts = [k for k, chart in enumerate(receivers.affine) if chart is not None]
+            tts = []
+            for k in charts:
+                p0, nn, _ = receivers.affine[k]
                 with np.errstate(divide="ignore", invalid="ignore"):
                     tt = ((p0 - p) @ nn) / (dd @ nn)
-                better = cand & np.isfinite(tt) & (tt > 0) & (tt < plane_t)
-                plane_t = np.where(better, tt, plane_t)
-                plane_k = np.where(better, k, plane_k)
+                tts.append(np.where(cand & np.isfinite(tt) & (tt > 0), tt, np.inf))
+            if tts:
+                T = np.array(tts)
+                plane_t = T.min(axis=0)
+                hit_plane = np.isfinite(plane_t)
+                plane_k = np.where(hit_plane, np.array(charts)[T.argmin(axis=0)], -1)
+                # receivers on one plane: the one whose outline (its box) is nearest the landing,
+                # so that its outline texels get the part of a ray triangle past the outline
+                tied = (T <= plane_t + 1e-9 * scale) & hit_plane
+                several = tied.sum(axis=0) > 1
+                if several.any():
+                    q = p[several] + plane_t[several, None] * dd[several]
+                    plane_k[several] = receivers.nearest_box(q, charts, tied[:, several])
         on_plane = plane_k >= 0
 
         # absorption along this segment (to whatever it hits), in the current medium

@@ -546,11 +546,29 @@ def to_path_record(flat: dict, search: PathSearch) -> tp.PathRecord:
     on_plane = landed & (rface < 0)
     rec.receiver[on_face] = R.receiver_of_face[rface[on_face]]
     rec.island[on_face] = R.island[rface[on_face]]
-    if on_plane.any():  # the extended plane past an affine receiver's outline
-        k = search.plane_k
-        rec.receiver[on_plane] = k
-        rec.island[on_plane] = R.island[np.nonzero(R.receiver_of_face == k)[0][0]]
     rec.uv[:] = flat["uv"]
+    if on_plane.any():  # the extended plane past an affine receiver's outline
+        k0 = search.plane_k
+        ks = [k for k, a in enumerate(R.affine) if a is not None]
+        kk = np.full(int(on_plane.sum()), k0)
+        if len(ks) > 1:
+            # receivers on one plane: the one whose box is nearest the landing (the CPU tracer's
+            # rule), its UV from the landing point (found from the plane's UV and the plane)
+            p0, nn, A = R.affine[k0]
+            uv = rec.uv[on_plane]
+            m = np.vstack([A[:3].T, nn[None]])
+            rhs = np.concatenate([uv - A[3], np.zeros((uv.shape[0], 1))], axis=1)
+            q = p0 + np.linalg.solve(m, rhs.T).T
+            kk = R.nearest_box(q, ks)
+            for k in np.unique(kk):
+                if k != k0:
+                    sel = kk == k
+                    pk, _, Ak = R.affine[k]
+                    uv[sel] = np.concatenate([q[sel] - pk, np.ones((int(sel.sum()), 1))], 1) @ Ak
+            rec.uv[on_plane] = uv
+        rec.receiver[on_plane] = kk
+        first_face = {k: np.nonzero(R.receiver_of_face == k)[0][0] for k in np.unique(kk)}
+        rec.island[on_plane] = [R.island[first_face[k]] for k in kk]
     rec.weight[:] = flat["weight"]
     rec.books[:] = flat["books"]
     if "exit_o" not in flat:
