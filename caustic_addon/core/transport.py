@@ -15,7 +15,8 @@ the nearest hit wins.
   offset, does that), else ``MISSED_RECEIVER``. A planar receiver with an affine UV chart is
   extended past its outline for the last case: a path that leaves the glass toward the plane
   lands on the plane (the deposit then counts what falls outside the receiver's outline, so a
-  ray-grid triangle straddling the outline is clipped by the texels, not dropped).
+  ray-grid triangle straddling the outline is clipped by the texels, not dropped); the nearest
+  such plane, and of several receivers on one plane the one whose bounding box is nearest.
 * Glass hit: the shading normal is the smooth normal where it is on the geometric normal's side
   of the ray, else the geometric normal. MIRROR reflects (weight x colour). SOLID and SHEET keep a
   medium stack: entering (d . ng < 0) pushes the object, leaving removes it from wherever it is
