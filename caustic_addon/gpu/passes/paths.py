@@ -48,7 +48,6 @@ import numpy as np
 
 from ...core import caustics as cc
 from ...core import transport as tp
-from ...core.raster import splat_exact
 from ...core.scene import SceneError
 from ..bvh import FACE_ROW, NODE_ROW, GlassTextures, pack_glass
 from ..host import Host, ShaderSpec
@@ -62,7 +61,6 @@ START_OFFSET = 1e-7
 #: a receiver hit this close behind a glass hit wins (a glass standing on the receiver), relative
 #: to the glass's size: core/transport.py's CONTACT (1e-9) is below float32's resolution
 CONTACT = 1e-6
-MASK_SIZE = 512  #: the receiver's outline mask over its UV bounding box, texels per axis (tests)
 
 FRAME_UNIFORMS = (
     ("vec4", "frame_o"),
@@ -175,20 +173,6 @@ def materials(glasses) -> np.ndarray:
         mat[1, k, :3] = g.absorption
         mat[2, k, :3] = g.color
     return mat.astype(np.float32)
-
-
-def receiver_mask(receiver, affine_rows=None, size: int = MASK_SIZE):
-    """``(mask (size, size), box (u0, v0, u1, v1))``: 1 where the receiver's UV layout covers a
-    mask texel (any part of it), over the UV bounding box."""
-    uv = receiver.uv
-    lo, hi = uv.reshape(-1, 2).min(axis=0), uv.reshape(-1, 2).max(axis=0)
-    ext = np.maximum(hi - lo, 1e-12)
-    lo, hi = lo - 1e-6 * ext, hi + 1e-6 * ext
-    q = (uv - lo) / (hi - lo) * size
-    e1, e2 = q[:, 1] - q[:, 0], q[:, 2] - q[:, 0]
-    area = np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
-    cov = splat_exact(q, np.maximum(area, 1e-30), size, size)
-    return (cov > 0).astype(np.float32), np.array([lo[0], lo[1], hi[0], hi[1]])
 
 
 def _glass_key(glasses) -> str:
