@@ -47,7 +47,10 @@ def _shares(mag, size=64):
     frame = C.LightFrame("ORTHOGRAPHIC", np.zeros(3), np.eye(3)[0], np.eye(3)[1], np.eye(3)[2], 1.0)
     light = Light("SUN", direction=(0, 0, -1.0), strength=1.0)
     acc = C._Acc(
-        flux=np.zeros((size, size, 3)), books={k: np.zeros(3) for k in C.BOOK_LINES}, approx=np.zeros(3)
+        flux=np.zeros((1, size, size, 3)),
+        books={k: np.zeros(3) for k in C.BOOK_LINES},
+        approx=np.zeros(3),
+        off_texture=np.zeros((1, 3)),
     )
     # three paths landing far apart (no cut, no whole deposit): a third of the flux per corner
     P = _points(np.array([[0.25, 0.25], [0.75, 0.25], [0.5, 0.75]]) + 0.5 / size, [8, 16, 24])
@@ -60,7 +63,7 @@ def test_corner_shares_spread_over_the_landing_area_of_their_third():
     # the triangle's (s, t) area is 0.5: a third lands on mag x 0.5 / 3 texels^2
     mag = np.full(3, 6.0)  # 1 texel^2 per share at 1x: a square of SHARE_SCALE texels a side
     acc, light = _shares(mag, size)
-    img = acc.flux[..., 1]
+    img = acc.flux[0, ..., 1]
     F = 0.5 * light.strength  # the sun's flux through the triangle's window (S x area)
     assert img.sum() == pytest.approx(F, rel=1e-12) and acc.approx[1] == pytest.approx(F, rel=1e-12)
     side = C.SHARE_SCALE * np.sqrt(6.0 * 0.5 / 3)
@@ -72,10 +75,10 @@ def test_corner_shares_spread_over_the_landing_area_of_their_third():
         assert block.max() == pytest.approx(F / 3 / side**2, rel=1e-9)
     # unknown magnification: the one-texel tent (each share within 2 x 2 texels)
     acc, _ = _shares(None, size)
-    assert (acc.flux[..., 1] > 0).sum() <= 12 and acc.flux[..., 1].sum() == pytest.approx(F, rel=1e-12)
+    assert (acc.flux[0, ..., 1] > 0).sum() <= 12 and acc.flux[0, ..., 1].sum() == pytest.approx(F, rel=1e-12)
     # and never wider than SHARE_TEXELS on a side
     acc, _ = _shares(np.full(3, 1e6), size)
-    assert acc.flux[..., 1].max() == pytest.approx(F / 3 / C.SHARE_TEXELS**2, rel=1e-9)
+    assert acc.flux[0, ..., 1].max() == pytest.approx(F / 3 / C.SHARE_TEXELS**2, rel=1e-9)
 
 
 def test_magnification_is_landing_area_over_parameter_area():
