@@ -1,7 +1,7 @@
 """The bake against the independent photon trace for the transports beside the plain glass ball.
 
-A metal ring (MIRROR, the sample's band: the cardioid), an open wavy water sheet (SHEET, the
-sample's pool under its tilted sun, with absorption), a spot light over a coloured, absorbing
+A metal ring (MIRROR, the sample's band: the cardioid), an open wavy water sheet (SHEET, a
+swell under a tilted sun, with absorption), a spot light over a coloured, absorbing
 ball (Cycles' cone and blend; colour and Beer-Lambert per channel) and a dispersive ball (one
 IOR per channel, each its own paths). Same protocol as test_caustics_reference.py: 256^2 rays,
 32^2 texels, the reference's noise measured from two independent halves and required under a
@@ -60,8 +60,9 @@ def ring_scene(radius=0.5, height=0.12, segments=128):
 
 
 def water_scene(n=96, size=2.0, depth=1.0):
-    """samples.build_water_scene as arrays (waves, IOR 1.33, the sun rotated (8, 4, 0) deg), with
-    Ka 0.3/m so the path down to the pool floor absorbs."""
+    """A long swell (three waves of 0.6-0.9 m, the water sample's before it became the rippled
+    pool) as arrays: IOR 1.33, the sun rotated (8, 4, 0) deg, Ka 0.3/m so the path down to the
+    pool floor absorbs."""
     x = np.linspace(-0.5 * size, 0.5 * size, n + 1)
     X, Y = np.meshgrid(x, x)
     waves = ((0.02, 6.0, 3.0, 0.0), (0.015, -4.0, 7.0, 1.3), (0.01, 9.0, -5.0, 0.4))

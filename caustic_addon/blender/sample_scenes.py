@@ -104,14 +104,29 @@ def _principled(name, **values):
     return mat
 
 
-#: The water sample's waves: (amplitude [m], kx, ky [rad/m], phase [rad]); each travels with
-#: deep water's dispersion, omega = sqrt(g |k|) (0.34 to 0.42 rad per frame at 24 fps).
-WATER_WAVES = ((0.02, 6.0, 3.0, 0.0), (0.015, -4.0, 7.0, 1.3), (0.01, 9.0, -5.0, 0.4))
+#: The pool's ripples: (amplitude [m], kx, ky [rad/m], phase [rad]), ten waves of 8 to 28 cm in
+#: every direction, as wind ripples on a pool are; each travels with deep water's dispersion,
+#: omega = sqrt(g |k|) (0.4 to 1.2 rad per frame at 24 fps: the pattern moves at 0.3 to 0.7 m/s).
+#: Each amplitude is ~1/k^2 (every wave bends the surface alike, a few mm at most), scaled so the
+#: surface's RMS curvature is 3 /m: its lenses focus near 4/3 m in water, so the floor 1.5 m down
+#: lies just past the focus and shows the bright network of lines a sunlit pool floor shows.
+WATER_WAVES = (
+    (0.000224, -59.949, 48.820, 0.009),  # 8.1 cm
+    (0.000380, -59.077, -6.237, 6.116),  # 10.6 cm
+    (0.002720, -20.133, 9.377, 1.875),  # 28.3 cm
+    (0.001267, -27.819, -16.879, 1.973),  # 19.3 cm
+    (0.000231, -5.816, -75.956, 5.603),  # 8.2 cm
+    (0.000754, 40.608, -11.448, 3.677),  # 14.9 cm
+    (0.000885, -8.305, 38.050, 2.961),  # 16.1 cm
+    (0.000291, -40.438, -54.603, 4.859),  # 9.2 cm
+    (0.002156, -8.271, -23.537, 0.191),  # 25.2 cm
+    (0.000247, -19.527, 70.990, 4.442),  # 8.5 cm
+)
 GRAVITY = 9.81
 WATER_FRAMES = (1, 48)
 
 
-def water_height(x, y, t: float = 0.0, depth: float = 1.0):
+def water_height(x, y, t: float = 0.0, depth: float = 1.5):
     """The water surface's height at (x, y) and time ``t`` [s]: what the Waves modifier computes."""
     z = depth
     for a, kx, ky, p in WATER_WAVES:
@@ -120,7 +135,7 @@ def water_height(x, y, t: float = 0.0, depth: float = 1.0):
     return z
 
 
-def water_waves_node_group(depth: float = 1.0):
+def water_waves_node_group(depth: float = 1.5):
     """A Geometry Nodes group that sets every vertex's height to :func:`water_height` at the scene's
     time (Scene Time > Seconds): the waves travel as the frame changes, the mesh stays the sample."""
     import bpy
@@ -170,10 +185,12 @@ def water_waves_node_group(depth: float = 1.0):
     return tree
 
 
-def build_water_scene(scene=None, n: int = 96, size: float = 2.0, depth: float = 1.0):
-    """An open water surface (a grid, Glass BSDF IOR 1.33: one interface, SHEET) ``depth`` m above
-    a pool floor, under a sun slightly off vertical. Its waves travel with the frame (a Geometry
-    Nodes modifier, :func:`water_waves_node_group`; frames 1-48); the mesh holds them at t = 0."""
+def build_water_scene(scene=None, n: int = 160, size: float = 2.0, depth: float = 1.5, floor: float = 1.6):
+    """A sunlit pool: an open water surface (a grid of ``n`` x ``n`` quads over ``size`` m, 1.25 cm
+    apart, Glass BSDF IOR 1.33: one interface, SHEET) ``depth`` m above a tiled pool floor of
+    ``floor`` m, under a sun 9 degrees off vertical (the floor lies wholly in the light that came
+    through the water). Its ripples (:data:`WATER_WAVES`) travel with the frame (a Geometry Nodes
+    modifier, :func:`water_waves_node_group`; frames 1-48); the mesh holds them at t = 0."""
     import bpy
 
     scene = scene or bpy.context.scene
@@ -191,9 +208,9 @@ def build_water_scene(scene=None, n: int = 96, size: float = 2.0, depth: float =
     waves.node_group = water_waves_node_group(depth)
     scene.frame_start, scene.frame_end = WATER_FRAMES
     scene.frame_set(WATER_FRAMES[0])
-    floor = _floor(scene, "PoolFloor", size, color=(0.55, 0.75, 0.85, 1.0))
+    floor = _floor(scene, "PoolFloor", floor, color=(0.55, 0.75, 0.85, 1.0))
     sun = _light(scene, "SUN", 4.0, (0.0, 0.0, 3.0), (8.0, 4.0, 0.0))
-    _camera(scene, (2.3, -2.3, 2.2), (55.0, 0.0, 45.0))
+    _camera(scene, (0.0, -2.9, 3.6), (40.0, 0.0, 0.0))
     return _roles(scene, water, sun, floor)
 
 
@@ -318,6 +335,8 @@ def build_studio_scene(scene=None):
     _camera(scene, (0.0, -1.9, table_z + 0.55), (78.0, 0.0, 0.0))
     out = _roles(scene, glass, light, table)
     out["backdrop"] = backdrop
+
+
 # --- glass as artists model it: a lathe line with Screw and Solidify ---------------------------------
 
 
