@@ -41,7 +41,8 @@ field                   dtype     meaning
                                   ``CAP``, ``GRAZING``
 ``n_events``            int16     glass events on the path (0 .. cap)
 ``events``              int32     (n, cap): event ``k`` is ``patch * 8 + kind`` (kind: ``ENTER``,
-                                  ``LEAVE``, ``PASS``, ``TIR``, ``MIRROR``), -1 past ``n_events``;
+                                  ``LEAVE``, ``PASS``, ``TIR``, ``MIRROR``, ``MIRROR_BACK``: a
+                                  mirror's back face, against its winding), -1 past ``n_events``;
                                   ``patch`` is the global smoothing-patch id of the face hit
                                   (:attr:`GlassSet.patch`; its object is
                                   :attr:`GlassSet.object_of_patch`)
@@ -84,6 +85,7 @@ __all__ = [
     "PASS",
     "TIR",
     "MIRROR",
+    "MIRROR_BACK",
     "KINDS",
     "BOOKS",
     "DEFAULT_CAP",
@@ -100,8 +102,8 @@ __all__ = [
 LANDED, MISSED_GLASS, DIRECT, MISSED_RECEIVER, CAP, GRAZING = 0, 1, 2, 3, 4, 5
 FATES = ("landed", "missed_glass", "direct", "missed_receiver", "cap", "grazing")
 # event kinds (3 bits of an event code)
-ENTER, LEAVE, PASS, TIR, MIRROR = 0, 1, 2, 3, 4
-KINDS = ("enter", "leave", "pass", "tir", "mirror")
+ENTER, LEAVE, PASS, TIR, MIRROR, MIRROR_BACK = 0, 1, 2, 3, 4, 5
+KINDS = ("enter", "leave", "pass", "tir", "mirror", "mirror back")
 #: the per-ray books: where each share of a ray's flux went that did not land
 BOOKS = ("missed_glass", "direct", "missed_receiver", "cap", "grazing", "fresnel", "absorbed", "colour")
 _B = {name: k for k, name in enumerate(BOOKS)}
@@ -503,7 +505,9 @@ def trace(
                 c = glass.color[X[mir]]
                 books[j[mir], _B["colour"]] += w[j[mir]] * (1 - c)
                 w[j[mir]] *= c
-                kind[mir] = MIRROR
+                # the side matters: a band lit inside and outside sends light two ways, and a ray
+                # triangle whose corners reflect off opposite sides must not be deposited whole
+                kind[mir] = np.where(_dot(dj[mir], ng[mir]) > 0, MIRROR_BACK, MIRROR)
             # dielectrics: the medium stack
             die = ~mir
             if die.any():

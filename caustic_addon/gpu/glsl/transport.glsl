@@ -31,6 +31,7 @@
 #define TP_PASS 2
 #define TP_TIR 3
 #define TP_MIRROR 4
+#define TP_MIRROR_BACK 5
 
 struct TPResult {
   int fate;
@@ -197,10 +198,11 @@ TPResult tp_trace(vec3 o, vec3 d, int ch, float off, float contact, int max_even
     t_start = off;
     int kind;
     if (model == 2) {
+      // which side was hit is part of the path: a band lit inside and out sends light two ways
+      kind = dot(d, ng) > 0.0 ? TP_MIRROR_BACK : TP_MIRROR;
       d = op_reflect(d, n);
       r.colour += r.weight * (1.0 - color);
       r.weight *= color;
-      kind = TP_MIRROR;
     } else {
       bool entering = dot(d, ng) < 0.0;
       float n1 = tp_ior(top, ch);
