@@ -695,13 +695,26 @@ class BakeInfo:
         return extra.get("warning") if isinstance(extra, dict) else None
 
     def lines(self) -> list[str]:
+        """The panel's result box, in an artist's words: the image, what it took, where the light
+        went (W: the light's power that reached the glass, landed on the receiver, went elsewhere
+        or was reflected away and absorbed), and what happened to the material."""
         r = self.result
+        where = self.receiver or "the receiver"
+        share = r.flux_received / r.flux_emitted if r.flux_emitted > 0 else 0.0
         out = [
-            f"{self.image.name}: {r.size}x{r.size}, {r.rays}x{r.rays} rays",
-            f"{self.seconds:.2f} s ({r.backend})",
-            f"emitted {r.flux_emitted:.4g} W, received {r.flux_received:.4g} W",
-            extract.light_sample_text(r),
+            f"Image {self.image.name}: {r.size}x{r.size} texels, {r.rays}x{r.rays} rays",
+            f"Took {self.seconds:.2f} s ({_backend_words(r.backend)})",
+            f"Light into the glass: {r.flux_emitted:.4g} W",
+            f"On '{where}': received {r.flux_received:.4g} W ({100 * share:.0f}%)",
         ]
+        if r.flux_dropped > 0.005 * r.flux_emitted:
+            out.append(f"Passed '{where}' by: {r.flux_dropped:.4g} W")
+        if r.flux_lost > 0.005 * r.flux_emitted:
+            out.append(f"Reflected off or absorbed in the glass: {r.flux_lost:.4g} W")
+        out.append(extract.light_sample_text(r))
+        if self.eff is not None and self.eff.add_to_material and self.roles is not None:
+            out.append("Material: the image glows on top of its surface")
+            out.append("(Remove Bake takes it out again)")
         if self.warning():
             out.append(f"WARNING: {self.warning()}")
         return out
@@ -731,6 +744,12 @@ def compute(context, roles: Roles, eff: Effective):
     if not np.isfinite(img).all():
         raise SceneError("The caustic bake produced NaN or infinite texels; nothing was stored.")
     return result, img
+
+
+def _backend_words(backend: str) -> str:
+    """Which computation baked: the GPU through Blender or moderngl, or the CPU."""
+    words = {"blender": "GPU, Blender", "moderngl": "GPU, moderngl", "numpy": "CPU"}
+    return words.get(str(backend), str(backend))
 
 
 def check_outputs(*paths) -> None:

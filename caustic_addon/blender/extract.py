@@ -645,8 +645,8 @@ def result_summary(result, receiver_name: str) -> str:
     text = (
         f"Baked caustics on '{receiver_name}': {result.rays}x{result.rays} rays into "
         f"{result.size}x{result.size} texels in {result.seconds:.2f} s ({result.backend}); "
-        f"flux {result.flux_emitted:.4g} W emitted, {result.flux_received:.4g} W received, "
-        f"{result.flux_dropped:.4g} W dropped; {light_sample_text(result)}"
+        f"of {result.flux_emitted:.4g} W of light into the glass, {result.flux_received:.4g} W received, "
+        f"{result.flux_dropped:.4g} W passed the receiver by; {light_sample_text(result)}"
     )
     extra = getattr(result, "extra", None)
     warning = extra.get("warning") if isinstance(extra, dict) else None

@@ -39,6 +39,9 @@ class CAUSTIC_PT_caustics(bpy.types.Panel):
             layout.label(text="Caustic add-on settings are missing", icon="ERROR")
             return
         col = layout.column(align=True)
+        if settings.glass is None and settings.glass_collection is None and settings.receiver is None:
+            hint = "Select the glass and the light, then the mesh the caustic falls on last."
+            _wrapped(col, hint, icon="INFO")
         col.operator("caustic.roles_from_selection", icon="RESTRICT_SELECT_OFF")
         col = layout.column()
         col.use_property_split = True
@@ -150,6 +153,14 @@ class CAUSTIC_PT_caustics_output(bpy.types.Panel):
         receiver = settings.receiver
         if receiver is not None:
             col.label(text=f"Image: {caustic_bake.image_name(receiver.name)}", icon="IMAGE_DATA")
+            if settings.add_to_material:
+                _wrapped(
+                    layout,
+                    f"The bake adds the image to '{receiver.name}''s material as light on top of its "
+                    "surface (an Emission added to it); nothing else there changes. Remove Bake "
+                    "takes it out.",
+                    icon="MATERIAL",
+                )
 
 
 CLASSES = (CAUSTIC_PT_caustics, CAUSTIC_PT_caustics_settings, CAUSTIC_PT_caustics_output)
