@@ -1,7 +1,7 @@
 """The path search on a GPU host: every ray from the light followed through the glass to the receiver.
 
 One full-screen pass per ray batch (``glsl/transport.glsl``: the light transport of
-TRANSPORT.md, the twin of :func:`caustic_addon.core.transport.trace`, every surface met found
+docs/TRANSPORT.md, the twin of :func:`caustic_addon.core.transport.trace`, every surface met found
 exactly by traversing the glass's BVH, ``glsl/bvh.glsl`` / :mod:`caustic_addon.gpu.bvh`). Rays
 are the light frame's ``rays x rays`` grid (pixel (i, j) is grid ray (s_i, t_j), as
 :func:`caustic_addon.core.caustics._grid`), or any frame parameters (s, t), or any rays (o, d),
@@ -47,13 +47,12 @@ from ...core import caustics as cc
 from ...core import transport as tp
 from ...core.raster import splat_exact
 from ...core.scene import SceneError
-from ...core.tracing import face_components, vertex_normals
 from ..bvh import FACE_ROW, NODE_ROW, GlassTextures, pack_glass
 from ..host import Host, ShaderSpec
 
 __all__ = ["TRACE", "PathSearch", "merged_glass", "record_from_slots", "to_path_record", "EVENT_CAP"]
 
-EVENT_CAP = tp.DEFAULT_CAP  #: glass events a path may have (TRANSPORT.md, point 4)
+EVENT_CAP = tp.DEFAULT_CAP  #: glass events a path may have (docs/TRANSPORT.md, point 4)
 #: each segment starts at least this far (relative to the glass's size) off the surface it leaves
 #: (and 8 float32 ulps of the hit point's coordinates: transport.glsl tp_offset)
 START_OFFSET = 1e-7
@@ -160,23 +159,7 @@ def v4(a, w=0.0):
     return np.array([*np.asarray(a, float)[:3], w])
 
 
-def merged_glass(glasses):
-    """Every glass of a (localised) scene as one mesh: vertices, faces, unit vertex normals, the
-    glass index of each face and its smooth patch (faces connected through shared vertices), as
-    :func:`caustic_addon.core.transport.prepare_glass` numbers them."""
-    vs, fs, ns, gof = [], [], [], []
-    off = 0
-    for k, g in enumerate(glasses):
-        vs.append(g.vertices)
-        fs.append(g.faces + off)
-        if g.normals is not None and g.normals.shape == g.vertices.shape:
-            ns.append(g.normals / np.linalg.norm(g.normals, axis=1, keepdims=True).clip(1e-300))
-        else:
-            ns.append(vertex_normals(g.vertices, g.faces))
-        gof.append(np.full(g.faces.shape[0], k))
-        off += g.vertices.shape[0]
-    f = np.concatenate(fs)
-    return np.concatenate(vs), f, np.concatenate(ns), np.concatenate(gof), face_components(f)
+merged_glass = tp.merged_glass
 
 
 def materials(glasses) -> np.ndarray:
