@@ -451,7 +451,7 @@ def build_glass_of_water_scene(scene=None, steps: int = 96, fill: float = 0.07, 
     _outward(glass)
     table = _floor(scene, "Table", 0.4, color=(0.8, 0.8, 0.8, 1.0))
     light = _light(scene, "POINT", 100.0, (0.2, -0.1, 0.5))
-    _camera(scene, (0.3, -0.3, 0.25), (65.0, 0.0, 45.0))
+    _camera(scene, (-0.17, -0.34, 0.25), (65.0, 0.0, -27.0))  # from the side: the caustic beside the glass
     out = _roles(scene, water, light, table)
     glass.select_set(True)
     settings = getattr(scene, "caustic", None)
