@@ -9,5 +9,22 @@ photons again. Only the tests set this; benchmarks time the reference and never 
 
 import os
 
+import pytest
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 os.environ.setdefault("CAUSTIC_REFERENCE_CACHE", os.path.join(ROOT, "build", "reference-cache"))
+
+
+@pytest.fixture
+def broken_fresnel(monkeypatch):
+    """The CPU optics' Fresnel transmission at 0.3x of the truth, reflection as it is (R + T != 1):
+    energy is no longer conserved at an interface, which the flux books must show."""
+    from caustic_addon.core import optics
+
+    real = optics.fresnel_dielectric
+
+    def broken(d, n, eta):
+        R, T, tir = real(d, n, eta)
+        return R, 0.3 * T, tir
+
+    monkeypatch.setattr(optics, "fresnel_dielectric", broken)

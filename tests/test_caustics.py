@@ -384,20 +384,6 @@ def test_light_frame_encloses_the_glass():
 # books that count: a broken Fresnel transmission shows
 
 
-@pytest.fixture
-def broken_fresnel(monkeypatch):
-    """Fresnel transmission at 0.3x of the truth, reflection as it is (R + T != 1)."""
-    from caustic_addon.core import optics
-
-    real = optics.fresnel_dielectric
-
-    def broken(d, n, eta):
-        R, T, tir = real(d, n, eta)
-        return R, 0.3 * T, tir
-
-    monkeypatch.setattr(optics, "fresnel_dielectric", broken)
-
-
 def test_a_broken_fresnel_transmission_breaks_the_books(broken_fresnel):
     sc = cs.sphere_scene("POINT", segments=48, rings=24)
     r = bake_caustics(sc, BakeSettings(rays=64, size=32))

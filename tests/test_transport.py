@@ -7,10 +7,8 @@ Fresnel transmittance broken on purpose breaks that.
 """
 
 import numpy as np
-import pytest
 
 from caustic_addon.core import caustic_scenes as cs
-from caustic_addon.core import optics
 from caustic_addon.core import transport as tp
 from caustic_addon.core.scene import Glass
 
@@ -183,18 +181,6 @@ def test_dispersion_picks_the_channel_ior_and_keys_are_paths():
     assert k[0] == k[1] == k[2]
     rec2 = run([g], np.array([[0.0, 0.0, 5.0], [2.0, 0.0, 5.0]]), np.array([[0, 0, -1.0]] * 2))
     assert rec2.key()[0] != rec2.key()[1]  # through the slab vs direct light
-
-
-@pytest.fixture
-def broken_fresnel(monkeypatch):
-    """Fresnel transmission at 0.3x of the truth, reflection as it is: R + T != 1."""
-    real = optics.fresnel_dielectric
-
-    def broken(d, n, eta):
-        R, T, tir = real(d, n, eta)
-        return R, 0.3 * T, tir
-
-    monkeypatch.setattr(optics, "fresnel_dielectric", broken)
 
 
 def test_a_broken_fresnel_transmission_breaks_each_rays_books(broken_fresnel):
