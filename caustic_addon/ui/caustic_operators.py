@@ -231,7 +231,9 @@ class CAUSTIC_OT_remove_bake(bpy.types.Operator):
         removed = [r for r in receivers if caustic_bake.remove_bake(r)]
         names = ", ".join(f"'{r.name}'" for r in (removed or receivers))
         if not removed:
-            self.report({"INFO"}, f"{names} has no caustic bake to remove.")
+            self.report(
+                {"INFO"}, f"{names} {'has' if len(receivers) == 1 else 'have'} no caustic bake to remove."
+            )
             return {"CANCELLED"}
         settings.caustic_last_result = ""
         text = f"Removed the caustic bake of {names}"

@@ -160,9 +160,9 @@ class CAUSTIC_PT_caustics_output(bpy.types.Panel):
             if settings.add_to_material:
                 _wrapped(
                     layout,
-                    f"The bake adds the image to '{receiver.name}''s material as light on top of its "
-                    "surface (an Emission added to it); nothing else there changes. Remove Bake "
-                    "takes it out.",
+                    f"The bake adds the image to the material of '{receiver.name}' as light on top "
+                    "of its surface (an Emission added to it); nothing else there changes. Remove "
+                    "Bake takes it out.",
                     icon="MATERIAL",
                 )
 
