@@ -256,7 +256,7 @@ def emitted_flux(frame: LightFrame, light, cells: int = 1024) -> np.ndarray:
     """
     if frame.kind == "ORTHOGRAPHIC":
         return (2 * frame.half) ** 2 * light.strength * light.color
-    if light.kind != "SPOT" and not getattr(light, "area_patch", False):
+    if light.kind != "SPOT" and not light.area_patch:
         return float(_rect_solid_angle(frame, -1.0, -1.0, 1.0, 1.0)) * light.intensity * light.color
     e = np.linspace(-1.0, 1.0, cells + 1)
     c = 0.5 * (e[1:] + e[:-1])

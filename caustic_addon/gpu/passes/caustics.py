@@ -119,6 +119,14 @@ COPY = ShaderSpec(
 )
 
 
+def _grid_and_texture(rays, size) -> tuple[int, int]:
+    """(rays, size) as ints, or one sentence where they cannot make a bake."""
+    n, size_ = int(rays), int(size)
+    if n < 2 or size_ < 1:
+        raise SceneError(f"Need at least 2x2 rays and 1x1 texels (got rays={rays}, size={size}).")
+    return n, size_
+
+
 class CausticPasses:
     """The bake of the live preview, kept across runs: the GPU path search (:class:`GPUTracer`)
     under the CPU bake's refinement and deposit, for one (rays, size); the image lands in a float
@@ -129,12 +137,9 @@ class CausticPasses:
     colour mask) per ray pass, three with dispersion); ``image()`` reads the image back.
     """
 
-    def __init__(self, host: Host, rays: int, size: int, supersample: int | None = None):
+    def __init__(self, host: Host, rays: int, size: int):
         self.host = host
-        self.n = int(rays)
-        self.size = int(size)
-        if self.n < 2 or self.size < 1:
-            raise SceneError(f"Need at least 2x2 rays and 1x1 texels (got rays={rays}, size={size}).")
+        self.n, self.size = _grid_and_texture(rays, size)
         self.tracer: GPUTracer | None = None
         self.t_img = host.texture(self.size, self.size)
         self.fb_img = host.framebuffer([self.t_img])
@@ -204,12 +209,9 @@ class GridPasses:
     become what a bake waits for (``bench gpu`` times both).
     """
 
-    def __init__(self, host: Host, rays: int, size: int, supersample: int | None = None):
+    def __init__(self, host: Host, rays: int, size: int):
         self.host = host
-        self.n = int(rays)
-        self.size = int(size)
-        if self.n < 2 or self.size < 1:
-            raise SceneError(f"Need at least 2x2 rays and 1x1 texels (got rays={rays}, size={size}).")
+        self.n, self.size = _grid_and_texture(rays, size)
         self.paths = PathSearch(host)
         self.deposit = Deposit(host, self.size)
         self.resolve = Resolve(host, self.size)
