@@ -282,3 +282,106 @@ def test_a_large_light_reaching_into_the_glass_sphere_is_one_sentence():
     big = Light("AREA", position=(0.0, 0.0, 1.7), power=100.0, size=0.8, name="Softbox")
     with pytest.raises(SceneError, match=r"^Light 'Softbox' reaches into the bounding sphere of the glass"):
         bake_caustics(_ball(big), BakeSettings(rays=16, size=64))
+
+
+def test_a_samples_footprint_shifts_its_caustic_on_the_floor():
+    """A light sample's footprint deposits its caustic at each shift (world metres across the
+    light's direction, mapped onto the receiver's UV) with its share of the flux."""
+    from caustic_addon.core.transport import _affine_chart
+
+    sc = _ball(Light("POINT", position=(0.0, 0.0, 4.0), power=1000.0))
+    # ray triangles under BIG_TEXELS (deposited once, unshifted, over that size) on a side
+    size = 16
+    st = BakeSettings(rays=256, size=size)
+    A = _affine_chart(sc.receiver)[2][:3] * size  # texels per metre
+    du = np.linalg.lstsq(A.T, np.array([1.0, 0.0]), rcond=None)[0]  # 1 texel along u, in the floor
+    du -= du[2] * np.array([0.0, 0.0, 1.0])
+
+    def cols(img):  # the flux per texel column (along u), and per row
+        g = img[..., 1].astype(np.float64)
+        return g.sum(axis=0), g.sum(axis=1)
+
+    plain = caustics.bake_caustics(sc, st)
+    moved = caustics.bake_caustics(replace(sc, light=replace(sc.light, footprint=[du, du])), st)
+    spread = caustics.bake_caustics(replace(sc, light=replace(sc.light, footprint=[du, -du])), st)
+    (pc, pr), (mc, mr), (sc_, _) = cols(plain.image), cols(moved.image), cols(spread.image)
+    tot = pc.sum()
+    # one texel along u (what leaves the texture's last column is off the texture), not along v
+    assert np.abs(mc[1:] - pc[:-1]).sum() < 0.01 * tot
+    assert np.abs(mr - pr).sum() < 0.01 * tot
+    # half a copy one texel each way: the columns spread, their centroid kept
+    assert np.abs(sc_[1:-1] - 0.5 * (pc[:-2] + pc[2:])).sum() < 0.01 * tot
+    assert spread.image.max() < 0.7 * plain.image.max()
+    for r in (moved, spread):
+        assert r.flux_received + r.flux_dropped + r.flux_lost == pytest.approx(r.flux_emitted, rel=1e-9)
+        assert r.flux_emitted == plain.flux_emitted
+
+
+def test_footprints_make_the_finer_stratification():
+    """k x k samples with m x m footprints stand for the (k m) x (k m) samples: each sample is the
+    mean of the finer points in its stratum, its footprint their offsets times the shift."""
+    v, f, _ = cs.uv_sphere(0.3, 16, 8, center=(0.0, 0.0, 0.0))
+    glass = [Glass(v, f)]
+    for name in ("point sphere", "area rectangle", "area ellipse", "sun"):
+        light = FAR_CASES[name]
+        fine = light_samples(light, 8, glass)
+        coarse = light_samples(light, 4, glass, m=2, shift=-0.5)
+        assert len(coarse) == len(fine) // 4 and all(s.footprint.shape == (4, 3) for s in coarse)
+        # the same power (a point light's: matched to the model's flux at the glass for the
+        # positions traced, the strata's means here, the finer points there: 3e-4 apart)
+        tol = 1e-12 if name != "point sphere" else 1e-3
+        assert sum(s.power if s.kind != "SUN" else s.strength for s in coarse) == pytest.approx(
+            sum(s.power if s.kind != "SUN" else s.strength for s in fine), rel=tol
+        )
+        if light.kind == "SUN":
+            got = np.concatenate([s.direction + s.footprint / -0.5 for s in coarse])
+            want = np.array([s.direction for s in fine])
+            tol = 1e-4  # the offsets across the mean direction, to first order in the cone's angle
+        else:
+            got = np.concatenate([s.position + s.footprint / -0.5 for s in coarse])
+            want = np.array([s.position for s in fine])
+            tol = 1e-12
+            if light.kind == "AREA":  # the footprint is across the direction to the glass
+                w = -light.position / np.linalg.norm(light.position)
+                got, want = got - np.outer(got @ w, w), want - np.outer(want @ w, w)
+        d = np.linalg.norm(got[:, None] - want[None], axis=2).min(axis=1)
+        assert d.max() < tol, (name, d.max())
+
+
+def test_the_plan_spreads_each_sample_over_its_stratum_on_a_plane():
+    area = Light("AREA", position=(0.0, 0.0, 4.0), power=1000.0, shape="DISK", size=0.3)
+    sc = _ball(area)
+    # blur 0.3 m / 3 m x 1 m = 0.1 m: 3.2 texels at 64^2, 4 x 4 samples 0.8 texel apart, each
+    # spread over 2 x 2 shifts (0.4 texel apart)
+    p = plan_light(area, sc.glasses, sc.receiver, BakeSettings(rays=512, size=64))
+    assert (p.per_axis, p.footprint) == (4, 2)
+    assert all(s.footprint.shape == (4, 3) for s in p.samples)
+    # the shifts are the image of the stratum: about blur / 4 across
+    ext = np.ptp(np.concatenate([s.footprint for s in p.samples]), axis=0)
+    assert ext[:2] == pytest.approx([0.1 / 8, 0.1 / 8], rel=0.35) and abs(ext[2]) < 1e-12
+    # a curved receiver: no shifts (the bake maps them onto a plane's UV only)
+    bent = cs.plane_receiver(nx=8, ny=8)
+    bent = replace(bent, vertices=bent.vertices + np.outer(0.2 * bent.vertices[:, 0] ** 2, [0, 0, 1.0]))
+    q = plan_light(area, sc.glasses, bent, BakeSettings(size=64))
+    assert q.per_axis > 1 and q.footprint == 1 and all(s.footprint is None for s in q.samples)
+    # a sub-texel blur: one sample, no footprint
+    p = plan_light(area, sc.glasses, sc.receiver, BakeSettings(rays=512, size=16))
+    assert p.count == 1 or p.footprint == 1
+
+
+def test_a_footprint_at_the_textures_edge_keeps_the_books():
+    """The shifts move flux between the texture and off it, nothing else (books of the same rays)."""
+    area = Light("AREA", position=(0.05, 0.0, 4.0), power=1000.0, shape="DISK", size=0.3)
+    sc = _ball(area, rec_half=0.06)  # the focus (0.1 m across) crosses the texture's edge
+    st = BakeSettings(rays=64, size=8, light_samples=2)
+    p = plan_light(area, sc.glasses, sc.receiver, st)
+    assert p.footprint == 4  # 0.1 m blur / 2 samples, 0.015 m texels: capped at MAX_FOOTPRINT
+    for s in p.samples:
+        a = caustics.bake_caustics(CausticScene(sc.glasses, s, sc.receiver), st)
+        b = caustics.bake_caustics(CausticScene(sc.glasses, replace(s, footprint=None), sc.receiver), st)
+        off_a, off_b = a.extra["books"]["off_texture"][1], b.extra["books"]["off_texture"][1]
+        assert abs(off_a - off_b) > 1e-3 * a.flux_emitted  # the shifts move flux off the texture ...
+        # ... and into it, the same flux in all
+        assert a.flux_received + off_a == pytest.approx(b.flux_received + off_b, rel=1e-12)
+        assert (a.flux_emitted, a.flux_lost) == (b.flux_emitted, b.flux_lost)
+        assert a.flux_dropped - off_a == pytest.approx(b.flux_dropped - off_b, rel=1e-12)

@@ -124,6 +124,17 @@ SHARE_TEXELS = 8.0
 #: measured on the bunny at 256^2 / 512^2 rays: 15.2% / 7.2% L1 with one-texel tents, 13.9% /
 #: 6.9% at 1x, 12.9% / 6.7% at 3x, 12.6% at 6x)
 SHARE_SCALE = 3.0
+#: a light sample's footprint (shifted copies of its caustic): a landed triangle under this many
+#: texels on a side is deposited whole at each copy's centroid (where it lands is known to the
+#: footprint's own spacing, half a texel, not to a triangle's exact outline) ...
+SMALL_TEXELS = 0.5
+#: ... and one over this many texels and BIG_SPAN times the shifts' span on a side is deposited
+#: once, where it lands: shifts much smaller than a triangle move only its outline, which the
+#: light samples' own spacing blurs (measured on the ball at 64^2 texels: 0.81% / 0.85% L1 to
+#: the photon trace with every triangle shifted exactly / with these, in 1.24x / 1.02x the time
+#: of no footprint, which is 2.67%)
+BIG_TEXELS = 1.0
+BIG_SPAN = 2.0
 #: bisections of an edge that crosses a boundary between paths (a bracket of 1/256 of the edge)
 CLIP_ITERS = 8
 #: a boundary's bisection stops once its bracket lands within this many texels on each side
@@ -367,6 +378,9 @@ class _Acc:
     triangles: int = 0
     leaves: int = 0
     rays: int = 0
+    #: per receiver: a light sample's footprint as (m, 2) texel shifts of every landed triangle
+    #: (each with 1/m of its flux), or None (see :func:`_footprint_texels`)
+    shifts: list | None = None
 
 
 def _book_rows(acc, P, rows, flux):
@@ -403,15 +417,69 @@ def _splat(acc, uv, w, size, coverage, receiver, chunk=200_000):
     for k in np.unique(receiver):
         on = receiver == k
         uk, wk = uv[on], w[on]
-        for a in range(0, uk.shape[0], chunk):
-            p, ww = uk[a : a + chunk], wk[a : a + chunk]
-            off = (ww * (1 - inside_fraction(p, size, size))[:, None]).sum(axis=0)
-            acc.books["off_texture"] += off
-            acc.off_texture[k] += off
-            if coverage == "exact":
-                acc.flux[k] += splat_exact(p, ww, size, size)
-            else:
-                acc.flux[k] += splat_supersampled(p, ww, size, size, coverage)
+        shifts = acc.shifts[k] if acc.shifts else None
+        if shifts is not None:
+            # a light sample's footprint: its caustic at every shift, 1/m of the flux each; a
+            # triangle under SMALL_TEXELS on a side lands whole in its shifted centroid's texel
+            ext = (uk.max(axis=1) - uk.min(axis=1)).max(axis=1)
+            big = ext >= max(BIG_TEXELS, BIG_SPAN * float(np.ptp(shifts, axis=0).max()))
+            if big.any():
+                _splat_once(acc, k, uk[big], wk[big], size, coverage, chunk)
+                uk, wk, ext = uk[~big], wk[~big], ext[~big]
+            wk = wk / shifts.shape[0]
+            small = ext < SMALL_TEXELS
+            if small.any():
+                c, ws = uk[small].mean(axis=1), wk[small]
+                for sh in shifts:
+                    q = np.floor(c + sh).astype(np.int64)
+                    ok = (q >= 0).all(axis=1) & (q < size).all(axis=1)
+                    off = ws[~ok].sum(axis=0)
+                    acc.books["off_texture"] += off
+                    acc.off_texture[k] += off
+                    flat = acc.flux[k].reshape(-1, 3)
+                    idx = q[ok, 1] * size + q[ok, 0]
+                    for ch in range(3):
+                        flat[:, ch] += np.bincount(idx, weights=ws[ok, ch], minlength=size * size)
+                uk, wk = uk[~small], wk[~small]
+            for sh in shifts:
+                _splat_once(acc, k, uk + sh, wk, size, coverage, chunk)
+        else:
+            _splat_once(acc, k, uk, wk, size, coverage, chunk)
+
+
+def _splat_once(acc, k, uk, wk, size, coverage, chunk):
+    for a in range(0, uk.shape[0], chunk):
+        p, ww = uk[a : a + chunk], wk[a : a + chunk]
+        off = (ww * (1 - inside_fraction(p, size, size))[:, None]).sum(axis=0)
+        acc.books["off_texture"] += off
+        acc.off_texture[k] += off
+        if coverage == "exact":
+            acc.flux[k] += splat_exact(p, ww, size, size)
+        else:
+            acc.flux[k] += splat_supersampled(p, ww, size, size, coverage)
+
+
+def _footprint_texels(light, affine, size):
+    """Per receiver: ``light.footprint`` (world shifts of a light sample's caustic, across the
+    direction from the light to the glass's centre, the local origin) as (m, 2) texel shifts on
+    that receiver's plane (projected along that direction); None without a footprint, on a
+    receiver without an affine chart, or one seen edge-on."""
+    fp = light.footprint
+    if fp is None or fp.shape[0] < 2:
+        return None
+    if light.kind == "SUN":
+        w = light.direction
+    else:
+        w = -light.position / max(float(np.linalg.norm(light.position)), 1e-300)
+    out = []
+    for chart in affine:
+        if chart is None or abs(float(w @ chart[1])) < 1e-3:
+            out.append(None)
+            continue
+        _, n, A = chart
+        on_plane = fp - np.outer((fp @ n) / float(w @ n), w)
+        out.append(on_plane @ A[:3] * size)
+    return out if any(x is not None for x in out) else None
 
 
 def _magnification(P, tris, size, sums=None):
@@ -787,7 +855,11 @@ def bake_caustics(
     books["emitted"] = emitted_flux(frame, light)
     nrec = len(receivers)
     acc = _Acc(
-        flux=np.zeros((nrec, size, size, 3)), books=books, approx=np.zeros(3), off_texture=np.zeros((nrec, 3))
+        flux=np.zeros((nrec, size, size, 3)),
+        books=books,
+        approx=np.zeros(3),
+        off_texture=np.zeros((nrec, 3)),
+        shifts=_footprint_texels(light, R.affine, size),
     )
     n0 = max(2, n // COARSE)
     budget = n * n

@@ -27,7 +27,18 @@ How many: as many as the blur needs at the texel size. The blur on the receiver 
 the light's angular extent seen from the glass times the glass-to-receiver distance (the image of
 the light through the glass's centre); samples per axis ``k`` = blur / texel rounded up to an even
 number (1 below a texel), at most ``MAX_PER_AXIS``; a curved receiver's distance is its farthest
-point in the glass's cone from the light (widened to twice its angle). The rays stay a budget: the
+point in the glass's cone from the light (widened to twice its angle).
+
+Each sample stands for its stratum of the light (its *footprint*): on a plane receiver with an
+affine UV chart, its caustic is deposited at m x m shifts (each 1/m^2 of its flux), the image on
+the receiver of the m x m finer strata inside its stratum (their offsets from the sample, times
+the receiver's distance over the light's: how the caustic moves as the light does, through the
+glass's centre), m per axis so that they lie at most ``FOOTPRINT_SPACING`` texels apart. Where the
+glass focuses the light (a ball's image of the light on the floor) each sample's caustic is a
+sharp spot, and k x k such spots under a texel apart alias into texels unevenly (the 0.3 m disk
+over the ball at 64^2 texels: 4 x 4 samples were 2.67 % L1 off the photon trace, the central
+texels 6.5 % low); with the footprints they are (k m)^2 spots, for the cost of the deposit only
+(0.81 %). On a curved receiver each sample lands once. The rays stay a budget: the
 N samples together trace ``RAY_FACTOR`` times the ideal light's ``rays^2``, each
 ``rays * sqrt(RAY_FACTOR / N)`` per axis (at least ``MIN_RAYS``, at most ``rays``), so the cost of a
 light with extent is about RAY_FACTOR bakes plus N bakes' fixed overhead, until ``MIN_RAYS``
@@ -47,6 +58,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from .scene import BakeResult, CausticScene, Light, SceneError
+from .transport import _affine_chart
 
 __all__ = [
     "RAY_FACTOR",
@@ -60,6 +72,9 @@ __all__ = [
 ]
 
 MAX_PER_AXIS = 12  #: light samples per axis at most (N <= 144)
+#: a sample's footprint: its caustic shifted over its stratum's image at most this far apart
+FOOTPRINT_SPACING = 0.5  #: texels
+MAX_FOOTPRINT = 4  #: shifts per axis at most
 MIN_RAYS = 128  #: rays per axis of one light sample at least (or the whole budget, if smaller)
 RAY_FACTOR = 2.5  #: a light with extent traces this many times the ideal light's ray budget
 
@@ -175,6 +190,7 @@ class LightPlan:
     rays: int
     blur: float  #: m, the blur the light's extent makes on the receiver (estimate)
     texel: float  #: m, a texel's side on the receiver
+    footprint: int = 1  #: each sample's caustic deposited at footprint^2 shifts over its stratum
 
     @property
     def count(self) -> int:
@@ -232,16 +248,41 @@ def _check_reaches(light: Light, glasses):
                 )
 
 
-def light_samples(light: Light, k: int, glasses) -> list:
-    """The ideal lights (k per axis) that together emit as ``light`` does toward ``glasses``."""
+def _nested(points, k: int, m: int, ku: int | None = None, kv: int | None = None):
+    """Group the ``(k m)^2`` points of a finer stratification by the ``k^2`` strata they lie in:
+    (each stratum's mean point (k^2, 2), each point's offset from it (k^2, m^2, 2)). ``points``
+    are indexed ``I * (kv m) + J`` (I, J the fine cells per axis; ``ku x kv`` strata, default
+    ``k x k``)."""
+    ku = k if ku is None else ku
+    kv = k if kv is None else kv
+    g = points.reshape(ku, m, kv, m, 2).transpose(0, 2, 1, 3, 4).reshape(ku * kv, m * m, 2)
+    mean = g.mean(axis=1)
+    return mean, g - mean[:, None]
+
+
+def light_samples(light: Light, k: int, glasses, m: int = 1, shift: float = 0.0) -> list:
+    """The ideal lights (k per axis) that together emit as ``light`` does toward ``glasses``.
+
+    ``m`` > 1: each sample stands for its stratum, cut into m x m (the strata of a k m x k m
+    stratification that lie in it): the sample is their mean point, and its ``footprint`` the
+    shifts of its caustic that their offsets from it make on the receiver, ``shift`` times the
+    offset across the direction to the glass (m per m for a light with a position: minus the
+    receiver's distance over the light's; m per rad for a sun: the receiver's distance)."""
     if not light.has_extent or k <= 1 and light.kind != "AREA":
         return [light]
     c, _, _ = _glass_sphere(glasses)
+    m = max(1, int(m))
     if light.kind in ("POINT", "SPOT"):
         to = c - light.position
         d = float(np.linalg.norm(to))
         e1, e2 = _perp(to / d)
-        xy = _concentric(k) * light.radius
+        if m > 1:
+            xy, off = _nested(_concentric(k * m), k, m)
+            xy = xy * light.radius
+            fps = [shift * light.radius * (o[:, :1] * e1 + o[:, 1:] * e2) for o in off]
+        else:
+            xy = _concentric(k) * light.radius
+            fps = [None] * xy.shape[0]
         rho2 = (xy**2).sum(axis=1)
         target = 1.0 / (d * d + light.radius**2) if light.soft_falloff else 1.0 / (d * d)
         scale = target / np.mean(1.0 / (d * d + rho2))
@@ -253,38 +294,60 @@ def light_samples(light: Light, k: int, glasses) -> list:
                 power=light.power * scale / n,
                 radius=0.0,
                 name=light.name,
+                footprint=fp,
             )
-            for x, y in xy
+            for (x, y), fp in zip(xy, fps, strict=True)
         ]
     if light.kind == "SUN":
         h = 0.5 * light.angle
         w = light.direction
         e1, e2 = _perp(w)
-        xy = _concentric(k)
-        rho2 = (xy**2).sum(axis=1)
-        cos_t = 1.0 - rho2 * (1.0 - np.cos(h))  # equal solid angle per stratum
-        sin_t = np.sqrt(np.clip(1.0 - cos_t**2, 0.0, None))
-        phi = np.arctan2(xy[:, 1], xy[:, 0])
-        n = xy.shape[0]
+
+        def dirs(xy):
+            rho2 = (xy**2).sum(axis=1)
+            cos_t = 1.0 - rho2 * (1.0 - np.cos(h))  # equal solid angle per stratum
+            sin_t = np.sqrt(np.clip(1.0 - cos_t**2, 0.0, None))
+            phi = np.arctan2(xy[:, 1], xy[:, 0])
+            across = np.cos(phi)[:, None] * e1 + np.sin(phi)[:, None] * e2
+            return cos_t[:, None] * w + sin_t[:, None] * across
+
+        if m > 1:
+            fine = dirs(_concentric(k * m)).reshape(k, m, k, m, 3).transpose(0, 2, 1, 3, 4)
+            fine = fine.reshape(k * k, m * m, 3)
+            D = fine.mean(axis=1)
+            D /= np.linalg.norm(D, axis=1, keepdims=True)
+            # a direction's offset across its stratum's mean, in radians (to first order)
+            fps = [shift * (f - np.outer(f @ dd, dd)) for f, dd in zip(fine, D, strict=True)]
+        else:
+            D = dirs(_concentric(k))
+            fps = [None] * D.shape[0]
+        n = D.shape[0]
         s = 2.0 * light.strength / (n * (1.0 + np.cos(h)))
         return [
-            replace(
-                light,
-                direction=ct * w + st * (np.cos(p) * e1 + np.sin(p) * e2),
-                strength=s,
-                angle=0.0,
-                name=light.name,
-            )
-            for ct, st, p in zip(cos_t, sin_t, phi, strict=True)
+            replace(light, direction=dd, strength=s, angle=0.0, name=light.name, footprint=fp)
+            for dd, fp in zip(D, fps, strict=True)
         ]
     # AREA: stratified over the shape, per axis in proportion to its sides
     su, sv = light.size, light.size_y
     if light.shape in ("DISK", "ELLIPSE"):
+        ku = kv = k
+        fine = (lambda m: _concentric(k * m)) if m > 1 else None
         xy = _concentric(k)
     else:
         long_ = max(su, sv)
-        xy = _square(max(1, int(np.ceil(k * su / long_))), max(1, int(np.ceil(k * sv / long_))))
+        ku, kv = max(1, int(np.ceil(k * su / long_))), max(1, int(np.ceil(k * sv / long_)))
+        fine = (lambda m: _square(ku * m, kv * m)) if m > 1 else None
+        xy = _square(ku, kv)
     n = xy.shape[0]
+    fps = [None] * n
+    if fine is not None:
+        xy, off = _nested(fine(m), k, m, ku, kv)
+        w = c - light.position
+        w /= np.linalg.norm(w)
+        fps = []
+        for o in off:
+            q = (0.5 * su * o[:, :1]) * light.axis_u + (0.5 * sv * o[:, 1:]) * light.axis_v
+            fps.append(shift * (q - np.outer(q @ w, w)))
     return [
         Light(
             "POINT",
@@ -295,8 +358,9 @@ def light_samples(light: Light, k: int, glasses) -> list:
             spread=light.spread,
             area_patch=True,
             name=light.name,
+            footprint=fp,
         )
-        for x, y in xy
+        for (x, y), fp in zip(xy, fps, strict=True)
     ]
 
 
@@ -345,19 +409,26 @@ def plan_light(light: Light, glasses, receiver, settings) -> LightPlan:
         ext = 2 * light.radius if light.kind != "AREA" else max(light.size, light.size_y)
         ang = ext / d
         origin = light.position
-    blur = ang * _receiver_distance(c, r, w, origin, receiver)
+    dist = _receiver_distance(c, r, w, origin, receiver)
+    blur = ang * dist
+    x = blur / texel if np.isfinite(texel) else 0.0
     k = int(getattr(settings, "light_samples", 0) or 0)
     if k <= 0:
         # one sample per texel of blur, rounded up to an even count (no sample at the centre: an
         # odd grid's middle stratum sits on the axis and measured worse, k = 5 and 7 against 6)
-        x = blur / texel if np.isfinite(texel) else 0.0
         k = 1 if x <= 1 else int(min(MAX_PER_AXIS, 2 * np.ceil(x / 2)))
-    samples = light_samples(light, k, glasses)
+    # each sample's caustic spread over its stratum's image (FOOTPRINT_SPACING texels apart), on
+    # a receiver whose UV the bake shifts exactly (a plane with an affine chart)
+    m = 1
+    if k > 1 and _affine_chart(receiver) is not None:
+        m = int(min(MAX_FOOTPRINT, np.ceil(x / (k * FOOTPRINT_SPACING) - 1e-9)))
+    shift = dist if light.kind == "SUN" else -dist / d
+    samples = light_samples(light, k, glasses, m=m, shift=shift)
     if len(samples) == 1:
         return LightPlan(samples, 1, rays, blur, texel)
     per = int(np.ceil(rays * np.sqrt(RAY_FACTOR / len(samples))))
     per = min(rays, max(per, min(rays, MIN_RAYS)))
-    return LightPlan(samples, k, per, blur, texel)
+    return LightPlan(samples, k, per, blur, texel, max(m, 1))
 
 
 def _sum_rgb(acc, fr):
@@ -460,6 +531,7 @@ def _light_books(light, plan, results, seconds) -> dict:
         "samples": plan.count,
         "samples_per_axis": plan.per_axis,
         "rays_per_sample": plan.rays,
+        "footprint_per_axis": plan.footprint,
         "blur_m": plan.blur,
         "texel_m": plan.texel,
         "emitted": float(sum(r.flux_emitted for r in results)),

@@ -84,6 +84,10 @@ class Light:
     spread: float = np.pi  #: rad, area: Blender's spread (pi: a plain Lambertian emitter)
     axis_u: np.ndarray = field(default_factory=lambda: np.array([1.0, 0.0, 0.0]))  #: area: local X
     area_patch: bool = False  #: a POINT sample of an area light (cosine and spread profile)
+    #: a light sample's stratum: (m, 3) world shifts [m] of its caustic across the receiver
+    #: (perpendicular to the direction from the light to the glass), each deposited with 1/m of
+    #: the flux; None: the caustic where it lands (see :mod:`caustic_addon.core.lights`)
+    footprint: np.ndarray | None = None
 
     def __post_init__(self):
         if self.kind not in LIGHT_KINDS:
@@ -115,6 +119,8 @@ class Light:
             u = np.cross(self.direction, [1.0, 0.0, 0.0] if abs(self.direction[0]) < 0.9 else [0.0, 1.0, 0.0])
             nu = np.linalg.norm(u)
         self.axis_u = u / nu
+        if self.footprint is not None:
+            self.footprint = np.asarray(self.footprint, np.float64).reshape(-1, 3)
 
     @property
     def axis_v(self) -> np.ndarray:
