@@ -53,6 +53,7 @@ texture + off outline, ``flux_lost`` Fresnel + absorption + colour (means of the
 from __future__ import annotations
 
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numpy as np
@@ -811,6 +812,33 @@ def _resolve(flux, receiver, chart, size, others=()):
     return image, area, off
 
 
+_SHARED: dict | None = None  #: within :func:`shared_preparation`: glass and receivers prepared
+
+
+@contextmanager
+def shared_preparation():
+    """Within it, bakes of the same glass and receiver objects (one light's samples: the glass's
+    local frame is the same for each) build their tracers once."""
+    global _SHARED
+    outer = _SHARED
+    _SHARED = {}
+    try:
+        yield
+    finally:
+        _SHARED = outer
+
+
+def _prepared(scene, local):
+    """The glass and receiver sets of ``local`` (``scene`` localized), shared as above."""
+    key = (tuple(map(id, scene.glasses)), tuple(map(id, scene.all_receivers)))
+    if _SHARED is not None and key in _SHARED:
+        return _SHARED[key][1]
+    out = tp.prepare_glass(local.glasses), tp.prepare_receivers(local.all_receivers)
+    if _SHARED is not None:  # the objects kept with it: their ids stay theirs
+        _SHARED[key] = ((scene.glasses, scene.all_receivers), out)
+    return out
+
+
 def bake_caustics(
     scene: CausticScene, settings: BakeSettings, coverage: str = "exact", trace_rays=None
 ) -> BakeResult:
@@ -837,9 +865,8 @@ def bake_caustics(
     clip_iters = CLIP_ITERS
     sc = scene.localized()
     timings = {}
-    G = tp.prepare_glass(sc.glasses)
     receivers = sc.all_receivers
-    R = tp.prepare_receivers(receivers)
+    G, R = _prepared(scene, sc)
     frame = fit_light_frame(sc.light, sc.glasses, G.tracer)
     light = sc.light
     timings["prepare"] = time.perf_counter() - t0

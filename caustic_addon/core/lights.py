@@ -467,12 +467,14 @@ def bake_lights(scene: CausticScene, settings, bake_one) -> BakeResult:
     first = None
     per_light = []
     notes = []
+    from .caustics import shared_preparation
+
     for L, plan in zip(lights, plans, strict=True):
         st = replace(settings, rays=plan.rays)
         tl = time.perf_counter()
-        results = []
-        for s in plan.samples:
-            r = bake_one(one(s), st)
+        with shared_preparation():  # the glass and receivers' tracers built once for all samples
+            results = [bake_one(one(s), st) for s in plan.samples]
+        for r in results:
             first = first or r
             image = r.image.astype(np.float64) if image is None else image + r.image
             if r.images:
@@ -487,7 +489,6 @@ def bake_lights(scene: CausticScene, settings, bake_one) -> BakeResult:
                         for key in ("received", "off_texture", "off_outline"):
                             acc[key] = acc[key] + x[key]
             rgb = _sum_rgb(rgb, r.extra.get("flux_rgb"))
-            results.append(r)
             for k in ("note", "warning"):
                 if r.extra.get(k) and r.extra[k] not in notes:
                     notes.append(r.extra[k])
