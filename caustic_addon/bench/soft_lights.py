@@ -1,14 +1,17 @@
 """Soft lights over the glass ball: the bake with light samples against Cycles path tracing.
 
-``python -m caustic_addon bench soft [--size 128] [--rays 512] [--samples SPP] [--quick] [--cache DIR]``
+``python -m caustic_addon bench soft [--size 128] [--rays 512] [--photons N] [--samples SPP] [--quick]
+[--cache DIR]``
 
 The bench's ball (radius 0.5 m, 1 m over a 2 m floor, IOR 1.5) under a 1000 W light 4 m above
 the floor with extent: a point light of radius 0.1 m (a sphere, Soft Falloff off, and Blender's
 default Soft Falloff) and a 0.3 m disk area light facing down. For each: the ideal light's bake
 at ``--rays`` (the cost baseline, measured in the same run, CPU seconds of this process: the
 machine is shared), the bake with light samples at ``--rays`` (samples from the blur at the
-texel size), and its L1 against a dense reference: the same bake with ``--dense``^2 light samples
-of ``--dense-rays``^2 rays each (cached). With ``--samples``, also Cycles path tracing of the
+texel size, each spread over its footprint), and its L1 against a dense reference: the same bake
+with ``--dense``^2 light samples of ``--dense-rays``^2 rays each (cached). With ``--photons N``,
+also against the independent photon trace (``tests/caustic_reference.py``, 2 x N^2 photons, its
+own noise printed next to it; cached). With ``--samples``, also Cycles path tracing of the
 same scene (CPU; the caustic alone is the render minus the same render with the light's MIS off,
 which leaves only the direct light, shadowed by the glass: :func:`cycles_caustic`); its own noise
 from two halves (two seeds) is printed next to it.
@@ -16,8 +19,8 @@ from two halves (two seeds) is printed next to it.
 Measured here (2 shared cores): Cycles does not converge on this scene in reach of this machine
 (2 x 2048 spp at 128^2 px: halves 47 % L1 apart, so its mean is 23 % off the truth by its own
 noise), so the independent checks of the light models are the bare-floor units (every light type
-against Cycles, tests/test_light_units.py) and the photon reference when it has lights with
-extent; this bench measures the sampling's own convergence and cost.
+against Cycles, tests/test_light_units.py) and the photon trace (``--photons``, which samples
+the light's extent on its own); this bench measures the sampling's convergence and cost.
 """
 
 from __future__ import annotations
@@ -128,6 +131,26 @@ def _dense_reference(name, scene, size, per_axis, rays, cache: Path | None, log)
     return img
 
 
+def _photon_reference(scene, size, m, cache: Path | None, log):
+    """The independent photon trace (``tests/caustic_reference.py``) of ``scene``: 2 x m^2 photons,
+    the mean image and its noise (cached)."""
+    key = _cache_key(scene, size, "photons", m)
+    f = cache / f"photons_soft_{key}.npz" if cache is not None else None
+    if f is not None and f.exists():
+        d = np.load(f)
+        return d["img"], float(d["noise"])
+    from .photons import load_reference_module
+
+    t0 = time.perf_counter()
+    pair, noise = load_reference_module().Reference(scene, size, cache=False).pair(m, channels=(1,))
+    img = pair.images[0, ..., 1].astype(np.float64)
+    log(f"    photon trace: 2 x {m}^2 photons, noise {100 * noise[1]:.2f}%, {time.perf_counter() - t0:.0f} s")
+    if f is not None:
+        cache.mkdir(parents=True, exist_ok=True)
+        np.savez(f, img=img, noise=noise[1])
+    return img, noise[1]
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(
         prog="python -m caustic_addon bench soft", description=__doc__.split("\n")[0]
@@ -137,6 +160,9 @@ def main(argv=None) -> int:
     ap.add_argument("--dense", type=int, default=16, help="light samples per axis of the dense reference")
     ap.add_argument("--dense-rays", type=int, default=128, help="rays per axis of each dense sample")
     ap.add_argument("--samples", type=int, default=0, help="Cycles samples per pixel per half (0: no Cycles)")
+    ap.add_argument(
+        "--photons", type=int, default=0, help="also L1 against the photon trace, 2 x N^2 photons (0: none)"
+    )
     ap.add_argument("--quick", action="store_true", help="64^2 texels, 256^2 rays, 8x8 dense samples of 64^2")
     ap.add_argument("--cache", default=None, help="folder to keep the references in")
     args = ap.parse_args(argv)
@@ -151,8 +177,11 @@ def main(argv=None) -> int:
     st = BakeSettings(rays=args.rays, size=args.size)
     _, c_ideal, w_ideal = _cpu_bake(bench_scenes.make_scene("sphere-point"), st)
     print(f"ideal point light (the cost baseline): {c_ideal:.2f} s CPU, {w_ideal:.2f} s wall")
-    head = "| light | samples | rays/sample | CPU s | x ideal | L1 vs dense |"
-    rule = "|---|---|---|---|---|---|"
+    head = "| light | samples | footprint | rays/sample | CPU s | x ideal | L1 vs dense |"
+    rule = "|---|---|---|---|---|---|---|"
+    if args.photons:
+        head += " L1 vs photons | photon noise |"
+        rule += "---|---|"
     if args.samples:
         head += " L1 vs Cycles | Cycles noise | Cycles s |"
         rule += "---|---|---|"
@@ -162,10 +191,15 @@ def main(argv=None) -> int:
         dense = _dense_reference(name, sc, args.size, args.dense, args.dense_rays, cache, print)
         r, c, _ = _cpu_bake(sc, st)
         img = r.image[..., 1].astype(np.float64)
+        fp = r.extra["lights"][0].get("footprint_per_axis", 1)
         row = (
-            f"| {name} | {r.extra.get('light_samples')} | {r.extra.get('rays_per_sample', args.rays)} | "
+            f"| {name} | {r.extra.get('light_samples')} | {fp}x{fp} | "
+            f"{r.extra.get('rays_per_sample', args.rays)} | "
             f"{c:.2f} | {c / c_ideal:.1f} | {100 * rel_l1(img, dense):.2f}% |"
         )
+        if args.photons:
+            ph, noise = _photon_reference(sc, args.size, args.photons, cache, print)
+            row += f" {100 * rel_l1(img, ph):.2f}% | {100 * noise:.2f}% |"
         if args.samples:
             a, ta = _cycles_cached(sc, args.size, args.samples, 0, cache, print)
             b, tb = _cycles_cached(sc, args.size, args.samples, 1, cache, print)
