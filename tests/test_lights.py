@@ -143,11 +143,14 @@ def test_radius_zero_light_is_todays_bake_bitwise():
 
 def test_samples_from_the_blur_at_the_texel_size():
     sc = _ball(Light("POINT", position=(0.0, 0.0, 4.0), power=1000.0, radius=0.1))
-    # blur ~ 0.2 m / 3 m x 1 m = 0.067 m; texel 2 m / size
-    for size, k in ((16, 1), (64, 4), (128, 6), (256, 10)):
+    # blur ~ 0.2 m / 3 m x 1 m = 0.067 m; texel 2 m / size: one sample per texel of blur, each
+    # spread over footprint^2 shifts at most half a texel apart; at 256^2 texels (8.5 texels of
+    # blur) 10 x 10 samples would trace more than the budget at MIN_RAYS each: 6 x 6, 3 x 3 shifts
+    for size, k, m in ((16, 1, 1), (64, 4, 2), (128, 6, 2), (256, 6, 3)):
         p = plan_light(sc.light, sc.glasses, sc.receiver, BakeSettings(rays=512, size=size))
-        assert p.per_axis == k, (size, p.per_axis, p.blur, p.texel)
+        assert (p.per_axis, p.footprint) == (k, m), (size, p.per_axis, p.footprint, p.blur, p.texel)
         assert p.count == (1 if k == 1 else k * k)
+        assert p.blur / p.texel / (k * m) <= 0.5 or k == 1
     from caustic_addon.core.lights import MIN_RAYS, RAY_FACTOR
 
     p = plan_light(sc.light, sc.glasses, sc.receiver, BakeSettings(rays=2048, size=256))

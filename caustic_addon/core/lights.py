@@ -413,14 +413,24 @@ def plan_light(light: Light, glasses, receiver, settings) -> LightPlan:
     blur = ang * dist
     x = blur / texel if np.isfinite(texel) else 0.0
     k = int(getattr(settings, "light_samples", 0) or 0)
+    # each sample's caustic spread over its stratum's image (FOOTPRINT_SPACING texels apart), on
+    # a receiver whose UV the bake shifts exactly (a plane with an affine chart)
+    planar = _affine_chart(receiver) is not None
     if k <= 0:
         # one sample per texel of blur, rounded up to an even count (no sample at the centre: an
         # odd grid's middle stratum sits on the axis and measured worse, k = 5 and 7 against 6)
         k = 1 if x <= 1 else int(min(MAX_PER_AXIS, 2 * np.ceil(x / 2)))
-    # each sample's caustic spread over its stratum's image (FOOTPRINT_SPACING texels apart), on
-    # a receiver whose UV the bake shifts exactly (a plane with an affine chart)
+        if planar and k > 1:
+            # with footprints: no more samples than the ray budget gives MIN_RAYS^2 rays each
+            # (more would trace more than RAY_FACTOR bakes' rays), unless the footprints cannot
+            # reach FOOTPRINT_SPACING then (the 0.3 m disk over the ball at 128^2 texels: 6 x 6
+            # samples of 135^2 rays with 3 x 3 shifts, 0.99% L1 to the photon trace in 6.6x the
+            # ideal light's time, against 8 x 8 of 128^2 with 2 x 2: 1.28% in 9.3x)
+            budget = 2 * int(rays * np.sqrt(RAY_FACTOR) / MIN_RAYS / 2)
+            reach = 2 * int(np.ceil(x / (MAX_FOOTPRINT * FOOTPRINT_SPACING) / 2))
+            k = min(k, max(budget, reach, 2))
     m = 1
-    if k > 1 and _affine_chart(receiver) is not None:
+    if k > 1 and planar:
         m = int(min(MAX_FOOTPRINT, np.ceil(x / (k * FOOTPRINT_SPACING) - 1e-9)))
     shift = dist if light.kind == "SUN" else -dist / d
     samples = light_samples(light, k, glasses, m=m, shift=shift)
