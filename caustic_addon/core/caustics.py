@@ -126,14 +126,15 @@ SHARE_TEXELS = 8.0
 #: 6.9% at 1x, 12.9% / 6.7% at 3x, 12.6% at 6x)
 SHARE_SCALE = 3.0
 #: a light sample's footprint (shifted copies of its caustic): a landed triangle under this many
-#: texels on a side is deposited whole at each copy's centroid (where it lands is known to the
-#: footprint's own spacing, half a texel, not to a triangle's exact outline) ...
-SMALL_TEXELS = 0.5
+#: texels on a side is deposited whole at each copy's centroid (its place known to a twentieth of
+#: a texel) ...
+SMALL_TEXELS = 0.1
 #: ... and one over this many texels and BIG_SPAN times the shifts' span on a side is deposited
 #: once, where it lands: shifts much smaller than a triangle move only its outline, which the
-#: light samples' own spacing blurs (measured on the ball at 64^2 texels: 0.81% / 0.85% L1 to
-#: the photon trace with every triangle shifted exactly / with these, in 1.24x / 1.02x the time
-#: of no footprint, which is 2.67%)
+#: light samples' own spacing blurs. Measured on the ball at 64^2 texels (L1 to the photon trace /
+#: to 12 x 12 samples for a sun, where the caustic is smooth; every triangle shifted exactly:
+#: 0.81% / 0.15%): 0.81% / 0.23% with these, 0.85% / 0.42% with a half-texel SMALL_TEXELS (its
+#: deposit took 2 s less of the area light's 9-12 s), against no footprint 2.67% / 0.16%
 BIG_TEXELS = 1.0
 BIG_SPAN = 2.0
 #: bisections of an edge that crosses a boundary between paths (a bracket of 1/256 of the edge)
