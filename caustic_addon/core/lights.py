@@ -424,7 +424,7 @@ def plan_light(light: Light, glasses, receiver, settings) -> LightPlan:
             # with footprints: no more samples than the ray budget gives MIN_RAYS^2 rays each
             # (more would trace more than RAY_FACTOR bakes' rays), unless the footprints cannot
             # reach FOOTPRINT_SPACING then (the 0.3 m disk over the ball at 128^2 texels: 6 x 6
-            # samples of 135^2 rays with 3 x 3 shifts, 0.99% L1 to the photon trace in 6.6x the
+            # samples of 135^2 rays with 3 x 3 shifts, 1.00% L1 to the photon trace in 6.6x the
             # ideal light's time, against 8 x 8 of 128^2 with 2 x 2: 1.28% in 9.3x)
             budget = 2 * int(rays * np.sqrt(RAY_FACTOR) / MIN_RAYS / 2)
             reach = 2 * int(np.ceil(x / (MAX_FOOTPRINT * FOOTPRINT_SPACING) / 2))
