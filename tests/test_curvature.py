@@ -134,6 +134,30 @@ def test_error_shrinks_with_refinement(make):
     assert (order > 1.7).all(), (errs, order)
 
 
+def test_second_order_bias_removed_on_the_saddle_grid():
+    """The one-ring mean of the faces' H lies off the vertex's H by half the faces' second moment
+    times the Hessian of H; removing that (the default) brings the saddle grid within 2x of the
+    cotangent Laplacian. Measured at 128^2 (median H error, rings >= 2): plain mean 1.77e-4,
+    default 1.00e-4, cotan 5.28e-5 (1.90x)."""
+    from caustic_addon.core.baselines import cotan_mean_curvature
+
+    m = sf.saddle(128, 128)
+    plain = vertex_curvature(m.vertices, m.faces, second_order=False)
+    res = vertex_curvature(m.vertices, m.faces)
+    inner = border_rings(m) >= 2
+    scale = np.abs(m.H).max()
+    cot = np.median(np.abs(cotan_mean_curvature(m.vertices, m.faces) - m.H)[inner]) / scale
+    assert errors(m, res)[0] < 2.0 * cot
+    assert errors(m, res)[0] < 0.6 * errors(m, plain)[0]
+    assert (res.K == plain.K).all()  # K keeps the plain mean
+    ring = border_rings(m, depth=4)
+    assert (res.H[ring < 3] == plain.H[ring < 3]).all()  # no one-sided neighbour values enter
+    s = sf.sphere(64, 32)  # a constant H has no bias to remove: the change is 0.2% of the error
+    a = vertex_curvature(s.vertices, s.faces, second_order=False)
+    b = vertex_curvature(s.vertices, s.faces)
+    assert np.abs(a.H - b.H).max() < 0.01 * np.abs(a.H - 1.0).max()
+
+
 def test_sphere_error_falls_at_fourth_order():
     # README: "the error falls at 4th order (16x8: 5e-4 ... 256x128: 8e-9)"; measured median H
     # errors 5.26e-4, 3.14e-5, 1.94e-6, 1.21e-7, 7.56e-9 (orders 4.06, 4.02, 4.00, 4.00); area and

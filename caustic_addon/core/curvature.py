@@ -3,7 +3,7 @@
 Each triangle's three vertex normals are a ray triplet. In the 2PP frame of the triangle (z along
 the mean of the three normals, uv plane through the centroid) the ray characteristic equation
 gives K = A / C and 2H = B / C for the triangle (eq. 13); a vertex takes the area-weighted mean of
-its triangles.
+its triangles (for H, less that mean's second-order smoothing bias).
 
 The coefficients are computed in a frame-free vector form that is algebraically the same as
 :func:`caustic_addon.core.rayspace.triplet_coefficients_from_rays`: with d the unit frame axis,
@@ -501,6 +501,51 @@ def _vertex_means(ft, area, fvalid, face_values, on_border, used, n, boundary):
     return means, ok
 
 
+def _second_order(ft, fd: _Faces, fvalid, values, ok, n):
+    """Remove the one-ring mean's second-order smoothing bias from per-vertex ``values``.
+
+    A face's value belongs to its centroid c_f, so the area-weighted mean M over a vertex's
+    faces is H + 1/2 tr(S Hess H) + ..., with S the faces' second moment of (c_f - p) about
+    the vertex p; the mean N of the neighbours' M is M + 1/2 tr(R Hess H) + ..., with R the
+    neighbours' second moment (each neighbour counted once per face it shares, with that face's
+    area). So M - (tr S / tr R)(N - M) cancels the isotropic part of the bias, all of it where
+    S and R are proportional (a regular grid, where it is 1/3 of the step to the neighbours'
+    mean). Both traces come from the squared edge lengths: |c_f - p_k|^2 = (2 l_k + 2 l_(k-1)
+    - l_(k+1)) / 9. Applied where the vertex and every neighbour are ``ok`` and no face of theirs
+    touches a vertex that is not (two rings from a border, whose values are one-sided)."""
+    l2 = fd.edge2
+    w = np.where(fvalid, fd.area, 0.0)
+    # ring >= 2 from any bad vertex: every face around is valid with ok corners; then the same
+    # again for the neighbours (whose values enter N)
+    reliable = ok & ~_touches(~fvalid | ~_on_all_corners(ok, ft), ft, n)
+    good = reliable & ~_touches(~_on_all_corners(reliable, ft), ft, n)
+    if not good.any():
+        return values
+    wsum, tr_s, tr_r = np.zeros(n), np.zeros(n), np.zeros(n)
+    nsum = [np.zeros(n) for _ in values]
+    for k in range(3):
+        idx = ft[k]
+        a, b, c = l2[k], l2[k - 1], l2[(k + 1) % 3]
+        wsum += np.bincount(idx, weights=w, minlength=n)
+        tr_s += np.bincount(idx, weights=w * ((2.0 / 9.0) * (a + b) - c / 9.0), minlength=n)
+        tr_r += np.bincount(idx, weights=w * (0.5 * (a + b)), minlength=n)
+        j1, j2 = ft[(k + 1) % 3], ft[(k + 2) % 3]
+        for acc, x in zip(nsum, values, strict=True):
+            acc += np.bincount(idx, weights=w * (0.5 * (x.take(j1) + x.take(j2))), minlength=n)
+    good &= (wsum > 0) & (tr_r > 0)
+    alpha = np.divide(tr_s, tr_r, out=np.zeros(n), where=good)
+    inv = np.divide(1.0, wsum, out=np.zeros(n), where=good)
+    return [np.where(good, x - alpha * (acc * inv - x), x) for acc, x in zip(nsum, values, strict=True)]
+
+
+def _touches(face_mask, ft, n):
+    """Vertices that are a corner of at least one face in ``face_mask``."""
+    hit = np.zeros(n, bool)
+    if face_mask.any():
+        hit[ft[:, face_mask].ravel()] = True
+    return hit
+
+
 def _given_normals(normals, shape):
     nrm = np.asarray(normals, dtype=np.float64)
     if nrm.shape != shape:
@@ -512,7 +557,14 @@ def _given_normals(normals, shape):
 
 
 def vertex_curvature(
-    vertices, faces, normals=None, *, weighting="max", boundary="interior", radius: float = 0.0
+    vertices,
+    faces,
+    normals=None,
+    *,
+    weighting="max",
+    boundary="interior",
+    radius: float = 0.0,
+    second_order: bool = True,
 ):
     """Per-vertex mean and Gaussian curvature ``(H, K)`` from normal-ray triplets.
 
@@ -532,6 +584,12 @@ def vertex_curvature(
     triangle, take the mean of their neighbours' interior values. ``boundary="plain"`` keeps the
     plain area-weighted mean everywhere. (Normals fitted to a quadric of the two-ring at the
     border were tried and were worse on the Dini surface's rim; see the README.)
+
+    ``second_order`` (default True): H at a vertex is the area-weighted mean of its faces' H
+    less that mean's second-order smoothing bias, estimated from the neighbours' means
+    (:func:`_second_order`; on a regular grid, a third of the step to the neighbours' mean),
+    from the third ring inside a border on. K keeps the plain mean (the same correction made
+    the catenoid's K worse). False gives the plain mean for H too.
 
     Returns a :class:`CurvatureResult` (unpacks as ``H, K``) with the mask ``valid``: vertices no
     face uses, vertices whose normal cancelled to zero and vertices with no usable triangle get
@@ -570,6 +628,8 @@ def vertex_curvature(
     used[ft.ravel()] = True
     (h, k), ok = _vertex_means(ft, fd.area, fvalid, [fh, fk], on_border, used, n, boundary)
     valid = ok & used & nvalid
+    if second_order:
+        (h,) = _second_order(ft, fd, fvalid, [h], valid & ~on_border, n)
     h = np.where(valid, h, 0.0)
     k = np.where(valid, k, 0.0)
     return CurvatureResult(
