@@ -138,7 +138,7 @@ def test_second_order_bias_removed_on_the_saddle_grid():
     """The one-ring mean of the faces' H lies off the vertex's H by half the faces' second moment
     times the Hessian of H; removing that (the default) brings the saddle grid within 2x of the
     cotangent Laplacian. Measured at 128^2 (median H error, rings >= 2): plain mean 1.77e-4,
-    default 1.00e-4, cotan 5.28e-5 (1.90x)."""
+    default 1.02e-4, cotan 5.28e-5 (1.93x)."""
     from caustic_addon.core.baselines import cotan_mean_curvature
 
     m = sf.saddle(128, 128)
@@ -150,12 +150,24 @@ def test_second_order_bias_removed_on_the_saddle_grid():
     assert errors(m, res)[0] < 2.0 * cot
     assert errors(m, res)[0] < 0.6 * errors(m, plain)[0]
     assert (res.K == plain.K).all()  # K keeps the plain mean
-    ring = border_rings(m, depth=4)
-    assert (res.H[ring < 3] == plain.H[ring < 3]).all()  # no one-sided neighbour values enter
+    ring = border_rings(m, depth=5)
+    assert (res.H[ring < 4] == plain.H[ring < 4]).all()  # no one-sided neighbour values enter
     s = sf.sphere(64, 32)  # a constant H has no bias to remove: the change is 0.2% of the error
     a = vertex_curvature(s.vertices, s.faces, second_order=False)
     b = vertex_curvature(s.vertices, s.faces)
     assert np.abs(a.H - b.H).max() < 0.01 * np.abs(a.H - 1.0).max()
+
+
+def test_second_order_step_barely_amplifies_vertex_noise():
+    """The bias is measured on the smoothed field N(M): white vertex noise of 0.1% of an edge
+    makes the default's H error 3% larger than the plain mean's (measured 1.028-1.030 over
+    three seeds; with the step N(M) - M it was 1.25)."""
+    m = sf.torus(128, 64)
+    h = np.median(np.linalg.norm(m.vertices[m.faces[:, 0]] - m.vertices[m.faces[:, 1]], axis=1))
+    v = m.vertices + 1e-3 * h * np.random.default_rng(0).normal(size=m.vertices.shape)
+    plain = vertex_curvature(v, m.faces, second_order=False)
+    res = vertex_curvature(v, m.faces)
+    assert np.median(np.abs(res.H - m.H)) < 1.06 * np.median(np.abs(plain.H - m.H))
 
 
 def test_sphere_error_falls_at_fourth_order():

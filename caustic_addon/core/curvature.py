@@ -463,16 +463,17 @@ def _mean_over(ft, weights, values, n, faces=None):
             s += np.bincount(idx, weights=x, minlength=n)
     ok = wsum > 0
     inv = np.divide(1.0, wsum, out=np.zeros(n), where=ok)
-    return [s * inv for s in sums], ok
+    return [s * inv for s in sums], ok, wsum
 
 
 def _vertex_means(ft, area, fvalid, face_values, on_border, used, n, boundary):
     """Per-vertex area-weighted means of ``face_values`` with the border treatment of
-    :func:`vertex_curvature`; returns ``(means, ok)``."""
+    :func:`vertex_curvature`; returns ``(means, ok, wsum)``, ``wsum`` the sums of the areas
+    that entered a vertex's own mean."""
     if boundary == "plain" or not on_border.any():
-        return _mean_over(ft, np.where(fvalid, area, 0.0), face_values, n)
+        return _mean_over(ft, area if fvalid.all() else np.where(fvalid, area, 0.0), face_values, n)
     interior_face = fvalid & ~_on_any_corner(on_border, ft)
-    means, ok = _mean_over(ft, np.where(interior_face, area, 0.0), face_values, n)
+    means, ok, wsum = _mean_over(ft, np.where(interior_face, area, 0.0), face_values, n)
     ok &= ~on_border
     means = [np.where(ok, x, 0.0) for x in means]
     # Vertices left without an interior face: the mean of their neighbours that have one,
@@ -493,49 +494,62 @@ def _vertex_means(ft, area, fvalid, face_values, on_border, used, n, boundary):
         rest = todo & ~got
         if rest.any():
             sel = np.flatnonzero(fvalid & _on_any_corner(rest, ft))
-            plain, okp = _mean_over(ft, area, face_values, n, faces=sel)
+            plain, okp, _ = _mean_over(ft, area, face_values, n, faces=sel)
             take = rest & okp
             for x, p in zip(means, plain, strict=True):
                 x[take] = p[take]
             ok = ok | take
-    return means, ok
+    return means, ok, wsum
 
 
-def _second_order(ft, fd: _Faces, fvalid, values, ok, n):
-    """Remove the one-ring mean's second-order smoothing bias from per-vertex ``values``.
+def _second_order(ft, fd: _Faces, fvalid, x, ok, n, wsum):
+    """``x`` (per-vertex means of the faces' values) less the one-ring mean's second-order
+    smoothing bias.
 
     A face's value belongs to its centroid c_f, so the area-weighted mean M over a vertex's
     faces is H + 1/2 tr(S Hess H) + ..., with S the faces' second moment of (c_f - p) about
-    the vertex p; the mean N of the neighbours' M is M + 1/2 tr(R Hess H) + ..., with R the
-    neighbours' second moment (each neighbour counted once per face it shares, with that face's
-    area). So M - (tr S / tr R)(N - M) cancels the isotropic part of the bias, all of it where
-    S and R are proportional (a regular grid, where it is 1/3 of the step to the neighbours'
-    mean). Both traces come from the squared edge lengths: |c_f - p_k|^2 = (2 l_k + 2 l_(k-1)
-    - l_(k+1)) / 9. Applied where the vertex and every neighbour are ``ok`` and no face of theirs
-    touches a vertex that is not (two rings from a border, whose values are one-sided)."""
+    the vertex p. The neighbours' mean N (each neighbour counted once per face it shares, with
+    that face's area) adds 1/2 tr(R Hess) + ..., R the neighbours' second moment; so
+    M - (tr S / tr R)(N(M) - M) cancels the isotropic part of the bias, all of it where S and
+    R are proportional (a regular grid: a third of the step to the neighbours' mean). The step
+    is taken as N(N(M)) - N(M) instead, the same second-order term measured on the smoothed
+    field: the plain step made white noise on the vertices 25% worse, this one 3-4%.
+
+    Per face only sums are scattered: with T = x0 + x1 + x2 a corner's two neighbours add up to
+    T - x_k, and with L = l0 + l1 + l2 (squared edge lengths) and l_opp the edge opposite the
+    corner, |c_f - p_k|^2 = (2 (L - l_opp) - l_opp) / 9 and the neighbours' |p_j - p_k|^2 sum
+    to L - l_opp. ``wsum`` is the vertices' sum of face areas (that of their mean, which for the
+    vertices used here is over all their faces). Applied from the fourth ring inside a border
+    (or a vertex that is not ``ok``) on, so that no one-sided mean enters."""
+    bad = ~ok
+    if bad.any() or not fvalid.all():
+        bad |= _touches(~fvalid | _on_any_corner(bad, ft), ft, n)  # ring 1: one-sided means
+        for _ in range(2):  # N(M) and N(N(M)) reach two rings further
+            bad |= _touches(_on_any_corner(bad, ft), ft, n)
+    w = fd.area if fvalid.all() else np.where(fvalid, fd.area, 0.0)
     l2 = fd.edge2
-    w = np.where(fvalid, fd.area, 0.0)
-    # ring >= 2 from any bad vertex: every face around is valid with ok corners; then the same
-    # again for the neighbours (whose values enter N)
-    reliable = ok & ~_touches(~fvalid | ~_on_all_corners(ok, ft), ft, n)
-    good = reliable & ~_touches(~_on_all_corners(reliable, ft), ft, n)
-    if not good.any():
-        return values
-    wsum, tr_s, tr_r = np.zeros(n), np.zeros(n), np.zeros(n)
-    nsum = [np.zeros(n) for _ in values]
+    wl = w * (l2[0] + l2[1] + l2[2])
+    sum_l, sum_opp = np.zeros(n), np.zeros(n)
     for k in range(3):
         idx = ft[k]
-        a, b, c = l2[k], l2[k - 1], l2[(k + 1) % 3]
-        wsum += np.bincount(idx, weights=w, minlength=n)
-        tr_s += np.bincount(idx, weights=w * ((2.0 / 9.0) * (a + b) - c / 9.0), minlength=n)
-        tr_r += np.bincount(idx, weights=w * (0.5 * (a + b)), minlength=n)
-        j1, j2 = ft[(k + 1) % 3], ft[(k + 2) % 3]
-        for acc, x in zip(nsum, values, strict=True):
-            acc += np.bincount(idx, weights=w * (0.5 * (x.take(j1) + x.take(j2))), minlength=n)
-    good &= (wsum > 0) & (tr_r > 0)
-    alpha = np.divide(tr_s, tr_r, out=np.zeros(n), where=good)
-    inv = np.divide(1.0, wsum, out=np.zeros(n), where=good)
-    return [np.where(good, x - alpha * (acc * inv - x), x) for acc, x in zip(nsum, values, strict=True)]
+        sum_l += np.bincount(idx, weights=wl, minlength=n)
+        sum_opp += np.bincount(idx, weights=w * l2[(k + 1) % 3], minlength=n)
+    tr_r = sum_l - sum_opp  # (times 2, as tr S below times 9, and both times wsum)
+    good = ~bad & (tr_r > 0) & (wsum > 0)
+    inv = np.divide(0.5, wsum, out=np.zeros(n), where=wsum > 0)
+
+    def neighbour_mean(y):  # (sum of T over the faces / wsum - y) / 2
+        wt = w * (y.take(ft[0]) + y.take(ft[1]) + y.take(ft[2]))
+        acc = np.bincount(ft[0], weights=wt, minlength=n)
+        acc += np.bincount(ft[1], weights=wt, minlength=n)
+        acc += np.bincount(ft[2], weights=wt, minlength=n)
+        return acc * inv - 0.5 * y
+
+    n1 = neighbour_mean(x)
+    step = neighbour_mean(n1) - n1
+    # alpha = tr S / tr R = (2 (sum_l - sum_opp) - sum_opp) / 9 / ((sum_l - sum_opp) / 2)
+    alpha = np.divide(2.0 * (2.0 * tr_r - sum_opp), 9.0 * tr_r, out=np.zeros(n), where=good)
+    return np.where(good, x - alpha * step, x)
 
 
 def _touches(face_mask, ft, n):
@@ -587,9 +601,8 @@ def vertex_curvature(
 
     ``second_order`` (default True): H at a vertex is the area-weighted mean of its faces' H
     less that mean's second-order smoothing bias, estimated from the neighbours' means
-    (:func:`_second_order`; on a regular grid, a third of the step to the neighbours' mean),
-    from the third ring inside a border on. K keeps the plain mean (the same correction made
-    the catenoid's K worse). False gives the plain mean for H too.
+    (:func:`_second_order`), from the fourth ring inside a border on. K keeps the plain mean
+    (the same correction made the catenoid's K worse). False gives the plain mean for H too.
 
     Returns a :class:`CurvatureResult` (unpacks as ``H, K``) with the mask ``valid``: vertices no
     face uses, vertices whose normal cancelled to zero and vertices with no usable triangle get
@@ -626,10 +639,10 @@ def vertex_curvature(
 
     used = np.zeros(n, bool)
     used[ft.ravel()] = True
-    (h, k), ok = _vertex_means(ft, fd.area, fvalid, [fh, fk], on_border, used, n, boundary)
+    (h, k), ok, wsum = _vertex_means(ft, fd.area, fvalid, [fh, fk], on_border, used, n, boundary)
     valid = ok & used & nvalid
     if second_order:
-        (h,) = _second_order(ft, fd, fvalid, [h], valid & ~on_border, n)
+        h = _second_order(ft, fd, fvalid, h, valid & ~on_border, n, wsum)
     h = np.where(valid, h, 0.0)
     k = np.where(valid, k, 0.0)
     return CurvatureResult(
@@ -815,7 +828,7 @@ def principal_directions(vertices, faces, result: CurvatureResult):
     on_border = np.asarray(result.boundary)
     used = np.zeros(n, bool)
     used[ft.ravel()] = True
-    means, ok = _vertex_means(ft, fd.area, fvalid, list(tens), on_border, used, n, "interior")
+    means, ok, _ = _vertex_means(ft, fd.area, fvalid, list(tens), on_border, used, n, "interior")
     sxx, syy, szz, sxy, sxz, syz = means
     nrm = nt.T
     # tangent basis at each vertex
