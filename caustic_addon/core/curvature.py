@@ -66,6 +66,35 @@ class CurvatureResult(tuple):
             setattr(self, name, value)
         return self
 
+    # ``faces`` and ``normals`` are kept corner- / component-major as the estimator used them
+    # and turned row-major when first read (a millisecond on a 200k-face mesh that most
+    # callers never spend)
+    @property
+    def faces(self):
+        if self._faces is None:
+            self._faces = np.ascontiguousarray(self._ft.T)
+        return self._faces
+
+    @faces.setter
+    def faces(self, value):
+        self._faces, self._ft = value, None
+
+    @property
+    def normals(self):
+        if self._normals is None:
+            self._normals = np.ascontiguousarray(self._nt.T)
+        return self._normals
+
+    @normals.setter
+    def normals(self, value):
+        self._normals, self._nt = value, None
+
+    @classmethod
+    def _lazy(cls, h, k, ft, nt, **extra):
+        self = cls(h, k, **extra)
+        self._ft, self._faces, self._nt, self._normals = ft, None, nt, None
+        return self
+
     @property
     def H(self):  # noqa: N802 - the paper's symbol
         return self[0]
@@ -521,21 +550,21 @@ def _second_order(ft, fd: _Faces, fvalid, x, ok, n, wsum):
     to L - l_opp. ``wsum`` is the vertices' sum of face areas (that of their mean, which for the
     vertices used here is over all their faces). Applied from the fourth ring inside a border
     (or a vertex that is not ``ok``) on, so that no one-sided mean enters."""
-    bad = ~ok
-    if bad.any() or not fvalid.all():
-        bad |= _touches(~fvalid | _on_any_corner(bad, ft), ft, n)  # ring 1: one-sided means
-        for _ in range(2):  # N(M) and N(N(M)) reach two rings further
-            bad |= _touches(_on_any_corner(bad, ft), ft, n)
+    x0 = x
     w = fd.area if fvalid.all() else np.where(fvalid, fd.area, 0.0)
     l2 = fd.edge2
     wl = w * (l2[0] + l2[1] + l2[2])
+    # The rings to leave out come with the sums: NaN on the faces with a corner that is not ok
+    # (and the invalid ones) marks their corners' sum_l, the first ring, whose means are
+    # one-sided; put into x, it spreads one ring further with each neighbour mean.
+    if not ok.all() or not fvalid.all():
+        wl[~fvalid | _on_any_corner(~ok, ft)] = np.nan
     sum_l, sum_opp = np.zeros(n), np.zeros(n)
     for k in range(3):
         idx = ft[k]
         sum_l += np.bincount(idx, weights=wl, minlength=n)
         sum_opp += np.bincount(idx, weights=w * l2[(k + 1) % 3], minlength=n)
     tr_r = sum_l - sum_opp  # (times 2, as tr S below times 9, and both times wsum)
-    good = ~bad & (tr_r > 0) & (wsum > 0)
     inv = np.divide(0.5, wsum, out=np.zeros(n), where=wsum > 0)
 
     def neighbour_mean(y):  # (sum of T over the faces / wsum - y) / 2
@@ -545,11 +574,12 @@ def _second_order(ft, fd: _Faces, fvalid, x, ok, n, wsum):
         acc += np.bincount(ft[2], weights=wt, minlength=n)
         return acc * inv - 0.5 * y
 
-    n1 = neighbour_mean(x)
+    n1 = neighbour_mean(x + 0.0 * sum_l)  # (NaN from the first ring on)
     step = neighbour_mean(n1) - n1
+    good = np.isfinite(step) & (tr_r > 0) & (wsum > 0)
     # alpha = tr S / tr R = (2 (sum_l - sum_opp) - sum_opp) / 9 / ((sum_l - sum_opp) / 2)
     alpha = np.divide(2.0 * (2.0 * tr_r - sum_opp), 9.0 * tr_r, out=np.zeros(n), where=good)
-    return np.where(good, x - alpha * step, x)
+    return np.where(good, x0 - alpha * np.where(good, step, 0.0), x0)
 
 
 def _touches(face_mask, ft, n):
@@ -645,17 +675,17 @@ def vertex_curvature(
         h = _second_order(ft, fd, fvalid, h, valid & ~on_border, n, wsum)
     h = np.where(valid, h, 0.0)
     k = np.where(valid, k, 0.0)
-    return CurvatureResult(
+    return CurvatureResult._lazy(
         h,
         k,
+        ft,
+        nt,
         valid=valid,
         boundary=on_border,
         face_H=fh,
         face_K=fk,
         face_valid=fvalid,
-        faces=fd.faces,
         dropped_faces=dropped,
-        normals=np.ascontiguousarray(nt.T),
         radius=radius,
     )
 
