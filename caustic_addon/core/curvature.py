@@ -119,7 +119,7 @@ def _check_arrays(vertices, faces):
         raise MeshError("Face indices must be integers.")
     if f.min() < 0 or f.max() >= v.shape[0]:
         raise MeshError("Face indices point outside the vertex array.")
-    v = v.astype(np.float64)
+    v = np.asarray(v, dtype=np.float64)  # (never written to; copied about the origin next)
     if not np.isfinite(v).all():
         bad = ~np.isfinite(v).all(axis=1)
         raise MeshError(
@@ -227,19 +227,28 @@ def _duplicate_mask(lo, mid, hi, n):
 
 def _prepare(vertices, faces):
     """``(v, vt, faces, origin, dropped)``: checked float64 vertices about the local origin (also
-    as a (3, n) array) and the kept :class:`_Faces`."""
+    as a (3, n) array; ``v`` is its transposed view) and the kept :class:`_Faces`.
+
+    The faces to drop by their indices (a repeated corner, a repeat of an earlier face) go
+    before anything is measured, so only the kept faces are measured and nothing measured is
+    copied again, but where a face has zero area (rare)."""
     v, f = _check_arrays(vertices, faces)
     origin = 0.5 * (v.min(axis=0) + v.max(axis=0))
-    v = v - origin
-    vt = np.ascontiguousarray(v.T)
+    vt = np.subtract(v.T, origin[:, None], out=np.empty((3, v.shape[0])))
     ft = np.ascontiguousarray(f.T)
     m0 = ft.shape[1]
     a, b, c = ft
     lo = np.minimum(np.minimum(a, b), c)
     hi = np.maximum(np.maximum(a, b), c)
     mid = a + b + c - lo - hi
-    cross = np.empty((3, m0))
-    edge2 = np.empty((3, m0))
+    keep = (lo != mid) & (mid != hi)
+    # (a repeat of a dropped face is dropped with it: same corners, same area)
+    keep &= ~_duplicate_mask(lo, mid, hi, np.int64(vt.shape[1]))
+    if not keep.all():
+        ft = ft.take(np.flatnonzero(keep), axis=1)
+    m = ft.shape[1]
+    cross = np.empty((3, m))
+    edge2 = np.empty((3, m))
 
     def measure(sl):
         p0, p1, p2 = (_gather(vt, ft[k, sl]) for k in range(3))
@@ -251,17 +260,15 @@ def _prepare(vertices, faces):
         edge2[1, sl] = _dot(e1, e1)
         edge2[2, sl] = _dot(e2, e2)
 
-    _run_chunks(measure, m0)
+    _run_chunks(measure, m)
     area2 = cross[0] ** 2 + cross[1] ** 2 + cross[2] ** 2
-    keep = (lo != mid) & (mid != hi)
-    keep &= area2 > (np.finfo(np.float64).eps * float(edge2.max())) ** 2
-    # (a repeat of a dropped face is dropped with it: same corners, same area)
-    keep &= ~_duplicate_mask(lo, mid, hi, np.int64(v.shape[0]))
-    if not keep.all():
-        sel = np.flatnonzero(keep)
-        ft, cross, edge2 = ft.take(sel, axis=1), cross.take(sel, axis=1), edge2.take(sel, axis=1)
-        area2 = area2.take(sel)
-    return v, vt, _Faces(ft, cross, edge2, 0.5 * np.sqrt(area2)), origin, int(m0 - ft.shape[1])
+    if m:
+        flat = ~(area2 > (np.finfo(np.float64).eps * float(edge2.max())) ** 2)
+        if flat.any():
+            sel = np.flatnonzero(~flat)
+            ft, cross, edge2 = ft.take(sel, axis=1), cross.take(sel, axis=1), edge2.take(sel, axis=1)
+            area2 = area2.take(sel)
+    return vt.T, vt, _Faces(ft, cross, edge2, 0.5 * np.sqrt(area2)), origin, int(m0 - ft.shape[1])
 
 
 def prepare_mesh(vertices, faces):
@@ -272,7 +279,7 @@ def prepare_mesh(vertices, faces):
     twin's) are dropped; ``dropped`` counts them.
     """
     v, _vt, fd, origin, dropped = _prepare(vertices, faces)
-    return v, fd.faces, origin, dropped
+    return np.ascontiguousarray(v), fd.faces, origin, dropped
 
 
 def _normals(vt, fd: _Faces, weighting="max"):
