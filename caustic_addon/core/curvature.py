@@ -212,7 +212,7 @@ def _duplicate_mask(lo, mid, hi, n):
     if not same.any():
         return dup
     repeated = np.unique(ordered[1:][same])
-    bits = max(8, int(np.ceil(np.log2(repeated.size))) + 3)
+    bits = max(8, int(np.ceil(np.log2(repeated.size))) + 6)  # about 1% false candidates
     table = np.zeros(1 << bits, bool)
     table[_hash(repeated, bits)] = True
     cand = np.flatnonzero(table[_hash(key, bits)])
@@ -292,9 +292,11 @@ def _normals(vt, fd: _Faces, weighting="max"):
     m = ft.shape[1]
     twice_area = 2.0 * fd.area
     acc = np.zeros((4, n))
+    if weighting == "max":
+        inv_l2 = 1.0 / l2
     for k in range(3):  # corner k lies between edges k - 1 and k
         if weighting == "max":
-            w = 1.0 / (l2[k] * l2[k - 1])
+            w = inv_l2[k] * inv_l2[k - 1]
         elif weighting == "area":
             w = np.ones(m)
         else:
@@ -387,24 +389,44 @@ def _face_coefficients(p, nr, on_surface=True):
     return a, b, c, d
 
 
+def _dot3(a, b):
+    """Column-wise dot products of two (3, c) arrays."""
+    p = a * b
+    p[0] += p[1]
+    p[0] += p[2]
+    return p[0]
+
+
 def _in_plane(vt, nt, ft, sl):
     """The in-plane differences of one chunk of faces, unnormalised (see :func:`_face_hk`):
-    ``(D, dw1, dw2, dx1, dx2)`` as component tuples."""
+    ``(D, dw1, dw2, dx1, dx2)``, each a (3, c) array (rows x, y, z). The vectors are worked on
+    whole (one call for three components)."""
     i0, i1, i2 = ft[0, sl], ft[1, sl], ft[2, sl]
-    p0 = _gather(vt, i0)
-    e1, e2 = _sub(_gather(vt, i1), p0), _sub(_gather(vt, i2), p0)
-    n0, n1, n2 = _gather(nt, i0), _gather(nt, i1), _gather(nt, i2)
-    d = _add(_add(n0, n1), n2)
-    ia0, ia1, ia2 = 1.0 / _dot(n0, d), 1.0 / _dot(n1, d), 1.0 / _dot(n2, d)
-    t1, t2 = _dot(e1, d), _dot(e2, d)
+    p0 = vt.take(i0, axis=1)
+    e1 = vt.take(i1, axis=1)
+    e1 -= p0
+    e2 = vt.take(i2, axis=1)
+    e2 -= p0
+    n0, n1, n2 = nt.take(i0, axis=1), nt.take(i1, axis=1), nt.take(i2, axis=1)
+    d = n0 + n1
+    d += n2
+    ia0, ia1, ia2 = 1.0 / _dot3(n0, d), 1.0 / _dot3(n1, d), 1.0 / _dot3(n2, d)
+    t1, t2 = _dot3(e1, d), _dot3(e2, d)
     r0 = (t1 + t2) * (-1.0 / 3.0)  # (p0 - centroid) . D
     s0, s1, s2 = r0 * ia0, (r0 + t1) * ia1, (r0 + t2) * ia2
-    w0 = _scale(n0, ia0)
-    dw1, dw2 = _sub(_scale(n1, ia1), w0), _sub(_scale(n2, ia2), w0)
-    q0 = _scale(n0, s0)
-    dx1 = _sub(e1, _sub(_scale(n1, s1), q0))
-    dx2 = _sub(e2, _sub(_scale(n2, s2), q0))
-    return d, dw1, dw2, dx1, dx2
+    w0 = n0 * ia0
+    dw1 = n1 * ia1
+    dw1 -= w0
+    dw2 = n2 * ia2
+    dw2 -= w0
+    q0 = n0 * s0
+    n1 *= s1
+    n2 *= s2
+    e1 -= n1  # dx1 = e1 - (n1 s1 - n0 s0)
+    e1 += q0
+    e2 -= n2
+    e2 += q0
+    return d, dw1, dw2, e1, e2
 
 
 def _face_hk(vt, nt, ft, h, k):
@@ -516,7 +538,8 @@ def _vertex_means(ft, area, fvalid, face_values, on_border, used, n, boundary):
     # then (for wide borders) the plain mean of their own faces.
     todo = ~ok & used
     if todo.any():
-        near = ft[:, np.flatnonzero(_on_any_corner(todo, ft))]
+        near_sel = np.flatnonzero(_on_any_corner(todo, ft))
+        near = ft[:, near_sel]
         e = np.concatenate([near[[0, 1]], near[[1, 2]], near[[2, 0]]], axis=1)
         e = np.concatenate([e, e[::-1]], axis=1)
         src_ok = ok[e[1]] & todo[e[0]]
@@ -528,8 +551,8 @@ def _vertex_means(ft, area, fvalid, face_values, on_border, used, n, boundary):
             x[got] = s[got] / cnt[got]
         ok = ok | got
         rest = todo & ~got
-        if rest.any():
-            sel = np.flatnonzero(fvalid & _on_any_corner(rest, ft))
+        if rest.any():  # (their faces are among the near ones)
+            sel = near_sel[fvalid[near_sel] & _on_any_corner(rest, near)]
             plain, okp, _ = _mean_over(ft, area, face_values, n, faces=sel)
             take = rest & okp
             for x, p in zip(means, plain, strict=True):
