@@ -587,15 +587,20 @@ def _second_order(ft, fd: _Faces, fvalid, x, ok, n, wsum):
     # The rings to leave out come with the sums: NaN on the faces with a corner that is not ok
     # (and the invalid ones) marks their corners' sum_l, the first ring, whose means are
     # one-sided; put into x, it spreads one ring further with each neighbour mean.
-    if not ok.all() or not fvalid.all():
-        wl[~fvalid | _on_any_corner(~ok, ft)] = np.nan
+    all_valid = fvalid.all()
+    if not ok.all() or not all_valid:
+        bad_face = _on_any_corner(~ok, ft)
+        if not all_valid:
+            bad_face |= ~fvalid
+        wl[bad_face] = np.nan
     sum_l, sum_opp = np.zeros(n), np.zeros(n)
     for k in range(3):
         idx = ft[k]
         sum_l += np.bincount(idx, weights=wl, minlength=n)
         sum_opp += np.bincount(idx, weights=w * l2[(k + 1) % 3], minlength=n)
-    tr_r = sum_l - sum_opp  # (times 2, as tr S below times 9, and both times wsum)
-    inv = np.divide(0.5, wsum, out=np.zeros(n), where=wsum > 0)
+    tr_r = sum_l - sum_opp  # (times 2, as tr S below times 9, and both times wsum; > 0 with faces)
+    with np.errstate(divide="ignore"):
+        inv = 0.5 / wsum  # (inf where a vertex has no face of its own mean: NaN after it)
 
     def neighbour_mean(y):  # (sum of T over the faces / wsum - y) / 2
         wt = w * (y.take(ft[0]) + y.take(ft[1]) + y.take(ft[2]))
@@ -604,12 +609,12 @@ def _second_order(ft, fd: _Faces, fvalid, x, ok, n, wsum):
         acc += np.bincount(ft[2], weights=wt, minlength=n)
         return acc * inv - 0.5 * y
 
-    n1 = neighbour_mean(x + 0.0 * sum_l)  # (NaN from the first ring on)
-    step = neighbour_mean(n1) - n1
-    good = np.isfinite(step) & (tr_r > 0) & (wsum > 0)
-    # alpha = tr S / tr R = (2 (sum_l - sum_opp) - sum_opp) / 9 / ((sum_l - sum_opp) / 2)
-    alpha = np.divide(2.0 * (2.0 * tr_r - sum_opp), 9.0 * tr_r, out=np.zeros(n), where=good)
-    return np.where(good, x0 - alpha * np.where(good, step, 0.0), x0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        n1 = neighbour_mean(x + 0.0 * sum_l)  # (NaN from the first ring on)
+        step = neighbour_mean(n1) - n1
+        # alpha = tr S / tr R = (2 (sum_l - sum_opp) - sum_opp) / 9 / ((sum_l - sum_opp) / 2)
+        alpha = (4.0 / 9.0) - (2.0 / 9.0) * (sum_opp / tr_r)
+        return np.where(np.isfinite(step), x0 - alpha * step, x0)
 
 
 def _touches(face_mask, ft, n):
