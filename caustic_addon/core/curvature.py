@@ -120,13 +120,17 @@ def _check_arrays(vertices, faces):
     if f.min() < 0 or f.max() >= v.shape[0]:
         raise MeshError("Face indices point outside the vertex array.")
     v = np.asarray(v, dtype=np.float64)  # (never written to; copied about the origin next)
+    _check_finite(v)
+    return v, f.astype(np.int64, copy=False)
+
+
+def _check_finite(v):
     if not np.isfinite(v).all():
         bad = ~np.isfinite(v).all(axis=1)
         raise MeshError(
             f"The mesh has {int(bad.sum())} vertices with NaN or infinite coordinates "
             f"(first at index {int(np.flatnonzero(bad)[0])})."
         )
-    return v, f.astype(np.int64, copy=False)
 
 
 CHUNK = 16384  # faces per step: the temporaries of one step stay in cache (2x faster on 200k)
@@ -231,19 +235,30 @@ def _prepare(vertices, faces):
 
     The faces to drop by their indices (a repeated corner, a repeat of an earlier face) go
     before anything is measured, so only the kept faces are measured and nothing measured is
-    copied again, but where a face has zero area (rare)."""
-    v, f = _check_arrays(vertices, faces)
-    origin = 0.5 * (v.min(axis=0) + v.max(axis=0))
-    vt = np.subtract(v.T, origin[:, None], out=np.empty((3, v.shape[0])))
-    ft = np.ascontiguousarray(f.T)
+    copied again, but where a face has zero area (rare). (The checks of :func:`_check_arrays`,
+    in its order, on the arrays this makes anyway.)"""
+    v = np.asarray(vertices)
+    f = np.asarray(faces)
+    if not (
+        v.ndim == 2 and v.shape[-1] == 3 and v.shape[0] and f.ndim == 2 and f.shape[-1] == 3 and f.size
+    ) or not np.issubdtype(f.dtype, np.integer):
+        v, f = _check_arrays(v, f)  # (raises the error that applies)
+    n = v.shape[0]
+    ft = np.ascontiguousarray(f.T, dtype=np.int64)
     m0 = ft.shape[1]
     a, b, c = ft
     lo = np.minimum(np.minimum(a, b), c)
     hi = np.maximum(np.maximum(a, b), c)
+    if lo.min() < 0 or hi.max() >= n:
+        raise MeshError("Face indices point outside the vertex array.")
+    vt = np.array(v.T, dtype=np.float64, order="C")
+    _check_finite(vt.T)
+    origin = 0.5 * (vt.min(axis=1) + vt.max(axis=1))
+    vt -= origin[:, None]
     mid = a + b + c - lo - hi
     keep = (lo != mid) & (mid != hi)
     # (a repeat of a dropped face is dropped with it: same corners, same area)
-    keep &= ~_duplicate_mask(lo, mid, hi, np.int64(vt.shape[1]))
+    keep &= ~_duplicate_mask(lo, mid, hi, np.int64(n))
     if not keep.all():
         ft = ft.take(np.flatnonzero(keep), axis=1)
     m = ft.shape[1]
@@ -251,14 +266,12 @@ def _prepare(vertices, faces):
     edge2 = np.empty((3, m))
 
     def measure(sl):
-        p0, p1, p2 = (_gather(vt, ft[k, sl]) for k in range(3))
-        e0, e1, e2 = _sub(p1, p0), _sub(p2, p1), _sub(p0, p2)
-        cr = _cross(e2, e0)  # (p0 - p2) x (p1 - p0) = (p1 - p0) x (p2 - p0)
-        for i in range(3):
-            cross[i, sl] = cr[i]
-        edge2[0, sl] = _dot(e0, e0)
-        edge2[1, sl] = _dot(e1, e1)
-        edge2[2, sl] = _dot(e2, e2)
+        p0, p1, p2 = (vt.take(ft[k, sl], axis=1) for k in range(3))
+        e0, e1, e2 = p1 - p0, p2 - p1, p0 - p2
+        cross[:, sl] = _cross(e2, e0)  # (p0 - p2) x (p1 - p0) = (p1 - p0) x (p2 - p0)
+        edge2[0, sl] = _dot3(e0, e0)
+        edge2[1, sl] = _dot3(e1, e1)
+        edge2[2, sl] = _dot3(e2, e2)
 
     _run_chunks(measure, m)
     area2 = cross[0] ** 2 + cross[1] ** 2 + cross[2] ** 2
