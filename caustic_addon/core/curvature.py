@@ -410,6 +410,18 @@ def _dot3(a, b):
     return p[0]
 
 
+def _cross3(a, b):
+    """Column-wise cross products of two (3, c) arrays, as a (3, c) array."""
+    out = np.empty_like(a)
+    np.multiply(a[1], b[2], out=out[0])
+    out[0] -= a[2] * b[1]
+    np.multiply(a[2], b[0], out=out[1])
+    out[1] -= a[0] * b[2]
+    np.multiply(a[0], b[1], out=out[2])
+    out[2] -= a[1] * b[0]
+    return out
+
+
 def _in_plane(vt, nt, ft, sl):
     """The in-plane differences of one chunk of faces, unnormalised (see :func:`_face_hk`):
     ``(D, dw1, dw2, dx1, dx2)``, each a (3, c) array (rows x, y, z). The vectors are worked on
@@ -458,12 +470,19 @@ def _face_hk(vt, nt, ft, h, k):
     with np.errstate(divide="ignore", invalid="ignore"):
         for sl in _chunks(m):
             d, dw1, dw2, dx1, dx2 = _in_plane(vt, nt, ft, sl)
-            cx, cw = _cross(d, dx1), _cross(d, dw1)
-            a = _dot(cw, dw2)
-            b = _dot(cw, dx2) + _dot(cx, dw2)
-            c = _dot(cx, dx2)
-            dd = _dot(d, d)
-            pairs = 2.0 * (_dot(dx1, dw1) + _dot(dx2, dw2)) - (_dot(dx1, dw2) + _dot(dx2, dw1))
+            cx, cw = _cross3(d, dx1), _cross3(d, dw1)
+            a = _dot3(cw, dw2)
+            b = _dot3(cw, dx2)
+            b += _dot3(cx, dw2)
+            c = _dot3(cx, dx2)
+            dd = _dot3(d, d)
+            # 2 (dx1.dw1 + dx2.dw2) - (dx1.dw2 + dx2.dw1), as two dots
+            other = 2.0 * dw2
+            other -= dw1  # 2 dw2 - dw1
+            dw1 *= 2.0
+            dw1 -= dw2  # 2 dw1 - dw2
+            pairs = _dot3(dx1, dw1)
+            pairs += _dot3(dx2, other)
             q = dd * pairs * (1.0 / 18.0)
             bq = b + q * a
             c = c + q * bq
