@@ -338,6 +338,14 @@ def test_roles_from_names(empty):
     _light("SUN")
     with pytest.raises(SceneError, match=r"several lights \(L_POINT, L_SUN\)"):
         extract.roles_from_names(None, None, None, list(bpy.context.scene.objects))
+    objs = list(bpy.context.scene.objects)
+    # The floor named as the glass: the error says why no receiver is left, not "0 meshes could be it".
+    why = r"left to be the receiver \('Plane' is named as glass, though its material is not glass\)"
+    with pytest.raises(SceneError, match=why):
+        extract.roles_from_names([floor.name], "L_POINT", None, objs)
+    _plane(location=(0, 0, -1))
+    with pytest.raises(SceneError, match=r"2 meshes with UVs could be it \(Plane, Plane\.001\)"):
+        extract.roles_from_names([glass.name], "L_POINT", None, list(bpy.context.scene.objects))
 
 
 # --- operator against a stand-in bake --------------------------------------------------------------------

@@ -617,8 +617,16 @@ def roles_from_names(glass_names, light_name, receiver_name, objects, where="the
         receiver = get(receiver_name, "receiver")
     else:
         rest = [o for o in objects if o.type == "MESH" and o not in glass and o.data.uv_layers]
-        if len(rest) != 1:
-            raise SceneError(f"Name the receiver with --receiver ({len(rest)} meshes with UVs could be it).")
+        rest = [o for o in rest if not is_glass_object(o)]  # glass is no receiver to guess
+        if not rest:
+            odd = [g.name for g in glass if not is_glass_object(g)]
+            why = f" ('{odd[0]}' is named as glass, though its material is not glass)" if odd else ""
+            msg = f"No mesh with a UV map is left to be the receiver{why}: name one with --receiver."
+            raise SceneError(msg)
+        if len(rest) > 1:
+            names = ", ".join(sorted(o.name for o in rest)[:10])
+            msg = f"Name the receiver with --receiver: {len(rest)} meshes with UVs could be it ({names})."
+            raise SceneError(msg)
         receiver = rest[0]
     return Roles(glass, light, receiver)
 
