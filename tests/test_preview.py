@@ -152,6 +152,51 @@ def test_offscreen_render_shows_the_texture_on_the_receiver(preview_scene):
     assert np.abs(uv_pixel - uv_texel).max() < 2.5 / N, (uv_pixel, uv_texel)
 
 
+def test_a_receiver_collection_shows_on_every_receiver(preview_scene):
+    """The floor cut in two halves, both in a Receiver Collection: the preview bakes and draws
+    both (each its own texture, the bake's image of that receiver), not only the first."""
+    bpy, host, preview, roles = preview_scene
+    from caustic_addon.bake import bake_caustics
+    from caustic_addon.blender import extract
+    from caustic_addon.core.scene import BakeSettings
+
+    scene = bpy.context.scene
+    floor = roles["receiver"]
+    coll = bpy.data.collections.new("Receivers")
+    scene.collection.children.link(coll)
+    halves = []
+    for name, x0 in (("Left", -1.5), ("Right", 0.0)):
+        me = bpy.data.meshes.new(name)
+        me.from_pydata(
+            [(x0, -1.5, 0.0), (x0 + 1.5, -1.5, 0.0), (x0 + 1.5, 1.5, 0.0), (x0, 1.5, 0.0)], [], [(0, 1, 2, 3)]
+        )
+        me.uv_layers.new(name="UVMap").uv.foreach_set(
+            "vector", np.array([0, 0, 1, 0, 1, 1, 0, 1], np.float32)
+        )
+        me.materials.append(floor.active_material)
+        obj = bpy.data.objects.new(name, me)
+        obj.matrix_world = floor.matrix_world
+        coll.objects.link(obj)
+        halves.append(obj)
+    bpy.data.objects.remove(floor)
+    scene.caustic.receiver, scene.caustic.receiver_collection = None, coll
+    img, drawn = render(bpy, preview, TOP, orthographic(1.5))
+    st = live_preview.state
+    assert drawn and st.updates == 1
+    assert [r.name for r in st.roles.all_receivers] == ["Left", "Right"]
+    texs = [host.read_texture(t)[..., :3] for t in st.passes.image_textures]
+    cs = extract.scene_from_objects([roles["glass"]], roles["light"], halves)
+    baked = bake_caustics(cs, BakeSettings(rays=N, size=N, supersample=4), backend="blender")
+    assert len(texs) == len(baked.images) == 2
+    for tex, ref in zip(texs, baked.images, strict=True):
+        assert float(ref.max()) > 10.0  # the ball's caustic falls on both halves
+        np.testing.assert_allclose(tex, ref, rtol=0, atol=float(ref.max()) * 2e-6)
+    # on screen (top view over the whole floor): light on both halves of the picture
+    lum = img[..., :3].sum(axis=-1)
+    assert lum[:, : N // 2].max() > 0 and lum[:, N // 2 :].max() > 0
+    assert st.passes.paths.uploads["receiver"] == 1
+
+
 def test_dirty_only_when_a_role_changes(preview_scene):
     bpy, host, preview, roles = preview_scene
     from caustic_addon.bake import bake_caustics

@@ -1,5 +1,5 @@
 """The live caustic preview's engine: roles, change tracking, incremental extraction, the passes,
-and the receiver drawn with the caustic texture (``ui/preview.py`` holds its settings, panel,
+and the receivers drawn with their caustic textures (``ui/preview.py`` holds its settings, panel,
 operator and handlers; ``bench/preview.py`` times it).
 
 When ``scene.caustic_preview.show`` is on, a ``POST_VIEW`` draw handler of the 3D viewport
@@ -11,8 +11,9 @@ When ``scene.caustic_preview.show`` is on, a ``POST_VIEW`` draw handler of the 3
    refinement splits, on the CPU, the ray triangles whose corners took different paths), and
    upload only what changed: a light drag uploads the frame and the ray grid's fluxes, never the
    glass (its BVH) or the receiver;
-2. draws the receiver (evaluated mesh, world matrix) with that texture sampled by its UVs, depth
-   tested against what the viewport drew (a tiny depth bias so it wins against the receiver itself),
+2. draws each receiver (evaluated mesh, world matrix; every mesh of a Receiver Collection) with
+   its own caustic texture sampled by its UVs, depth tested against what the viewport drew (a tiny
+   depth bias so it wins against the receiver itself),
    added to the framebuffer (``ADDITIVE_PREMULT``, alpha 0: the view's alpha is left as it was).
    It draws in Solid and Material Preview shading (not Wireframe, not Rendered).
 
@@ -63,8 +64,9 @@ class _State:
         self.passes = None
         self.passes_key = None
         self.shader = None
-        self.batch = None  # receiver (GPUBatch), drawn with the caustic texture
-        self.albedo = 0.8
+        self.batches = []  # one GPUBatch per receiver, drawn with its caustic texture
+        self.albedo = 0.8  # the first receiver's
+        self.albedos = [0.8]  # every receiver's
         self.pinned = None  # Roles kept from the selection
         self.roles = None  # the roles the passes last ran with
         self.ids = {}  # as_pointer() of role objects, their data and materials -> role
@@ -90,7 +92,7 @@ class _State:
         self.passes = None
         self.passes_key = None
         self.shader = None
-        self.batch = None
+        self.batches = []
         self.host = None
         self.pinned = None
         self.roles = None
@@ -107,7 +109,7 @@ class _State:
         self.last_ms = None
 
     def holds_gpu(self) -> bool:
-        return self.passes is not None or self.batch is not None or self.shader is not None
+        return self.passes is not None or bool(self.batches) or self.shader is not None
 
 
 state = _State()
@@ -127,23 +129,26 @@ def preview_roles(context, settings):
     from . import caustic_bake
 
     pinned = state.pinned
-    if pinned is not None and not all(_alive(o) for o in [*pinned.glass, pinned.light, pinned.receiver]):
+    if pinned is not None and not all(
+        _alive(o) for o in [*pinned.glass, pinned.light, *pinned.all_receivers]
+    ):
         pinned = state.pinned = None
     glass = caustic_bake.glass_objects(settings) or (pinned.glass if pinned else [])
     light = settings.light or (pinned.light if pinned else None)
-    receiver = settings.receiver or (pinned.receiver if pinned else None)
+    receivers = caustic_bake.receiver_objects(settings)  # a Receiver Collection: every one of them
+    receiver = (receivers[0] if receivers else settings.receiver) or (pinned.receiver if pinned else None)
     if not glass or light is None or receiver is None:
         roles = caustic_bake.resolve_roles(context, settings)
         state.pinned = roles
         return roles
-    roles = caustic_bake.Roles(list(glass), light, receiver)
+    roles = caustic_bake.Roles(list(glass), light, receiver, [], receivers if len(receivers) > 1 else [])
     caustic_bake.check_roles(roles, context.scene)
     return roles
 
 
 def _role_ids(roles) -> dict:
     ids = {}
-    for role, objs in (("glass", roles.glass), ("light", [roles.light]), ("receiver", [roles.receiver])):
+    for role, objs in (("glass", roles.glass), ("light", [roles.light]), ("receiver", roles.all_receivers)):
         for obj in objs:
             ids[obj.as_pointer()] = role
             if obj.data is not None:
@@ -158,7 +163,7 @@ def _settings_signature(roles, eff, pv) -> tuple:
     return (
         tuple(o.as_pointer() for o in roles.glass),
         roles.light.as_pointer(),
-        roles.receiver.as_pointer(),
+        tuple(r.as_pointer() for r in roles.all_receivers),
         eff.ior,
         eff.absorption,
         eff.dispersion,
@@ -192,7 +197,7 @@ def mark_updates(updates) -> set:
 def _frame_signature(roles) -> tuple:
     """World matrices and light data of the roles, and whether any is animated beyond them."""
     sig = []
-    for obj in [*roles.glass, roles.light, roles.receiver]:
+    for obj in [*roles.glass, roles.light, *roles.all_receivers]:
         sig.append(tuple(round(x, 9) for row in obj.matrix_world for x in row))
         data = obj.data
         if obj.type == "LIGHT":
@@ -251,9 +256,12 @@ def _extract(roles, eff, depsgraph):
         # the preview shows the light as an ideal one (its extent is the bake's: light samples)
         c["light"] = ideal_light(extract.read_light(roles.light, depsgraph))
     if "receiver" in dirty or "receiver" not in c:
-        c["receiver"] = extract.read_receiver(roles.receiver, depsgraph)
+        c["receiver"] = [extract.read_receiver(r, depsgraph) for r in roles.all_receivers]
         c.pop("receiver_draw", None)
-    return CausticScene(glasses=c["glass"], light=c["light"], receiver=c["receiver"])
+    recs = c["receiver"]
+    return CausticScene(
+        glasses=c["glass"], light=c["light"], receiver=recs[0], receivers=recs if len(recs) > 1 else []
+    )
 
 
 def _albedo(receiver_obj) -> float:
@@ -317,7 +325,11 @@ def update_preview(depsgraph, roles, eff, pv, force: bool = False) -> bool:
     except SceneError as exc:
         state.message = str(exc)
         raise
-    state.albedo = _albedo(roles.receiver)
+    state.albedos = [_albedo(r) for r in roles.all_receivers]
+    state.albedo = state.albedos[0]
+    if len(roles.all_lights) > 1:
+        n = len(roles.all_lights)
+        state.note = f"The preview shows the first light ('{roles.light.name}'); a bake sums all {n}."
     state.frame_sig = _frame_signature(roles)
     state.ready = True
     state.message = None
@@ -374,25 +386,27 @@ def _shader():
     return state.shader
 
 
-def _receiver_batch():
-    """The receiver's triangles (world, float32) with their corner UVs, made once per extraction."""
+def _receiver_batches() -> list:
+    """Each receiver's triangles (world, float32) with their corner UVs, made once per extraction."""
     import gpu
 
-    rec = state.cache.get("receiver")
-    if rec is None:
-        return None
-    if state.cache.get("receiver_draw") is not state.batch or state.batch is None:
-        pos = np.ascontiguousarray(rec.vertices[rec.faces].reshape(-1, 3), dtype=np.float32)
-        uv = np.ascontiguousarray(np.asarray(rec.uv).reshape(-1, 2), dtype=np.float32)
-        fmt = gpu.types.GPUVertFormat()
-        fmt.attr_add(id="pos", comp_type="F32", len=3, fetch_mode="FLOAT")
-        fmt.attr_add(id="uv", comp_type="F32", len=2, fetch_mode="FLOAT")
-        vbo = gpu.types.GPUVertBuf(fmt, pos.shape[0])
-        vbo.attr_fill("pos", pos)
-        vbo.attr_fill("uv", uv)
-        state.batch = gpu.types.GPUBatch(type="TRIS", buf=vbo)
-        state.cache["receiver_draw"] = state.batch
-    return state.batch
+    recs = state.cache.get("receiver")
+    if not recs:
+        return []
+    if state.cache.get("receiver_draw") is not state.batches or not state.batches:
+        state.batches = []
+        for rec in recs:
+            pos = np.ascontiguousarray(rec.vertices[rec.faces].reshape(-1, 3), dtype=np.float32)
+            uv = np.ascontiguousarray(np.asarray(rec.uv).reshape(-1, 2), dtype=np.float32)
+            fmt = gpu.types.GPUVertFormat()
+            fmt.attr_add(id="pos", comp_type="F32", len=3, fetch_mode="FLOAT")
+            fmt.attr_add(id="uv", comp_type="F32", len=2, fetch_mode="FLOAT")
+            vbo = gpu.types.GPUVertBuf(fmt, pos.shape[0])
+            vbo.attr_fill("pos", pos)
+            vbo.attr_fill("uv", uv)
+            state.batches.append(gpu.types.GPUBatch(type="TRIS", buf=vbo))
+        state.cache["receiver_draw"] = state.batches
+    return state.batches
 
 
 def display_scale(eff, pv, albedo: float | None = None) -> float:
@@ -401,16 +415,18 @@ def display_scale(eff, pv, albedo: float | None = None) -> float:
     return float(rho / np.pi * eff.energy_scale * 2.0 ** float(pv.exposure))
 
 
-def draw_receiver(view_matrix, projection_matrix, scale: float, depth_bias: float = DEPTH_BIAS):
-    """Add the caustic on the receiver to the bound framebuffer (depth tested, additive)."""
+def draw_receiver(view_matrix, projection_matrix, scale, depth_bias: float = DEPTH_BIAS):
+    """Add the caustic on the receivers to the bound framebuffer (depth tested, additive);
+    ``scale``: one display scale for all, or one per receiver."""
     import gpu
     from mathutils import Matrix
 
     if not state.ready:
         return False
-    batch = _receiver_batch()
-    if batch is None:
+    batches = _receiver_batches()
+    if not batches:
         return False
+    scales = [float(x) for x in np.broadcast_to(np.asarray(scale, np.float64), (len(batches),))]
     shader = _shader()
     mvp = Matrix(np.asarray(projection_matrix, dtype=np.float64) @ np.asarray(view_matrix, dtype=np.float64))
     gpu.state.blend_set("ADDITIVE_PREMULT")
@@ -420,9 +436,10 @@ def draw_receiver(view_matrix, projection_matrix, scale: float, depth_bias: floa
     try:
         shader.bind()
         shader.uniform_float("mvp", mvp)
-        shader.uniform_float("params", (float(scale), float(depth_bias), 0.0, 0.0))
-        shader.uniform_sampler("caustic", state.passes.image_texture.native)
-        batch.draw(shader)
+        for batch, tex, sc in zip(batches, state.passes.image_textures, scales, strict=True):
+            shader.uniform_float("params", (sc, float(depth_bias), 0.0, 0.0))
+            shader.uniform_sampler("caustic", tex.native)
+            batch.draw(shader)
     finally:
         gpu.state.blend_set("NONE")
         gpu.state.depth_test_set("NONE")
@@ -457,7 +474,8 @@ def draw_preview(depsgraph, inputs: PreviewInputs, view_matrix, projection_matri
     finally:
         gpu.state.viewport_set(*viewport)
     t0 = time.perf_counter()
-    drawn = draw_receiver(view_matrix, projection_matrix, display_scale(inputs.eff, inputs.pv))
+    scales = [display_scale(inputs.eff, inputs.pv, albedo=a) for a in state.albedos]
+    drawn = draw_receiver(view_matrix, projection_matrix, scales)
     if ran:
         state.timings["draw"] = time.perf_counter() - t0
         state.last_ms = 1e3 * sum(state.timings.values())

@@ -130,7 +130,8 @@ def _grid_and_texture(rays, size) -> tuple[int, int]:
 class CausticPasses:
     """The bake of the live preview, kept across runs: the GPU path search (:class:`GPUTracer`)
     under the CPU bake's refinement and deposit, for one (rays, size); the image lands in a float
-    texture kept for the viewport to draw (``image_texture``, the same object every run).
+    texture per receiver kept for the viewport to draw (``image_textures``; ``image_texture`` is
+    the first receiver's, the same object every run).
 
     ``set_scene(scene)`` uploads a localised scene (only what changed: a light drag uploads
     neither the glass's BVH nor the receiver); ``run(passes)`` bakes (``passes``: (IOR channel,
@@ -143,6 +144,7 @@ class CausticPasses:
         self.tracer: GPUTracer | None = None
         self.t_img = host.texture(self.size, self.size)
         self.fb_img = host.framebuffer([self.t_img])
+        self.t_imgs, self.fb_imgs = [self.t_img], [self.fb_img]  # one per receiver
         self.p_copy = host.shared_program(COPY)
         self.q_copy = host.fullscreen_mesh(self.p_copy)
         self.scene = None
@@ -158,7 +160,7 @@ class CausticPasses:
     def release(self):
         if self.tracer is not None:
             self.tracer.release()
-        self.host.release(self.q_copy, self.fb_img, self.t_img)
+        self.host.release(self.q_copy, *self.fb_imgs, *self.t_imgs)
 
     def set_scene(self, sc: CausticScene, emitted=None):
         """Upload a localised scene (``emitted`` is accepted for old callers: the bake computes
@@ -181,19 +183,30 @@ class CausticPasses:
         st = BakeSettings(rays=self.n, size=self.size, dispersion=len(passes) > 1)
         self.result = cc.bake_caustics(self.scene, st, trace_rays=self.tracer)
         h = self.host
-        up = h.texture(self.size, self.size, self.result.image)
-        try:
-            h.draw(self.fb_img, self.p_copy, self.q_copy, textures={"tex_in": up})
-        finally:
-            h.release(up)
+        images = self.result.images or [self.result.image]
+        while len(self.t_imgs) < len(images):
+            self.t_imgs.append(h.texture(self.size, self.size))
+            self.fb_imgs.append(h.framebuffer([self.t_imgs[-1]]))
+        for fb, img in zip(self.fb_imgs, images, strict=False):
+            up = h.texture(self.size, self.size, img)
+            try:
+                h.draw(fb, self.p_copy, self.q_copy, textures={"tex_in": up})
+            finally:
+                h.release(up)
         self.timings["passes"] = time.perf_counter() - t0
 
     @property
     def image_texture(self):
+        """The first receiver's image (the same texture object every run)."""
         return self.t_img
 
-    def image(self) -> np.ndarray:
-        return self.host.read(self.fb_img)[..., :3]
+    @property
+    def image_textures(self) -> list:
+        """One texture per receiver of the last run (``scene.all_receivers``' order)."""
+        return self.t_imgs[: len(self.result.images or [self.result.image])] if self.result else [self.t_img]
+
+    def image(self, k: int = 0) -> np.ndarray:
+        return self.host.read(self.fb_imgs[k])[..., :3]
 
 
 class GridPasses:
