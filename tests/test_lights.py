@@ -278,6 +278,17 @@ def test_a_light_with_extent_inside_the_glass_is_one_sentence_naming_it():
         bake_caustics(_ball(inside), BakeSettings(rays=16, size=64))
 
 
+def test_a_light_inside_one_of_two_glass_objects_names_that_one():
+    inside = Light("POINT", position=(0.0, 0.0, 1.0), power=100.0, name="Bulb")
+    sc = _ball(inside)
+    v, f, n = cs.uv_sphere(0.3, 16, 8, center=(0.9, 0.0, 1.0))
+    sc.glasses.append(Glass(v, f, n, ior=1.5, name="Beside"))
+    with pytest.raises(
+        SceneError, match=r"^Light 'Bulb' is inside the glass 'Glass'; move it outside the glass\.$"
+    ):
+        bake_caustics(sc, BakeSettings(rays=16, size=64))
+
+
 def test_a_large_light_reaching_into_the_glass_sphere_is_one_sentence():
     big = Light("AREA", position=(0.0, 0.0, 1.7), power=100.0, size=0.8, name="Softbox")
     with pytest.raises(SceneError, match=r"^Light 'Softbox' reaches into the bounding sphere of the glass"):

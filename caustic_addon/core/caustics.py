@@ -197,6 +197,14 @@ def fit_light_frame(light, glasses, tracer: MeshTracer | None = None) -> LightFr
         inside = tracer is not None and _inside_mesh(tracer, light.position)
         names = ", ".join(f"'{g.name}'" for g in glasses)
         if inside:
+            # name the glass whose box holds the light (of several objects, not all of them)
+            boxed = [
+                g
+                for g in glasses
+                if (g.vertices.min(axis=0) <= light.position).all()
+                and (light.position <= g.vertices.max(axis=0)).all()
+            ]
+            names = ", ".join(f"'{g.name}'" for g in (boxed or glasses))
             raise SceneError(f"Light '{light.name}' is inside the glass {names}; move it outside the glass.")
         raise SceneError(
             f"Light '{light.name}' is within the bounding sphere of the glass {names} "
