@@ -194,6 +194,12 @@ class Host(ABC):
     def read_texture(self, texture: Texture) -> np.ndarray:
         """Contents of a texture as float32 (height, width, 4)."""
 
+    def read_texture_owned(self, texture: Texture) -> np.ndarray:
+        """Like :meth:`read_texture`, but the array may wrap the host's own read-back memory
+        (writable, not shared with anything else): one fresh buffer instead of two. Hosts that
+        can read without the extra copy override this."""
+        return self.read_texture(texture)
+
     @abstractmethod
     def framebuffer(self, targets: Sequence[Texture], depth: bool = False) -> Framebuffer:
         """A framebuffer writing ``targets`` in order (1 to 8), with a float depth buffer if asked."""

@@ -168,6 +168,13 @@ class BlenderHost(Host):
         assert len(buf) == buf_size
         return np.array(buf, dtype=np.float32).reshape(texture.height, texture.width, 4)
 
+    def read_texture_owned(self, texture) -> np.ndarray:
+        buf = texture.native.read()
+        buf.dimensions = buf_size = texture.width * texture.height * 4  # flat, as read_texture
+        assert len(buf) == buf_size
+        # the array keeps the Buffer alive and shares its memory: no second copy
+        return np.frombuffer(buf, dtype=np.float32).reshape(texture.height, texture.width, 4)
+
     def framebuffer(self, targets, depth=False) -> Framebuffer:
         targets = list(targets)
         if not 1 <= len(targets) <= 8 or len({t.size for t in targets}) != 1:

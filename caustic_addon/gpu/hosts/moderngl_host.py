@@ -149,6 +149,12 @@ class ModernGLHost(Host):
             raw = texture.native.read()
         return np.frombuffer(raw, np.float32).reshape(texture.height, texture.width, 4).copy()
 
+    def read_texture_owned(self, texture) -> np.ndarray:
+        out = np.empty((texture.height, texture.width, 4), np.float32)
+        with self._current():
+            texture.native.read_into(out)  # straight into the array: no bytes object, no copy
+        return out
+
     def framebuffer(self, targets, depth=False) -> Framebuffer:
         targets = list(targets)
         if not 1 <= len(targets) <= 8 or len({t.size for t in targets}) != 1:

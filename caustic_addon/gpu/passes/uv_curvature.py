@@ -653,24 +653,23 @@ def _margin(g: _Gpu, sources, width, height, margin, seed=None):
 
 
 def _read_result(host, textures, directions, stats):
-    """Read the targets back into a :class:`UVCurvature` (vertex and selected-to-active layout)."""
-    t0 = host.read_texture(textures[0])
+    """Read the targets back into a :class:`UVCurvature` (vertex and selected-to-active layout).
+
+    H, K, k1 and k2 are views of the one read-back buffer (k2 = 2H - k1 written over the flag
+    channel once coverage and filled are taken from it): at 4096^2 every fresh plane costs more
+    for its first touch of new memory than for the arithmetic."""
+    t0 = host.read_texture_owned(textures[0])
     flag = t0[..., 3]
     filled = flag > 0
-    H = np.ascontiguousarray(t0[..., 0])
-    k1 = np.ascontiguousarray(t0[..., 2])
-    res = UVCurvature(
-        H=H,
-        K=np.ascontiguousarray(t0[..., 1]),
-        coverage=(flag >= 1.0).astype(np.float32),
-        filled=filled,
-        k1=k1,
-        k2=np.where(filled, 2.0 * H - k1, 0.0).astype(np.float32),
-        stats=stats,
-    )
+    coverage = np.greater_equal(flag, 1.0).astype(np.float32)
+    H, K, k1, k2 = t0[..., 0], t0[..., 1], t0[..., 2], flag
+    np.multiply(H, 2.0, out=k2)
+    np.subtract(k2, k1, out=k2)
+    np.copyto(k2, 0.0, where=~filled)
+    res = UVCurvature(H=H, K=K, coverage=coverage, filled=filled, k1=k1, k2=k2, stats=stats)
     if directions:
-        res.d1 = np.ascontiguousarray(host.read_texture(textures[1])[..., :3])
-        res.d2 = np.ascontiguousarray(host.read_texture(textures[2])[..., :3])
+        res.d1 = host.read_texture_owned(textures[1])[..., :3]
+        res.d2 = host.read_texture_owned(textures[2])[..., :3]
     return res
 
 
