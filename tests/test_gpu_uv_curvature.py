@@ -375,3 +375,46 @@ def test_hosts_agree_on_the_new_bakes():
     c, d = (_torus_s2a(h, size=64, margin=2, extrusion=0.05) for h in hs)
     assert np.array_equal(c.coverage, d.coverage)
     assert np.abs(c.H - d.H).max() <= 1e-5 * np.abs(c.H).max()
+
+
+@pytest.mark.parametrize("case", ["box", "torus"])
+def test_banded_margin_equals_the_full_screen_margin(host, monkeypatch, case):
+    """Flooding only the tiles near the UV islands' border edges gives every texel the
+    full-screen jump flood gives it: box-projected charts (many islands, overlaps) and a torus's
+    parameter UVs (seams, the UV square's edges), with directions (eight targets)."""
+    from caustic_addon.bench.gpu_uv import box_projection_uv
+
+    monkeypatch.setattr(U, "BAND_TILE", 8)
+    monkeypatch.setattr(U, "BAND_MAX_FRACTION", 1.0)
+    if case == "box":
+        m = S.sphere(24, 12)
+        cuv = box_projection_uv(m.vertices, m.faces)
+    else:
+        m = S.torus(24, 12)
+        cuv = corner_uv(m) * 0.6 + 0.2
+    n, margin = 160, 6
+    active = U.margin_band(cuv, m.faces, n, n, margin)
+    assert 0.05 < active.mean() < 0.9  # the band is a part of the texture, not all of it
+    kw = {"size": n, "margin": margin, "outputs": ("H", "K", "k1", "k2", "d1", "d2")}
+    full = bake_uv_curvature(host, m.vertices, m.normals, cuv, m.faces, band=False, **kw)
+    band = bake_uv_curvature(host, m.vertices, m.normals, cuv, m.faces, band=True, **kw)
+    assert (full.filled & (full.coverage == 0)).any()  # there is a margin to compare
+    for name in ("H", "K", "k1", "k2", "coverage", "filled", "d1", "d2"):
+        assert np.array_equal(getattr(band, name), getattr(full, name)), name
+
+
+def test_margin_band_border_edges():
+    """Edges shared by two faces on opposite sides in UV are inner; an outline, a UV seam
+    (same edge, other UVs) and a fold (both faces on one side) are borders."""
+    p = S.plane(16, 16)
+    uv = p.uv * 0.5 + 0.25  # island [0.25, 0.75]^2 of a 128^2 texture, tiles of 8
+    active = U.margin_band(uv[p.faces], p.faces, 128, 128, 2, tile=8, max_fraction=1.0)
+    assert active[0].sum() == 0 and active[8, 8] == 0  # far outside, deep inside
+    assert active[4, 8] and active[8, 4] and active[11, 8]  # the outline at 32 and 96 texels
+    # a fold: flip the right half's v about the middle column of vertices so both halves of the
+    # shared column's edges lie on one side
+    folded = uv.copy()
+    right = p.uv[:, 0] > 0.5 + 1e-9
+    folded[right, 0] = 0.5 - (folded[right, 0] - 0.5)
+    act2 = U.margin_band(folded[p.faces], p.faces, 128, 128, 2, tile=8, max_fraction=1.0)
+    assert act2[8, 8] and not active[8, 8]  # the fold's column (u = 0.5, 64 texels) is a border

@@ -194,6 +194,12 @@ class Host(ABC):
     def read_texture(self, texture: Texture) -> np.ndarray:
         """Contents of a texture as float32 (height, width, 4)."""
 
+    def texture_uncleared(self, width: int, height: int) -> Texture:
+        """A float32 RGBA texture whose texels are undefined until drawn: for targets a pass
+        writes wherever it later reads (at 4096^2 a clear costs as much as a full-screen pass,
+        mostly the first touch of new memory). Hosts that can skip the clear override this."""
+        return self.texture(width, height)
+
     def read_texture_owned(self, texture: Texture) -> np.ndarray:
         """Like :meth:`read_texture`, but the array may wrap the host's own read-back memory
         (writable, not shared with anything else): one fresh buffer instead of two. Hosts that

@@ -168,6 +168,9 @@ class BlenderHost(Host):
         assert len(buf) == buf_size
         return np.array(buf, dtype=np.float32).reshape(texture.height, texture.width, 4)
 
+    def texture_uncleared(self, width, height) -> Texture:
+        return Texture(self._gpu.types.GPUTexture((width, height), format="RGBA32F"), width, height)
+
     def read_texture_owned(self, texture) -> np.ndarray:
         buf = texture.native.read()
         buf.dimensions = buf_size = texture.width * texture.height * 4  # flat, as read_texture

@@ -149,6 +149,13 @@ class ModernGLHost(Host):
             raw = texture.native.read()
         return np.frombuffer(raw, np.float32).reshape(texture.height, texture.width, 4).copy()
 
+    def texture_uncleared(self, width, height) -> Texture:
+        with self._current():
+            t = self.ctx.texture((width, height), 4, dtype="f4")
+            t.filter = (self._mgl.NEAREST, self._mgl.NEAREST)
+            t.repeat_x = t.repeat_y = False
+        return self._keep(Texture(t, width, height))
+
     def read_texture_owned(self, texture) -> np.ndarray:
         out = np.empty((texture.height, texture.width, 4), np.float32)
         with self._current():

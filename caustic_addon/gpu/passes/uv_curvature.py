@@ -138,19 +138,30 @@ void main()
 )
 
 
-def _values_raster(targets: int) -> ShaderSpec:
+MAX_TARGETS = 6  # colour targets of one framebuffer that every host takes (Blender: 6)
+
+
+def _values_raster(targets: int, copies: bool = False, first: bool = True) -> ShaderSpec:
     """Per-corner vec4 values interpolated into ``targets`` colour targets (flag 1 in target 0)
-    and the texel's own jump-flood seed in one more."""
-    outs = tuple(f"o{i}" for i in range(targets)) + ("o_seed",)
+    and the texel's own jump-flood seed in one more. With ``copies`` the seed goes into a second
+    target too and the values into ``targets`` more (the banded margin's textures, see
+    :func:`margin_band`); ``first`` False: only those copies (for a second draw, where one
+    framebuffer cannot take them all)."""
+    outs = tuple(f"o{i}" for i in range(targets)) + ("o_seed",) if first else ()
     body = "".join(f"  o{i} = w{i};\n" for i in range(targets))
+    body += "  o0.w = 1.0;\n  o_seed = vec4(floor(gl_FragCoord.xy), 1.0, 0.0);\n"
+    if not first:
+        body = "".join(f"  vec4 o{i} = w{i};\n" for i in range(targets))
+        body += "  o0.w = 1.0;\n  vec4 o_seed = vec4(floor(gl_FragCoord.xy), 1.0, 0.0);\n"
+    if copies:
+        outs += ("o_seed2",) + tuple(f"c{i}" for i in range(targets))
+        body += "  o_seed2 = o_seed;\n" + "".join(f"  c{i} = o{i};\n" for i in range(targets))
     return ShaderSpec(
-        name=f"caustic_uv_values{targets}",
+        name=f"caustic_uv_values{targets}{'c' if copies else ''}{'' if first else 'x'}",
         vertex_source="void main()\n{\n"
         + "".join(f"  w{i} = a{i};\n" for i in range(targets))
         + "  gl_Position = vec4(uv * 2.0 - 1.0, 0.0, 1.0);\n}\n",
-        fragment_source="void main()\n{\n"
-        + body
-        + "  o0.w = 1.0;\n  o_seed = vec4(floor(gl_FragCoord.xy), 1.0, 0.0);\n}\n",
+        fragment_source="void main()\n{\n" + body + "}\n",
         vertex_in=(("vec2", "uv"),) + tuple(("vec4", f"a{i}") for i in range(targets)),
         varyings=tuple(("smooth", "vec4", f"w{i}") for i in range(targets)),
         fragment_out=outs,
@@ -611,11 +622,129 @@ class _Gpu:
         self.made.clear()
 
 
-def _margin(g: _Gpu, sources, width, height, margin, seed=None):
+BAND_TILE = 32  # texels per side of the banded margin's tiles
+BAND_MAX_FRACTION = 0.6  # above this share of the texture the band is drawn as one full quad
+
+
+def margin_band(cuv, faces, width, height, margin, tile=None, max_fraction=None):
+    """Where the margin of a UV raster can differ from the raster itself: a (tiles_y, tiles_x)
+    mask of the ``tile``-texel tiles within ``margin`` + 2 texels of a border edge of the UV
+    layout, or None when that is most of the texture (then a full-screen pass costs no more).
+
+    A border edge is any edge except one shared by exactly two faces (same vertex indices, same
+    UVs at both ends) that lie on opposite sides of it in UV space; so the union of the faces'
+    UV triangles has its whole outline on border edges. A tile farther than the margin from
+    every border edge lies wholly inside the union (each texel covered, its own seed) or wholly
+    outside and farther than the margin from every covered texel (no seed): the jump flood
+    leaves both as the raster wrote them, and reads them as such, so flooding only the band's
+    tiles gives the full-screen result texel for texel."""
+    tile = BAND_TILE if tile is None else tile
+    max_fraction = BAND_MAX_FRACTION if max_fraction is None else max_fraction
+    f = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+    m = len(f)
+    uv = np.asarray(cuv, dtype=np.float32).astype(np.float64).reshape(m, 3, 2) * (width, height)
+    a = f.T.reshape(-1)  # edge k of every face: corners k, k+1; the third corner k+2
+    b = np.roll(f, -1, axis=1).T.reshape(-1)
+    ua = uv.transpose(1, 0, 2).reshape(-1, 2)
+    ub = np.roll(uv, -1, axis=1).transpose(1, 0, 2).reshape(-1, 2)
+    uc = np.roll(uv, -2, axis=1).transpose(1, 0, 2).reshape(-1, 2)
+    swap = a > b
+    lo, hi = np.where(swap, b, a), np.where(swap, a, b)
+    p = np.where(swap[:, None], ub, ua)  # the edge from its lower vertex index to its higher
+    q = np.where(swap[:, None], ua, ub)
+    e, w = q - p, uc - p
+    side = np.sign(e[:, 0] * w[:, 1] - e[:, 1] * w[:, 0])
+    key = lo * (int(f.max()) + 1) + hi
+    order = np.argsort(key, kind="stable")
+    sk = key[order]
+    n = len(sk)
+    same_next = np.zeros(n, bool)
+    same_next[:-1] = sk[1:] == sk[:-1]
+    prev = np.concatenate([[False], same_next[:-1]])
+    after = np.concatenate([same_next[1:], [False]])
+    first = same_next & ~prev & ~after  # i, i + 1 are the key's only two edges
+    i0 = order[np.flatnonzero(first)]
+    i1 = order[np.flatnonzero(first) + 1]
+    inner = (p[i0] == p[i1]).all(1) & (q[i0] == q[i1]).all(1) & (side[i0] * side[i1] < 0)
+    border = np.ones(len(key), bool)
+    border[i0[inner]] = border[i1[inner]] = False
+    p, q = p[border], q[border]
+    nx, ny = -(-width // tile), -(-height // tile)
+    r = float(margin) + 2.0
+    lo_xy = np.floor((np.minimum(p, q) - r) / tile)
+    hi_xy = np.floor((np.maximum(p, q) + r) / tile)
+    keep = (hi_xy[:, 0] >= 0) & (hi_xy[:, 1] >= 0) & (lo_xy[:, 0] < nx) & (lo_xy[:, 1] < ny)
+    lo_xy = np.clip(lo_xy[keep], 0, (nx - 1, ny - 1)).astype(np.int64)
+    hi_xy = np.clip(hi_xy[keep], 0, (nx - 1, ny - 1)).astype(np.int64) + 1
+    diff = np.zeros((ny + 1) * (nx + 1), np.int64)  # 2D difference array of the tile rectangles
+    for (ix, iy), sign in (
+        ((lo_xy[:, 0], lo_xy[:, 1]), 1),
+        ((hi_xy[:, 0], lo_xy[:, 1]), -1),
+        ((lo_xy[:, 0], hi_xy[:, 1]), -1),
+        ((hi_xy[:, 0], hi_xy[:, 1]), 1),
+    ):
+        diff += sign * np.bincount(iy * (nx + 1) + ix, minlength=diff.size)
+    active = diff.reshape(ny + 1, nx + 1).cumsum(0).cumsum(1)[:ny, :nx] > 0
+    return None if active.mean() > max_fraction else active
+
+
+def tile_quads(active, width, height, tile=None):
+    """Clip-space triangles (k, 2) float32 covering the ``active`` tiles, one quad per run of
+    active tiles in a row."""
+    tile = BAND_TILE if tile is None else tile
+    ny, nx = active.shape
+    pad = np.zeros((ny, 1), bool)
+    step = np.diff(np.hstack([pad, active, pad]).astype(np.int8), axis=1)
+    ry, rx0 = np.nonzero(step == 1)
+    _, rx1 = np.nonzero(step == -1)
+    x0 = rx0 * tile / width * 2.0 - 1.0
+    x1 = np.minimum(rx1 * tile, width) / width * 2.0 - 1.0
+    y0 = ry * tile / height * 2.0 - 1.0
+    y1 = np.minimum((ry + 1) * tile, height) / height * 2.0 - 1.0
+    quads = np.stack([x0, y0, x1, y0, x1, y1, x0, y0, x1, y1, x0, y1], axis=1)
+    return quads.reshape(-1, 2).astype(np.float32)
+
+
+ZERO2 = ShaderSpec(
+    name="caustic_zero2",
+    vertex_source="void main() { gl_Position = vec4(pos, 0.0, 1.0); }\n",
+    fragment_source="void main() { o0 = vec4(0.0); o1 = vec4(0.0); }\n",
+    vertex_in=(("vec2", "pos"),),
+    fragment_out=("o0", "o1"),
+    libraries=(),
+)
+
+
+def _band_textures(g: _Gpu, active, width, height, targets):
+    """The banded raster's targets: values (read only where the raster wrote them, so not
+    cleared), the seeds and their copy (zeroed on the band's tiles and one tile around, all
+    that the jump flood reads: its steps are at most the margin <= one tile), the values'
+    copies (the result: cleared)."""
+    host = g.host
+    vals = [g.keep(host.texture_uncleared(width, height)) for _ in range(targets)]
+    seeds = [g.keep(host.texture_uncleared(width, height)) for _ in range(2)]
+    near = active.copy()
+    near[1:] |= active[:-1]
+    near[:-1] |= active[1:]
+    wide = near.copy()
+    wide[:, 1:] |= near[:, :-1]
+    wide[:, :-1] |= near[:, 1:]
+    p_zero = g.program(ZERO2)
+    host.draw(g.framebuffer(seeds), p_zero, g.mesh(p_zero, {"pos": tile_quads(wide, width, height)}))
+    finals = [g.texture(width, height) for _ in range(targets)]
+    return vals + seeds + finals
+
+
+def _margin(g: _Gpu, sources, width, height, margin, seed=None, band=None):
     """Jump-flood ``sources`` (textures; flag in target 0's w) out to ``margin`` texels; returns
     the textures to read (the sources themselves for margin 0). ``seed``: a texture of the
     baked texels' own seeds (x, y, 1) when the bake wrote one, else it is made from the flags.
-    The last step copies the values, so the passes are the steps alone."""
+    The last step copies the values, so the passes are the steps alone.
+
+    ``band``: ``(triangles, spare, finals)`` to flood only where :func:`margin_band` says the
+    margin can differ from the raster: ``spare`` holds the same seeds as ``seed`` and ``finals``
+    the same values as ``sources`` (the raster wrote them twice), so what the passes do not draw
+    is already right in both ping-pong textures and in the result."""
     steps = jfa_steps(int(margin))
     if not steps:
         return sources
@@ -624,9 +753,13 @@ def _margin(g: _Gpu, sources, width, height, margin, seed=None):
         seed = g.texture(width, height)
         p_init = g.program(JFA_INIT)
         host.draw(g.framebuffer([seed]), p_init, g.quad(p_init), textures={"tex_src": sources[0]})
-    spare = g.texture(width, height)
     p_step = g.program(JFA_STEP)
-    q_step = g.quad(p_step)
+    if band is not None:
+        tris, spare, finals = band
+        q_step = g.mesh(p_step, {"pos": tris})
+    else:
+        spare = g.texture(width, height)
+        q_step = g.quad(p_step)
     src, dst = seed, spare
     reach2 = float(margin) ** 2
     for s in steps[:-1]:
@@ -638,14 +771,17 @@ def _margin(g: _Gpu, sources, width, height, margin, seed=None):
             textures={"tex_seed": src},
         )
         src, dst = dst, src
-    outs = [dst] + [g.texture(width, height) for _ in sources[1:]]
     p_last = g.program(_jfa_last(len(sources)))
+    if band is not None:
+        outs, q_last = list(finals), g.mesh(p_last, {"pos": tris})
+    else:
+        outs, q_last = [dst] + [g.texture(width, height) for _ in sources[1:]], g.quad(p_last)
     tex = {"tex_seed": src}
     tex.update({f"tex_v{i}": t for i, t in enumerate(sources)})
     host.draw(
         g.framebuffer(outs),
         p_last,
-        g.quad(p_last),
+        q_last,
         uniforms={"step": steps[-1], "reach2": reach2},
         textures=tex,
     )
@@ -693,6 +829,7 @@ def bake_uv_curvature(
     method: str = "vertex",
     outputs=("H", "K"),
     radius: float = 0.0,
+    band: bool = True,
 ) -> UVCurvature:
     """Bake the curvature of a triangle mesh into its UV layout on ``host``.
 
@@ -704,6 +841,8 @@ def bake_uv_curvature(
     :func:`caustic_addon.core.curvature.vertex_curvature`). ``method``: "vertex" (default,
     interpolated per-vertex curvature) or "texel" (per-texel triplets; H and K only, no radius).
     ``origin``, ``max_step``, ``min_cos``: the texel method's local origin and neighbour tests.
+    ``band``: flood the margin only on the tiles near the UV islands' border edges
+    (:func:`margin_band`; the same texels as the full-screen passes); False: full screen.
     """
     if method not in METHODS:
         raise ValueError(f"unknown UV bake method {method!r}: use one of {METHODS}")
@@ -726,14 +865,24 @@ def bake_uv_curvature(
     attrs = {"uv": cuv.reshape(-1, 2).astype(np.float32)}
     for i in range(targets):
         attrs[f"a{i}"] = cvals[:, :, i].reshape(-1, 4).astype(np.float32)
+    active = margin_band(cuv, f, width, height, margin) if band and 0 < margin <= BAND_TILE else None
     g = _Gpu(host)
     try:
-        texs = [g.texture(width, height) for _ in range(targets + 1)]  # values and the seeds
-        fb = g.framebuffer(texs)
-        prog = g.program(_values_raster(targets))
-        mesh = g.mesh(prog, attrs)
-        host.draw(fb, prog, mesh)
-        outs = _margin(g, texs[:-1], width, height, margin, seed=texs[-1])
+        if active is None:
+            texs = [g.texture(width, height) for _ in range(targets + 1)]  # values and the seeds
+            extra = None
+        else:
+            texs = _band_textures(g, active, width, height, targets)
+            extra = (tile_quads(active, width, height), texs[targets + 1], texs[targets + 2 :])
+        if active is None or len(texs) <= MAX_TARGETS:
+            passes = [(texs, _values_raster(targets, active is not None))]
+        else:  # the copies in a second draw
+            k = targets + 1
+            passes = [(texs[:k], _values_raster(targets)), (texs[k:], _values_raster(targets, True, False))]
+        for targets_of, spec in passes:
+            prog = g.program(spec)
+            host.draw(g.framebuffer(targets_of), prog, g.mesh(prog, attrs))
+        outs = _margin(g, texs[:targets], width, height, margin, seed=texs[targets], band=extra)
         stats = {"method": "vertex", "radius": float(radius), "invalid_vertices": int((~res.valid).sum())}
         return _read_result(host, outs, directions, stats)
     finally:
