@@ -377,11 +377,13 @@ def test_hosts_agree_on_the_new_bakes():
     assert np.abs(c.H - d.H).max() <= 1e-5 * np.abs(c.H).max()
 
 
+@pytest.mark.parametrize("directions", [False, True])
 @pytest.mark.parametrize("case", ["box", "torus"])
-def test_banded_margin_equals_the_full_screen_margin(host, monkeypatch, case):
+def test_banded_margin_equals_the_full_screen_margin(host, monkeypatch, case, directions):
     """Flooding only the tiles near the UV islands' border edges gives every texel the
     full-screen jump flood gives it: box-projected charts (many islands, overlaps) and a torus's
-    parameter UVs (seams, the UV square's edges), with directions (eight targets)."""
+    parameter UVs (seams, the UV square's edges); without directions the values are carried
+    along the flood, with them (eight targets) looked up through the seeds."""
     from caustic_addon.bench.gpu_uv import box_projection_uv
 
     monkeypatch.setattr(U, "BAND_TILE", 8)
@@ -395,11 +397,12 @@ def test_banded_margin_equals_the_full_screen_margin(host, monkeypatch, case):
     n, margin = 160, 6
     active = U.margin_band(cuv, m.faces, n, n, margin)
     assert 0.05 < active.mean() < 0.9  # the band is a part of the texture, not all of it
-    kw = {"size": n, "margin": margin, "outputs": ("H", "K", "k1", "k2", "d1", "d2")}
+    outputs = ("H", "K", "k1", "k2") + (("d1", "d2") if directions else ())
+    kw = {"size": n, "margin": margin, "outputs": outputs}
     full = bake_uv_curvature(host, m.vertices, m.normals, cuv, m.faces, band=False, **kw)
     band = bake_uv_curvature(host, m.vertices, m.normals, cuv, m.faces, band=True, **kw)
     assert (full.filled & (full.coverage == 0)).any()  # there is a margin to compare
-    for name in ("H", "K", "k1", "k2", "coverage", "filled", "d1", "d2"):
+    for name in ("H", "K", "k1", "k2", "coverage", "filled") + outputs[4:]:
         assert np.array_equal(getattr(band, name), getattr(full, name)), name
 
 

@@ -735,6 +735,168 @@ def _band_textures(g: _Gpu, active, width, height, targets):
     return vals + seeds + finals
 
 
+_JFA_CARRY = """
+vec2 seed_of(vec4 t, ivec2 q)
+{
+  if (t.w >= 1.0) {
+    return vec2(q);
+  }
+  float i = -t.w - 1.0;  // y * row + x, exact: row is a power of two, i < 2^24
+  float y = floor(i / row);
+  return vec2(i - y * row, y);
+}
+
+vec4 nearest_carried(ivec2 c, out bool own)
+{
+  ivec2 size = textureSize(tex_seed, 0);
+  vec4 here_t = texelFetch(tex_seed, c, 0);
+  own = here_t.w >= 1.0;
+  if (own) {
+    return here_t;
+  }
+  vec2 here = vec2(c);
+  vec4 best = vec4(0.0);
+  vec2 bs = vec2(0.0);
+  float bd = 1e30;
+  if (here_t.w < 0.0) {
+    bs = seed_of(here_t, c);
+    vec2 e = bs - here;
+    bd = dot(e, e);
+    best = here_t;
+  }
+  for (int dy = -1; dy <= 1; dy++) {
+    for (int dx = -1; dx <= 1; dx++) {
+      ivec2 q = c + ivec2(dx, dy) * step;
+      if ((dx == 0 && dy == 0) || q.x < 0 || q.y < 0 || q.x >= size.x || q.y >= size.y) {
+        continue;
+      }
+      vec4 t = texelFetch(tex_seed, q, 0);
+      if (t.w != 0.0) {
+        vec2 s = seed_of(t, q);
+        vec2 e = s - here;
+        float d = dot(e, e);
+        if (d < bd) {
+          bd = d;
+          best = t;
+          bs = s;
+        }
+      }
+    }
+  }
+  if (bd > reach2) {
+    return vec4(0.0);
+  }
+  return vec4(best.xyz, -(bs.y * row + bs.x + 1.0));
+}
+"""
+
+JFA_CARRY_STEP = ShaderSpec(
+    name="caustic_jfa_carry_step",
+    vertex_source="void main() { gl_Position = vec4(pos, 0.0, 1.0); }\n",
+    fragment_source=_JFA_CARRY
+    + "void main() { bool own; out_seed = nearest_carried(ivec2(gl_FragCoord.xy), own); }\n",
+    vertex_in=(("vec2", "pos"),),
+    fragment_out=("out_seed",),
+    uniforms=(("int", "step"), ("float", "reach2"), ("float", "row")),
+    samplers=("tex_seed",),
+    libraries=(),
+)
+
+JFA_CARRY_LAST = ShaderSpec(
+    name="caustic_jfa_carry_last",
+    vertex_source="void main() { gl_Position = vec4(pos, 0.0, 1.0); }\n",
+    fragment_source=_JFA_CARRY
+    + """void main()
+{
+  bool own;
+  out_value = nearest_carried(ivec2(gl_FragCoord.xy), own);
+  if (!own && out_value.w != 0.0) {
+    out_value.w = 0.5;
+  }
+}
+""",
+    vertex_in=(("vec2", "pos"),),
+    fragment_out=("out_value",),
+    uniforms=(("int", "step"), ("float", "reach2"), ("float", "row")),
+    samplers=("tex_seed",),
+    libraries=(),
+)
+
+RASTER_TWICE = ShaderSpec(
+    name="caustic_uv_values_twice",
+    vertex_source="void main()\n{\n  w0 = a0;\n  gl_Position = vec4(uv * 2.0 - 1.0, 0.0, 1.0);\n}\n",
+    fragment_source="void main()\n{\n  o0 = vec4(w0.xyz, 1.0);\n  o1 = o0;\n}\n",
+    vertex_in=(("vec2", "uv"), ("vec4", "a0")),
+    varyings=(("smooth", "vec4", "w0"),),
+    fragment_out=("o0", "o1"),
+    libraries=(),
+)
+
+ZERO1 = ShaderSpec(
+    name="caustic_zero1",
+    vertex_source="void main() { gl_Position = vec4(pos, 0.0, 1.0); }\n",
+    fragment_source="void main() { o0 = vec4(0.0); }\n",
+    vertex_in=(("vec2", "pos"),),
+    fragment_out=("o0",),
+    libraries=(),
+)
+
+
+def _around(active):
+    """``active`` tiles and their eight neighbours."""
+    near = active.copy()
+    near[1:] |= active[:-1]
+    near[:-1] |= active[1:]
+    wide = near.copy()
+    wide[:, 1:] |= near[:, :-1]
+    wide[:, :-1] |= near[:, 1:]
+    return wide
+
+
+def _carry_row(width):
+    return 1 << int(np.ceil(np.log2(width)))
+
+
+def _carried_bake(g: _Gpu, attrs, active, width, height, margin):
+    """The banded margin of a one-target bake (H, K, k1, flag) with the values carried along
+    the flood instead of looked up through a seed texture: two textures instead of four. A
+    texel's w is 1 where it is covered (its own seed), -(index + 1) of its nearest seed so far
+    in the margin, 0 where no seed is near (index = y * row + x, row the power of two >= width:
+    decoded with float steps only); the last pass writes 0.5 for the margin. Needs
+    row * height <= 2^24 (see :func:`_carry_row`). Returns the result texture."""
+    host = g.host
+    steps = jfa_steps(int(margin))
+    # the last pass writes into the texture the raster wrote first when the passes before it
+    # are odd in number: that one is the result (cleared), the other only zeroed on the band
+    result_first = (len(steps) - 1) % 2 == 1
+    result = g.texture(width, height)
+    scratch = g.keep(host.texture_uncleared(width, height))
+    p_zero = g.program(ZERO1)
+    host.draw(
+        g.framebuffer([scratch]), p_zero, g.mesh(p_zero, {"pos": tile_quads(_around(active), width, height)})
+    )
+    ping, pong = (result, scratch) if result_first else (scratch, result)
+    prog = g.program(RASTER_TWICE)
+    host.draw(g.framebuffer([ping, pong]), prog, g.mesh(prog, attrs))
+    tris = tile_quads(active, width, height)
+    p_step, p_last = g.program(JFA_CARRY_STEP), g.program(JFA_CARRY_LAST)
+    q_step, q_last = g.mesh(p_step, {"pos": tris}), g.mesh(p_last, {"pos": tris})
+    src, dst = ping, pong
+    reach2 = float(margin) ** 2
+    for k, s in enumerate(steps):
+        last = k == len(steps) - 1
+        host.draw(
+            g.framebuffer([dst]),
+            p_last if last else p_step,
+            q_last if last else q_step,
+            uniforms={"step": s, "reach2": reach2, "row": float(_carry_row(width))},
+            textures={"tex_seed": src},
+        )
+        src, dst = dst, src
+    assert src is result
+    return result
+
+
 def _margin(g: _Gpu, sources, width, height, margin, seed=None, band=None):
     """Jump-flood ``sources`` (textures; flag in target 0's w) out to ``margin`` texels; returns
     the textures to read (the sources themselves for margin 0). ``seed``: a texture of the
@@ -868,6 +1030,10 @@ def bake_uv_curvature(
     active = margin_band(cuv, f, width, height, margin) if band and 0 < margin <= BAND_TILE else None
     g = _Gpu(host)
     try:
+        if active is not None and targets == 1 and _carry_row(width) * height <= 1 << 24:
+            out = _carried_bake(g, attrs, active, width, height, margin)
+            stats = {"method": "vertex", "radius": float(radius), "invalid_vertices": int((~res.valid).sum())}
+            return _read_result(host, [out], directions, stats)
         if active is None:
             texs = [g.texture(width, height) for _ in range(targets + 1)]  # values and the seeds
             extra = None
