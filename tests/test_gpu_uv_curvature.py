@@ -388,6 +388,7 @@ def test_banded_margin_equals_the_full_screen_margin(host, monkeypatch, case, di
 
     monkeypatch.setattr(U, "BAND_TILE", 8)
     monkeypatch.setattr(U, "BAND_MAX_FRACTION", 1.0)
+    monkeypatch.setattr(U, "BAND_MIN_TEXELS_PER_FACE", 0)
     if case == "box":
         m = S.sphere(24, 12)
         cuv = box_projection_uv(m.vertices, m.faces)

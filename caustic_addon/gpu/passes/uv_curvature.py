@@ -23,6 +23,9 @@ Margin: a jump flood (Rong and Tan 2006) finds, for every texel within ``margin`
 baked one, the nearest baked texel (Euclidean, in texels; JFA+1, whose rare misses pick a seed
 a fraction of a texel farther), in floor(log2(margin)) + 2 passes instead of one pass per pixel
 of margin; the bake writes the seeds alongside its values and the last pass copies the values.
+The own-UV bake floods only the tiles near the UV islands' border edges (:func:`margin_band`),
+with the same result texel for texel; without directions it carries the values along the flood
+(:func:`_carried_bake`, two textures).
 
 Layout of the float targets (RGBA32F): target 0 = (H, K, k1, flag) and, when directions are
 asked, target 1 = (d1, 0) and target 2 = (d2, 0) (world space, unit, a line field: the sign is
@@ -624,6 +627,10 @@ class _Gpu:
 
 BAND_TILE = 32  # texels per side of the banded margin's tiles
 BAND_MAX_FRACTION = 0.6  # above this share of the texture the band is drawn as one full quad
+# finding the band costs about 0.5 us a face on the CPU, a full-screen flood about 0.1 us a texel:
+# below this many texels a face the full-screen passes are the cheaper (the dragon, 202k faces:
+# 1024^2 0.24 s full screen against 0.30 s banded, 2048^2 0.69 s against 0.59 s on llvmpipe)
+BAND_MIN_TEXELS_PER_FACE = 8
 
 
 def margin_band(cuv, faces, width, height, margin, tile=None, max_fraction=None):
@@ -1004,7 +1011,8 @@ def bake_uv_curvature(
     interpolated per-vertex curvature) or "texel" (per-texel triplets; H and K only, no radius).
     ``origin``, ``max_step``, ``min_cos``: the texel method's local origin and neighbour tests.
     ``band``: flood the margin only on the tiles near the UV islands' border edges
-    (:func:`margin_band`; the same texels as the full-screen passes); False: full screen.
+    (:func:`margin_band`; the same texels as the full-screen passes) where the texture has
+    enough texels a face for that to pay; False: full screen.
     """
     if method not in METHODS:
         raise ValueError(f"unknown UV bake method {method!r}: use one of {METHODS}")
@@ -1027,7 +1035,8 @@ def bake_uv_curvature(
     attrs = {"uv": cuv.reshape(-1, 2).astype(np.float32)}
     for i in range(targets):
         attrs[f"a{i}"] = cvals[:, :, i].reshape(-1, 4).astype(np.float32)
-    active = margin_band(cuv, f, width, height, margin) if band and 0 < margin <= BAND_TILE else None
+    banded = band and 0 < margin <= BAND_TILE and width * height >= BAND_MIN_TEXELS_PER_FACE * len(f)
+    active = margin_band(cuv, f, width, height, margin) if banded else None
     g = _Gpu(host)
     try:
         if active is not None and targets == 1 and _carry_row(width) * height <= 1 << 24:
