@@ -4,8 +4,8 @@ For each mesh of the benchmark that has (or gets) a UV layout, the UV bake
 (:func:`caustic_addon.gpu.passes.uv_curvature.bake_uv_curvature`, margin 16) runs at 1024^2 and
 2048^2 texels (128^2 and 256^2 with ``--quick``) on every host that can be made here (moderngl
 on EGL, Blender's gpu under ``bpy``). The time is the median of whole calls after one warm-up call
-(shader compilation): upload, rasterisation, the curvature pass, 16 dilation passes and the
-read-back of one texture.
+(shader compilation): upload, rasterisation, the jump-flood margin (its passes drawn on the band
+near the UV islands' borders where the texture is large enough for that to pay) and the read-back.
 
 UV layouts:
 
