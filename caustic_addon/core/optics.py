@@ -55,7 +55,9 @@ def _float(x) -> np.ndarray:
 
 
 def _dot(a, b):
-    return np.sum(a * b, axis=-1)
+    """Dot product over the last axis of length 3 (``np.sum(a * b, axis=-1)``'s numbers: the
+    products added in order, without the (..., 3) temporary)."""
+    return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1] + a[..., 2] * b[..., 2]
 
 
 def reflect(d, n) -> np.ndarray:

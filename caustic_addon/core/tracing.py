@@ -142,18 +142,21 @@ def _vertex_components(faces) -> np.ndarray:
 
 
 def _cross(a, b):
-    return np.stack(
-        [
-            a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1],
-            a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
-            a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0],
-        ],
-        axis=1,
-    )
+    """Row-wise cross product of (n, 3) arrays, written column by column into one array (the
+    same numbers as ``np.cross``, several times faster at these shapes)."""
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    a0, a1, a2 = a[:, 0], a[:, 1], a[:, 2]
+    b0, b1, b2 = b[:, 0], b[:, 1], b[:, 2]
+    np.subtract(a1 * b2, a2 * b1, out=out[:, 0])
+    np.subtract(a2 * b0, a0 * b2, out=out[:, 1])
+    np.subtract(a0 * b1, a1 * b0, out=out[:, 2])
+    return out
 
 
 def _dot(a, b):
-    return np.einsum("ij,ij->i", a, b)
+    """Row-wise dot product of (n, 3) arrays: ``einsum('ij,ij->i')``'s numbers (it adds the
+    products in the order (x + z) + y), in three products and two sums instead."""
+    return (a[:, 0] * b[:, 0] + a[:, 2] * b[:, 2]) + a[:, 1] * b[:, 1]
 
 
 class MeshTracer:
@@ -167,6 +170,7 @@ class MeshTracer:
         # they are gathered per hit instead, so that its cost is Embree's build, not numpy work
         # per triangle (the same numbers either way)
         self._face = np.stack(self._edges(), axis=1) if self.f.shape[0] <= FACE_TABLE else None
+        self._fn = self.n[self.f] if self._face is not None else None  # (m, 3, 3) corner normals
         lo, hi = self.v.min(axis=0), self.v.max(axis=0)
         self.scale = float(np.linalg.norm(hi - lo)) or 1.0
         self.embree = have_embree() if use_embree is None else bool(use_embree and have_embree())
@@ -256,14 +260,15 @@ class MeshTracer:
                 again[idx] = (p2 >= 0) & (p2 == exclude[idx])
             prim[again] = -1
         hit = prim >= 0
+        i = np.nonzero(hit)[0]
+        every = i.size == n  # every ray hit: no scatter into full-size arrays
         t = np.full(n, np.inf)
         b = np.zeros((n, 3))
         ns = np.zeros((n, 3))
         ng = np.zeros((n, 3))
-        i = np.nonzero(hit)[0]
         if i.size:
-            pr = prim[i]
-            oo, dd = o[i], d[i]
+            pr = prim if every else prim[i]
+            oo, dd = (o, d) if every else (o[i], d[i])
             if self._face is not None:
                 face = self._face[pr]  # (k, 4, 3): p0, e1, e2, ng
                 p0, e1, e2, ngi = face[:, 0], face[:, 1], face[:, 2], face[:, 3]
@@ -279,27 +284,44 @@ class MeshTracer:
                 v = _dot(dd, qv) * inv
                 tt = _dot(e2, qv) * inv
             good = np.isfinite(tt) & (det != 0)
+            all_good = bool(good.all())
             # parallel to the triangle (grazing): fall back to the closest point of the ray's plane
-            u = np.where(good, u, 1 / 3)
-            v = np.where(good, v, 1 / 3)
-            u = np.clip(u, 0, 1)
-            v = np.clip(v, 0, 1)
+            if not all_good:
+                u = np.where(good, u, 1 / 3)
+                v = np.where(good, v, 1 / 3)
+            # clip to the triangle (np.clip's numbers, without its overhead)
+            u = np.minimum(np.maximum(u, 0.0), 1.0)
+            v = np.minimum(np.maximum(v, 0.0), 1.0)
             s = u + v
             over = s > 1
-            s = np.where(over, s, 1.0)
-            u = u / s
-            v = v / s
+            if over.any():
+                s = np.where(over, s, 1.0)
+                u = u / s
+                v = v / s
             w0 = 1 - u - v
-            if not good.all():
+            if not all_good:
                 pnt = p0 + u[:, None] * e1 + v[:, None] * e2
                 tt = np.where(good, tt, _dot(pnt - oo, dd))
-            t[i] = tt
-            b[i, 0], b[i, 1], b[i, 2] = w0, u, v
             if smooth:
-                fn = self.n[self.f[pr]]  # (k, 3, 3) vertex normals
+                if self._fn is not None:
+                    fn = self._fn[pr]  # (k, 3, 3) vertex normals
+                else:
+                    fn = self.n[self.f[pr]]
                 nsi = w0[:, None] * fn[:, 0] + u[:, None] * fn[:, 1] + v[:, None] * fn[:, 2]
                 ln = np.sqrt(_dot(nsi, nsi))[:, None]
-                ns[i] = np.where(ln > 0, nsi / np.where(ln > 0, ln, 1), ngi)
-            ng[i] = ngi
+                pos = ln > 0
+                nsi = np.where(pos, nsi / np.where(pos, ln, 1), ngi) if not pos.all() else nsi / ln
+            if every:
+                t = tt
+                b[:, 0], b[:, 1], b[:, 2] = w0, u, v
+                ng = np.ascontiguousarray(ngi)
+                if smooth:
+                    ns = nsi
+            else:
+                t[i] = tt
+                b[i, 0], b[i, 1], b[i, 2] = w0, u, v
+                ng[i] = ngi
+                if smooth:
+                    ns[i] = nsi
         p = o + np.where(hit, t, 0)[:, None] * d
         return {"hit": hit, "t": t, "prim": np.where(hit, prim, -1), "b": b, "p": p, "ns": ns, "ng": ng}

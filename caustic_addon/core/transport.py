@@ -380,7 +380,8 @@ def prepare_receivers(receivers) -> ReceiverSet:
 
 
 def _dot(a, b):
-    return np.einsum("ij,ij->i", a, b)
+    """Row-wise dot product of (n, 3) arrays (``einsum('ij,ij->i')``'s numbers, faster)."""
+    return (a[:, 0] * b[:, 0] + a[:, 2] * b[:, 2]) + a[:, 1] * b[:, 1]
 
 
 #: a ray is not tested against plane receivers whose plane it meets this much (relative to the
@@ -559,8 +560,6 @@ def trace(
             rec.island[j] = isl
             rec.uv[j] = uv
             rec.weight[j] = w[j]
-            rec.exit_o[j] = p[mask]
-            rec.exit_d[j] = dd[mask]
             rec.t_r[j] = t_hit
             rec.n_r[j] = nr
             w[j] = 0
@@ -593,64 +592,86 @@ def trace(
             # dielectrics: the medium stack
             die = ~mir
             if die.any():
-                jd = j[die]
-                Xd = X[die]
+                every = bool(die.all())  # no mirror among them: the rows themselves, no copies
+                jd = j if every else j[die]
+                Xd = X if every else X[die]
+                dd_d = dj if every else dj[die]
+                ng_d = ng if every else ng[die]
+                nsh_d = nsh if every else nsh[die]
                 dep = depth[jd]
-                st = stack[jd]
-                top_d = np.where(dep > 0, st[np.arange(jd.size), np.maximum(dep - 1, 0)], -1)
-                entering = _dot(dj[die], ng[die]) < 0
-                # leaving: the topmost occurrence of X on the stack
-                match = (st == Xd[:, None]) & (col[None] < dep[:, None])
-                found = match.any(axis=1)
-                last = cap - np.argmax(match[:, ::-1], axis=1)  # index of the topmost match
-                st_new = st.copy()
-                dep_new = dep.copy()
-                rows = np.arange(jd.size)
-                pe = entering
-                st_new[rows[pe], dep[pe]] = Xd[pe]
-                dep_new[pe] += 1
-                pl = ~entering & found
-                if pl.any():
-                    shifted = np.concatenate([st[pl, 1:], np.full((pl.sum(), 1), -1, st.dtype)], 1)
-                    st_new[pl] = np.where(col[None] >= last[pl, None], shifted, st[pl])
-                    dep_new[pl] -= 1
-                top_new = np.where(dep_new > 0, st_new[rows, np.maximum(dep_new - 1, 0)], -1)
+                top_d = np.where(dep > 0, stack[jd, np.maximum(dep - 1, 0)], -1)
+                entering = _dot(dd_d, ng_d) < 0
+                # leaving: the topmost occurrence of X on the stack (only leaving rows look)
+                found = np.zeros(jd.size, bool)
+                last = np.zeros(jd.size, np.int64)
+                lv = np.nonzero(~entering)[0]
+                st_l = None
+                if lv.size:
+                    st_l = stack[jd[lv]]
+                    match = (st_l == Xd[lv, None]) & (col[None] < dep[lv, None])
+                    found[lv] = match.any(axis=1)
+                    last[lv] = cap - np.argmax(match[:, ::-1], axis=1)  # index of the topmost match
+                dep_new = dep + np.where(entering, 1, np.where(found, -1, 0)).astype(dep.dtype)
+                # the new top: X where it enters; where X leaves from the top the entry below it,
+                # else (X left from below the top, or was not on the stack) the old top
+                top_new = np.where(entering, Xd, top_d)
+                from_top = found & (last == dep - 1)
+                if from_top.any():
+                    ft = np.nonzero(from_top)[0]
+                    below = stack[jd[ft], np.maximum(dep[ft] - 2, 0)]
+                    top_new[ft] = np.where(dep[ft] >= 2, below, -1)
                 n1 = np.where(~entering & ~found, ior_ch[Xd], ior_ch[top_d])
                 n2 = ior_ch[top_new]
-                kd = np.where(entering, ENTER, LEAVE).astype(np.int32)
                 same = n1 == n2
                 eta = n1 / n2
-                t_dir, tir = optics.refract(dj[die], nsh[die], eta)
+                t_dir, tir = optics.refract(dd_d, nsh_d, eta)
                 tir &= ~same
-                R, T, _ = optics.fresnel_dielectric(dj[die], nsh[die], eta)
+                R, T, _ = optics.fresnel_dielectric(dd_d, nsh_d, eta)
                 refr = ~same & ~tir
-                nd = np.where(same[:, None], dj[die], t_dir)  # t_dir holds the reflection at TIR
+                nd = np.where(same[:, None], dd_d, t_dir)  # t_dir holds the reflection at TIR
+                kd = np.where(entering, ENTER, LEAVE)
                 kd = np.where(same, PASS, np.where(tir, TIR, kd)).astype(np.int32)
                 # weights: Fresnel where it refracts, colour where it enters (not at TIR)
-                wj = w[jd]
-                books[jd[refr], _B["fresnel"]] += wj[refr] * R[refr, None]
-                wj[refr] *= T[refr, None]
+                jr = jd[refr]
+                wr = w[jr]
+                books[jr, _B["fresnel"]] += wr * R[refr, None]
+                w[jr] = wr * T[refr, None]
                 if tinted:  # (a colour of 1 changes nothing)
                     enter_ok = entering & ~tir
+                    je = jd[enter_ok]
                     c = glass.color[Xd[enter_ok]]
-                    books[jd[enter_ok], _B["colour"]] += wj[enter_ok] * (1 - c)
-                    wj[enter_ok] *= c
-                w[jd] = wj
-                # commit the stack (not at TIR)
+                    books[je, _B["colour"]] += w[je] * (1 - c)
+                    w[je] *= c
+                # commit the stack (not at TIR): push X where it enters, remove it where it leaves
                 commit = ~tir
-                stack[jd[commit]] = st_new[commit]
+                push = np.nonzero(entering & commit)[0]
+                stack[jd[push], dep[push]] = Xd[push]
+                pull = found & commit
+                if pull.any():
+                    k_l = np.nonzero(pull[lv])[0]  # rows of st_l
+                    sub = st_l[k_l]
+                    shifted = np.concatenate([sub[:, 1:], np.full((k_l.size, 1), -1, sub.dtype)], 1)
+                    stack[jd[lv[k_l]]] = np.where(col[None] >= last[lv[k_l], None], shifted, sub)
                 depth[jd[commit]] = dep_new[commit]
-                new_d[die] = nd
-                kind[die] = kd
+                if every:
+                    new_d = nd
+                    kind = kd
+                else:
+                    new_d[die] = nd
+                    kind[die] = kd
             code = glass.patch[face].astype(np.int64) * 8 + kind
             rec.events[j, rec.n_events[j]] = code
             rec.n_events[j] += 1
-            pos[j] = g["p"][ev]
+            pg = g["p"][ev]
+            pos[j] = pg
             dirs[j] = new_d
             last_face[j] = face
             side = np.where(_dot(new_d, ng) < 0, -1.0, 1.0)
             nudge[j] = ng * (side * NUDGE * scale)[:, None]
-            rec.exit_o[j] = g["p"][ev]
-            rec.exit_d[j] = new_d
         alive = i[~ended]
+    # the last segment of every path with a glass event starts at that event's point (landed
+    # paths included: their position and direction are not changed after the landing)
+    had = rec.n_events > 0
+    rec.exit_o[had] = pos[had]
+    rec.exit_d[had] = dirs[had]
     return rec
