@@ -59,7 +59,7 @@ import numpy as np
 
 from . import rayspace
 from . import transport as tp
-from .raster import inside_fraction, splat_exact, splat_points, splat_squares, splat_supersampled
+from .raster import along, inside_fraction, splat_exact, splat_points, splat_squares, splat_supersampled
 from .refine import Lattice, RayStore, _mix_records, clip_mixed, compact, leaf_fans, refine
 from .scene import BakeResult, BakeSettings, CausticScene, SceneError
 from .tracing import MeshTracer
@@ -390,7 +390,7 @@ def _deposit(acc: _Acc, frame, light, size, mask, P, tris, coverage):
     if not landed.any():
         return
     t = tris[landed]
-    w = F[landed] * P.field("weight", t.reshape(-1)).reshape(-1, 3, 3).mean(axis=1)
+    w = F[landed] * along(np.add, P.field("weight", t.reshape(-1)).reshape(-1, 3, 3), mean=True)
     uv = P.field("uv", t.reshape(-1)).reshape(-1, 3, 2) * size
     # one path at the three corners (or compact on one island): one receiver, corner 0's
     _splat(acc, uv, w, size, coverage, P.field("receiver", t[:, 0]))
@@ -458,7 +458,7 @@ def _corner_shares(acc, frame, light, size, mask, P, tris, coverage, mag=None):
     near = (f == tp.LANDED).all(axis=1)
     near &= (P.field("island", tris) == P.field("island", tris)[:, :1]).all(axis=1)
     near &= (P.field("receiver", tris) == P.field("receiver", tris)[:, :1]).all(axis=1)
-    near &= np.linalg.norm(uv.max(axis=1) - uv.min(axis=1), axis=1) <= FALLBACK_TEXELS
+    near &= np.linalg.norm(along(np.maximum, uv) - along(np.minimum, uv), axis=1) <= FALLBACK_TEXELS
     if near.any():
         before = acc.flux.sum(axis=(0, 1, 2)) + acc.books["off_texture"]
         _deposit(acc, frame, light, size, mask, P, tris[near], coverage)

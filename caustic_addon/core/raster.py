@@ -28,7 +28,29 @@ __all__ = [
     "splat_squares",
     "signed_area",
     "inside_fraction",
+    "along",
 ]
+
+
+def along(op, a, axis: int = 1, mean: bool = False) -> np.ndarray:
+    """``a`` reduced along a short ``axis`` (a triangle's corners) by the binary ufunc ``op``
+    (``np.minimum``, ``np.maximum``, ``np.add``), one slice after another: the numbers of
+    ``a.min(axis)`` / ``a.max(axis)`` / ``a.sum(axis)`` (``mean``: ``a.mean(axis)``), which numpy
+    reduces several times slower over a short middle axis."""
+    a = np.asarray(a)
+    n = a.shape[axis]
+    sl = [slice(None)] * a.ndim
+
+    def part(k):
+        sl[axis] = k
+        return a[tuple(sl)]
+
+    out = part(0)
+    for k in range(1, n):
+        out = op(out, part(k))
+    if mean:
+        out = out / n
+    return out if n > 1 else out.copy()
 
 
 def signed_area(p) -> np.ndarray:
@@ -65,8 +87,8 @@ def splat_exact(p, weight, width: int, height: int, degenerate_rtol: float = 1e-
     if m == 0:
         img = out.reshape(height, width + 1, k)[:, :width]
         return img[..., 0] if squeeze else img
-    lo = p.min(axis=1)
-    hi = p.max(axis=1)
+    lo = along(np.minimum, p)
+    hi = along(np.maximum, p)
     area = signed_area(p)
     flo = np.floor(lo)
     fhi = np.floor(hi)
@@ -76,7 +98,7 @@ def splat_exact(p, weight, width: int, height: int, degenerate_rtol: float = 1e-
     # whole weight into one texel: triangles inside one texel, and degenerate ones at the centroid
     direct = one | degen
     if direct.any():
-        c = p[direct].mean(axis=1)
+        c = along(np.add, p[direct], mean=True)
         col = np.floor(c[:, 0]).astype(np.int64)
         row = np.floor(c[:, 1]).astype(np.int64)
         ok = (col >= 0) & (col < width) & (row >= 0) & (row < height)
@@ -98,7 +120,7 @@ def splat_exact(p, weight, width: int, height: int, degenerate_rtol: float = 1e-
 
 
 def _is_degenerate(p, degenerate_rtol):
-    lo, hi = p.min(axis=1), p.max(axis=1)
+    lo, hi = along(np.minimum, p), along(np.maximum, p)
     ext = np.maximum(hi[:, 0] - lo[:, 0], hi[:, 1] - lo[:, 1])
     return ~(np.abs(signed_area(p)) > degenerate_rtol * ext * ext)
 
@@ -115,10 +137,10 @@ def inside_fraction(p, width: int, height: int, degenerate_rtol: float = 1e-10) 
     out = np.ones(m)
     if m == 0:
         return out
-    lo, hi = p.min(axis=1), p.max(axis=1)
+    lo, hi = along(np.minimum, p), along(np.maximum, p)
     inside = (lo[:, 0] >= 0) & (lo[:, 1] >= 0) & (hi[:, 0] <= width) & (hi[:, 1] <= height)
     degen = _is_degenerate(p, degenerate_rtol)
-    c = p.mean(axis=1)
+    c = along(np.add, p, mean=True)
     cin = (c[:, 0] >= 0) & (c[:, 0] < width) & (c[:, 1] >= 0) & (c[:, 1] < height)
     out[degen] = cin[degen]
     todo = np.nonzero(~inside & ~degen)[0]

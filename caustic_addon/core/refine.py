@@ -32,6 +32,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from . import transport as tp
+from .raster import along
 
 __all__ = ["Lattice", "RayStore", "refine", "leaf_fans", "clip_mixed", "coarse_demand", "COMPACT", "compact"]
 
@@ -47,7 +48,7 @@ def compact(fate, receiver, island, uv_texels):
     cut along the boundary would put it."""
     landed = (fate == tp.LANDED).all(axis=1)
     same = (receiver == receiver[:, :1]).all(axis=1) & (island == island[:, :1]).all(axis=1)
-    ext = uv_texels.max(axis=1) - uv_texels.min(axis=1)
+    ext = along(np.maximum, uv_texels) - along(np.minimum, uv_texels)
     return landed & same & (np.linalg.norm(ext, axis=1) <= COMPACT)
 
 
@@ -165,16 +166,16 @@ def _priority(store: RayStore, lat, lev, ci, cj, size, tol, flux_fn):
     # the cell's four fan triangles (centre, corner k, corner k + 1)
     fan = np.stack([np.full(4, 4), np.arange(4), (np.arange(4) + 1) % 4], axis=1)  # (4, 3)
     Ft = flux_fn(st[:, fan].reshape(-1, 3, 2)).reshape(m, 4)
-    wl = np.where(landed, rec.weight[rows].mean(axis=2), 0.0)  # (m, 5)
-    carried = Ft * wl[:, fan].mean(axis=2)  # landed flux of each fan triangle
+    wl = np.where(landed, along(np.add, rec.weight[rows], 2, mean=True), 0.0)  # (m, 5)
+    carried = Ft * along(np.add, wl[:, fan], 2, mean=True)  # landed flux of each fan triangle
     wt = np.where(on_tex, wl, 0.0)
     q = uv[:, fan]  # (m, 4, 3, 2)
     e1, e2 = q[:, :, 1] - q[:, :, 0], q[:, :, 2] - q[:, :, 0]
     area = 0.5 * np.abs(e1[..., 0] * e2[..., 1] - e1[..., 1] * e2[..., 0])
     F = Ft.sum(axis=1)
-    lw = wt.mean(axis=1)  # landed weight on the texture
-    lo = np.where(landed[..., None], uv, np.inf).min(axis=1)
-    hi = np.where(landed[..., None], uv, -np.inf).max(axis=1)
+    lw = along(np.add, wt, mean=True)  # landed weight on the texture
+    lo = along(np.minimum, np.where(landed[..., None], uv, np.inf))
+    hi = along(np.maximum, np.where(landed[..., None], uv, -np.inf))
     foot = np.where(any_landed, np.linalg.norm(np.maximum(hi - lo, 0), axis=1), 0.0)
     # rays that took different paths but all land within COMPACT texels on one receiver island
     # (a scanned mesh's bumps change the path, not where it lands) are treated as one path
