@@ -105,11 +105,16 @@ class RayStore:
         s, t = self.lat.param(i, j)
         rec = self.trace_fn(s, t)
         self.traced += ids.size
+        n_old = self.ids.size
         all_ids = np.concatenate([self.ids, ids])
         order = np.argsort(all_ids, kind="stable")
         self.ids = all_ids[order]
-        self.rec = rec if self.rec is None else tp.PathRecord.concat([self.rec, rec])
-        self.rec = self.rec.take(order)
+        if self.rec is None:
+            self.rec = rec.take(order)
+        else:  # the old and the new rays each put in their sorted place (one copy)
+            where = np.empty(order.size, np.int64)
+            where[order] = np.arange(order.size)
+            self.rec = tp.PathRecord.interleave(self.rec, where[:n_old], rec, where[n_old:])
         self.key = np.concatenate([self.key, rec.key()])[order]  # the new rays' keys only
 
     def rows(self, ids) -> np.ndarray:

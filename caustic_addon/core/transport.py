@@ -183,6 +183,20 @@ class PathRecord:
             **{f.name: np.concatenate([getattr(r, f.name) for r in records]) for f in fields(PathRecord)}
         )
 
+    @staticmethod
+    def interleave(a: PathRecord, rows_a, b: PathRecord, rows_b) -> PathRecord:
+        """One record of ``len(a) + len(b)`` rays: ``a``'s at ``rows_a``, ``b``'s at ``rows_b``
+        (together every row once); one copy of each field (not a concatenation and a take)."""
+        n = len(a) + len(b)
+        out = {}
+        for f in fields(PathRecord):
+            x, y = getattr(a, f.name), getattr(b, f.name)
+            z = np.empty((n,) + x.shape[1:], x.dtype)
+            z[rows_a] = x
+            z[rows_b] = y
+            out[f.name] = z
+        return PathRecord(**out)
+
     def key(self) -> np.ndarray:
         """64-bit path signature per ray (uint64): fate, the event sequence, receiver, island.
 
