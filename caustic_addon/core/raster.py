@@ -249,27 +249,29 @@ def _split(e, ta, tb, c0, dc, limit):
     """Cut parameter intervals [ta, tb] of edges ``e`` where c0[e] + t dc[e] crosses an integer
     in [0, limit]. Returns the pieces (e, ta, tb) in order along each edge (no sorting needed:
     the crossings are generated in increasing t)."""
-    ca = c0[e] + ta * dc[e]
-    cb = c0[e] + tb * dc[e]
+    c0e, dce = c0[e], dc[e]
+    ca = c0e + ta * dce
+    cb = c0e + tb * dce
     lo = np.maximum(np.ceil(np.minimum(ca, cb)), 0)
     hi = np.minimum(np.floor(np.maximum(ca, cb)), limit)
-    n = np.where(dc[e] != 0, np.maximum(hi - lo + 1, 0), 0).astype(np.int64)
+    n = np.where(dce != 0, np.maximum(hi - lo + 1, 0), 0).astype(np.int64)
     m = n + 1  # pieces per interval
     off = np.cumsum(m) - m
     tot = int(m.sum())
     owner = np.repeat(np.arange(e.size), m)
     j = np.arange(tot) - off[owner]  # piece index within its interval
     # breakpoint j (1..n) of interval i: the j-th crossing in increasing t
-    inc = dc[e] > 0
+    inc = dce > 0
+    c0o, dco, lo_o, hi_o, ta_o, tb_o, inc_o = (x[owner] for x in (c0e, dce, lo, hi, ta, tb, inc))
 
-    def crossing(i, jj):
-        k = np.where(inc[i], lo[i] + (jj - 1), hi[i] - (jj - 1))
+    def crossing(jj):
+        k = np.where(inc_o, lo_o + (jj - 1), hi_o - (jj - 1))
         with np.errstate(divide="ignore", invalid="ignore"):
-            t = (k - c0[e[i]]) / dc[e[i]]
-        return np.clip(t, ta[i], tb[i])
+            t = (k - c0o) / dco
+        return np.minimum(np.maximum(t, ta_o), tb_o)  # np.clip's numbers
 
-    start = np.where(j == 0, ta[owner], crossing(owner, j))
-    end = np.where(j == n[owner], tb[owner], crossing(owner, j + 1))
+    start = np.where(j == 0, ta_o, crossing(j))
+    end = np.where(j == n[owner], tb_o, crossing(j + 1))
     return e[owner], start, end
 
 
