@@ -39,6 +39,12 @@ __all__ = ["Lattice", "RayStore", "refine", "leaf_fans", "clip_mixed", "coarse_d
 #: texels within which the landings of rays on different paths count as one landing (see
 #: :func:`compact`)
 COMPACT = 0.5
+#: how bad a cell is where its rays took two paths (three or more: 1); its split priority is this
+#: times its landed flux. Measured against the photon references (bunny: noise 0.47%): 0.3 takes
+#: the bunny at 256^2 / 512^2 rays from 12.6% / 6.3% L1 to 11.8% / 6.0% (0.5: 11.9% / 6.0%; the
+#: ball, wine glass and glass of water within 0.1%), but the studio's table and backdrop at 256^2
+#: rays, 32^2 texels, from 0.25% / 0.79% to 0.37% / 1.02%: kept at 0.1
+MIXED2 = 0.1
 
 
 def compact(fate, receiver, island, uv_texels):
@@ -202,7 +208,7 @@ def _priority(store: RayStore, lat, lev, ci, cj, size, tol, flux_fn):
     # a cell on a boundary between paths is cut along it (straight within a fan triangle); where
     # three or more paths meet the deposit falls back to corner shares
     n_keys = 1 + (np.sort(key, axis=1)[:, 1:] != np.sort(key, axis=1)[:, :-1]).sum(axis=1)
-    bad_mixed = np.where(n_keys >= 3, 1.0, 0.1)
+    bad_mixed = np.where(n_keys >= 3, 1.0, MIXED2)
     bad = np.where(mixed, bad_mixed, np.where(any_landed, smooth, 0.0))
     prio = np.where((mixed | (bad > tol)) & (lw > 0), F * lw * bad, 0.0)
     return prio, mixed
