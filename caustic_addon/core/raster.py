@@ -262,16 +262,15 @@ def _split(e, ta, tb, c0, dc, limit):
     j = np.arange(tot) - off[owner]  # piece index within its interval
     # breakpoint j (1..n) of interval i: the j-th crossing in increasing t
     inc = dce > 0
-    c0o, dco, lo_o, hi_o, ta_o, tb_o, inc_o = (x[owner] for x in (c0e, dce, lo, hi, ta, tb, inc))
 
-    def crossing(jj):
-        k = np.where(inc_o, lo_o + (jj - 1), hi_o - (jj - 1))
+    def crossing(i, jj):
+        k = np.where(inc[i], lo[i] + (jj - 1), hi[i] - (jj - 1))
         with np.errstate(divide="ignore", invalid="ignore"):
-            t = (k - c0o) / dco
-        return np.minimum(np.maximum(t, ta_o), tb_o)  # np.clip's numbers
+            t = (k - c0e[i]) / dce[i]
+        return np.minimum(np.maximum(t, ta[i]), tb[i])  # np.clip's numbers
 
-    start = np.where(j == 0, ta_o, crossing(j))
-    end = np.where(j == n[owner], tb_o, crossing(j + 1))
+    start = np.where(j == 0, ta[owner], crossing(owner, j))
+    end = np.where(j == n[owner], tb[owner], crossing(owner, j + 1))
     return e[owner], start, end
 
 
