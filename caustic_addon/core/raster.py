@@ -28,7 +28,29 @@ __all__ = [
     "splat_squares",
     "signed_area",
     "inside_fraction",
+    "along",
 ]
+
+
+def along(op, a, axis: int = 1, mean: bool = False) -> np.ndarray:
+    """``a`` reduced along a short ``axis`` (a triangle's corners) by the binary ufunc ``op``
+    (``np.minimum``, ``np.maximum``, ``np.add``), one slice after another: the numbers of
+    ``a.min(axis)`` / ``a.max(axis)`` / ``a.sum(axis)`` (``mean``: ``a.mean(axis)``), which numpy
+    reduces several times slower over a short middle axis."""
+    a = np.asarray(a)
+    n = a.shape[axis]
+    sl = [slice(None)] * a.ndim
+
+    def part(k):
+        sl[axis] = k
+        return a[tuple(sl)]
+
+    out = part(0)
+    for k in range(1, n):
+        out = op(out, part(k))
+    if mean:
+        out = out / n
+    return out if n > 1 else out.copy()
 
 
 def signed_area(p) -> np.ndarray:
@@ -65,8 +87,8 @@ def splat_exact(p, weight, width: int, height: int, degenerate_rtol: float = 1e-
     if m == 0:
         img = out.reshape(height, width + 1, k)[:, :width]
         return img[..., 0] if squeeze else img
-    lo = p.min(axis=1)
-    hi = p.max(axis=1)
+    lo = along(np.minimum, p)
+    hi = along(np.maximum, p)
     area = signed_area(p)
     flo = np.floor(lo)
     fhi = np.floor(hi)
@@ -76,7 +98,7 @@ def splat_exact(p, weight, width: int, height: int, degenerate_rtol: float = 1e-
     # whole weight into one texel: triangles inside one texel, and degenerate ones at the centroid
     direct = one | degen
     if direct.any():
-        c = p[direct].mean(axis=1)
+        c = along(np.add, p[direct], mean=True)
         col = np.floor(c[:, 0]).astype(np.int64)
         row = np.floor(c[:, 1]).astype(np.int64)
         ok = (col >= 0) & (col < width) & (row >= 0) & (row < height)
@@ -98,7 +120,7 @@ def splat_exact(p, weight, width: int, height: int, degenerate_rtol: float = 1e-
 
 
 def _is_degenerate(p, degenerate_rtol):
-    lo, hi = p.min(axis=1), p.max(axis=1)
+    lo, hi = along(np.minimum, p), along(np.maximum, p)
     ext = np.maximum(hi[:, 0] - lo[:, 0], hi[:, 1] - lo[:, 1])
     return ~(np.abs(signed_area(p)) > degenerate_rtol * ext * ext)
 
@@ -115,10 +137,10 @@ def inside_fraction(p, width: int, height: int, degenerate_rtol: float = 1e-10) 
     out = np.ones(m)
     if m == 0:
         return out
-    lo, hi = p.min(axis=1), p.max(axis=1)
+    lo, hi = along(np.minimum, p), along(np.maximum, p)
     inside = (lo[:, 0] >= 0) & (lo[:, 1] >= 0) & (hi[:, 0] <= width) & (hi[:, 1] <= height)
     degen = _is_degenerate(p, degenerate_rtol)
-    c = p.mean(axis=1)
+    c = along(np.add, p, mean=True)
     cin = (c[:, 0] >= 0) & (c[:, 0] < width) & (c[:, 1] >= 0) & (c[:, 1] < height)
     out[degen] = cin[degen]
     todo = np.nonzero(~inside & ~degen)[0]
@@ -227,24 +249,25 @@ def _split(e, ta, tb, c0, dc, limit):
     """Cut parameter intervals [ta, tb] of edges ``e`` where c0[e] + t dc[e] crosses an integer
     in [0, limit]. Returns the pieces (e, ta, tb) in order along each edge (no sorting needed:
     the crossings are generated in increasing t)."""
-    ca = c0[e] + ta * dc[e]
-    cb = c0[e] + tb * dc[e]
+    c0e, dce = c0[e], dc[e]
+    ca = c0e + ta * dce
+    cb = c0e + tb * dce
     lo = np.maximum(np.ceil(np.minimum(ca, cb)), 0)
     hi = np.minimum(np.floor(np.maximum(ca, cb)), limit)
-    n = np.where(dc[e] != 0, np.maximum(hi - lo + 1, 0), 0).astype(np.int64)
+    n = np.where(dce != 0, np.maximum(hi - lo + 1, 0), 0).astype(np.int64)
     m = n + 1  # pieces per interval
     off = np.cumsum(m) - m
     tot = int(m.sum())
     owner = np.repeat(np.arange(e.size), m)
     j = np.arange(tot) - off[owner]  # piece index within its interval
     # breakpoint j (1..n) of interval i: the j-th crossing in increasing t
-    inc = dc[e] > 0
+    inc = dce > 0
 
     def crossing(i, jj):
         k = np.where(inc[i], lo[i] + (jj - 1), hi[i] - (jj - 1))
         with np.errstate(divide="ignore", invalid="ignore"):
-            t = (k - c0[e[i]]) / dc[e[i]]
-        return np.clip(t, ta[i], tb[i])
+            t = (k - c0e[i]) / dce[i]
+        return np.minimum(np.maximum(t, ta[i]), tb[i])  # np.clip's numbers
 
     start = np.where(j == 0, ta[owner], crossing(owner, j))
     end = np.where(j == n[owner], tb[owner], crossing(owner, j + 1))
