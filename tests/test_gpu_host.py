@@ -155,3 +155,57 @@ def test_new_textures_are_zero_even_where_memory_was_used(name):
         z = h.texture(64, 32)
         assert np.array_equal(h.read_texture(z), np.zeros((32, 64, 4), np.float32))
         h.release(z)
+
+
+def _constant_spec(k: int):
+    from caustic_addon.gpu.host import ShaderSpec
+
+    return ShaderSpec(
+        name=f"test_constant_{k}",
+        vertex_source="void main() { gl_Position = vec4(pos, 0.0, 1.0); }",
+        fragment_source=f"void main() {{ out_a = vec4({k}.0, 0.0, 0.0, 1.0); }}",
+        vertex_in=(("vec2", "pos"),),
+        fragment_out=("out_a",),
+        libraries=(),
+    )
+
+
+def test_blender_draw_binds_its_program_whatever_the_context_believes():
+    """draw() runs its own program even where GL's current program is not the one Blender's
+    context believes bound. Blender binds a shader only when the context's bound-shader pointer
+    differs from it, and freeing the bound shader (a Python GPUShader dropped after drawing, as
+    the preview's) leaves that pointer dangling: a shader allocated later at the same address was
+    never bound, and the freed one's GL program ran instead (the preview's path search got the
+    preview shader's output: non-finite records, garbage texels). Which address a new shader gets
+    is the allocator's choice, so the test makes the same mismatch on purpose: another program
+    made current behind Blender's back."""
+    import ctypes
+    import ctypes.util
+
+    h = host_or_skip("blender")
+    try:
+        gl = ctypes.CDLL(ctypes.util.find_library("OpenGL") or "libOpenGL.so.0")
+    except OSError as e:
+        pytest.skip(f"no libOpenGL to make the mismatch with: {e}")
+    if h.backend != "OPENGL":
+        pytest.skip(f"the mismatch is made with GL calls; Blender runs {h.backend}")
+
+    def current_program():
+        v = ctypes.c_int(-1)
+        gl.glGetIntegerv(0x8B8D, ctypes.byref(v))  # GL_CURRENT_PROGRAM
+        return v.value
+
+    fb = h.framebuffer([h.texture(4, 4)])
+    a, b = h.program(_constant_spec(1)), h.program(_constant_spec(2))
+    ma, mb = h.fullscreen_mesh(a), h.fullscreen_mesh(b)
+    h.draw(fb, b, mb)
+    assert (h.read(fb)[..., 0] == 2).all()
+    b_name = current_program()
+    for _ in range(2):
+        h.draw(fb, a, ma)
+        assert (h.read(fb)[..., 0] == 1).all()
+        assert current_program() != b_name
+        gl.glUseProgram(b_name)  # what a freed bound shader leaves: GL runs another program
+        h.draw(fb, a, ma)
+        assert (h.read(fb)[..., 0] == 1).all(), "draw() ran the program GL had current, not its own"
+    h.release(ma, mb, a, b, fb, *fb.targets)

@@ -424,6 +424,10 @@ def draw_receiver(view_matrix, projection_matrix, scale: float, depth_bias: floa
         shader.uniform_sampler("caustic", state.passes.image_texture.native)
         batch.draw(shader)
     finally:
+        # left bound, the shader freed later (toggle off, unregister) would leave Blender's
+        # bound-shader pointer dangling: the next shader allocated there would never be bound
+        # (see BlenderHost.draw)
+        gpu.shader.unbind()
         gpu.state.blend_set("NONE")
         gpu.state.depth_test_set("NONE")
     return True

@@ -299,6 +299,13 @@ class BlenderHost(Host):
                 gpu.state.depth_test_set("NONE")
                 gpu.state.depth_mask_set(False)
             try:
+                # Blender binds a shader only when its context's bound-shader pointer differs, and
+                # freeing the bound shader (any Python GPUShader dropped after drawing, as the
+                # preview's) leaves that pointer dangling: a shader allocated later at the same
+                # address was never bound and the freed one's GL program ran instead (the path
+                # search got the preview shader's output: garbage records). Unbinding first makes
+                # bind() really bind; unbinding after lets our programs be freed safely.
+                gpu.shader.unbind()
                 shader.bind()
                 if ubo is not None:
                     ubo.update(self._pack(program.spec, values))
@@ -307,6 +314,7 @@ class BlenderHost(Host):
                     shader.uniform_sampler(name, textures[name].native)
                 mesh.native.draw(shader)
             finally:
+                gpu.shader.unbind()
                 gpu.state.face_culling_set("NONE")
                 gpu.state.blend_set("NONE")
                 gpu.state.depth_test_set("NONE")
@@ -321,8 +329,12 @@ class BlenderHost(Host):
         return np.array(buf, dtype=np.float32).reshape(h, w, 4)
 
     def release(self, *objects):
-        # Blender frees GPU objects when their Python wrappers go; drop ours.
+        # Blender frees GPU objects when their Python wrappers go; drop ours (a program unbound
+        # first: see draw()).
         for obj in objects:
+            if isinstance(obj, Program) and obj.native is not None:
+                with contextlib.suppress(SystemError):  # no GPU context: nothing is bound
+                    self._gpu.shader.unbind()
             obj.native = None
 
     def close(self):
