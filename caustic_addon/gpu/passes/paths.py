@@ -378,7 +378,6 @@ class PathSearch:
     def trace_grid(self, n: int, channel: int = 1):
         """Trace the n x n grid into the (n, n) targets (kept on the GPU: ``targets(n, n)``)."""
         texs, fb = self.targets(n, n)
-        self.host.clear(fb)  # see _trace_batch_timed
         self.host.draw(
             fb, self.p_trace, self.q_trace, uniforms=self._uniforms(channel, 0, n), textures=self._tex()
         )
@@ -418,11 +417,6 @@ class PathSearch:
             tex_b = h.texture(w, rows, tb)
         try:
             _, fb = self.targets(w, rows)
-            # the targets are kept per size: clear them first, so that no record can carry what an
-            # earlier batch left. (On Blender's host under llvmpipe the fourth and fifth slots of
-            # some batches come back non-finite for whole texel rows: without this clear in 8 of 16
-            # runs of tests/test_preview.py, with it in fewer, not none; the cause is still open.)
-            h.clear(fb)
             h.draw(
                 fb,
                 self.p_trace,
