@@ -200,6 +200,7 @@ def test_blender_draw_binds_its_program_whatever_the_context_believes():
     ma, mb = h.fullscreen_mesh(a), h.fullscreen_mesh(b)
     h.draw(fb, b, mb)
     assert (h.read(fb)[..., 0] == 2).all()
+    b.native[0].bind()  # to learn b's GL program name (draw() leaves a built-in shader bound)
     b_name = current_program()
     for _ in range(2):
         h.draw(fb, a, ma)

@@ -421,6 +421,8 @@ def draw_receiver(view_matrix, projection_matrix, scale, depth_bias: float = DEP
     import gpu
     from mathutils import Matrix
 
+    from ..gpu.hosts.blender_host import unbind_shader
+
     if not state.ready:
         return False
     batches = _receiver_batches()
@@ -444,7 +446,7 @@ def draw_receiver(view_matrix, projection_matrix, scale, depth_bias: float = DEP
         # left bound, the shader freed later (toggle off, unregister) would leave Blender's
         # bound-shader pointer dangling: the next shader allocated there would never be bound
         # (see BlenderHost.draw)
-        gpu.shader.unbind()
+        unbind_shader(gpu)
         gpu.state.blend_set("NONE")
         gpu.state.depth_test_set("NONE")
     return True

@@ -123,6 +123,17 @@ def _block_layout(spec: ShaderSpec):
     return order, pad
 
 
+def unbind_shader(gpu) -> None:
+    """Move Blender's bound-shader pointer off any shader of ours (see :meth:`BlenderHost.draw`).
+
+    ``gpu.shader.unbind()`` resets it on Blender 5.0, but on 4.2 it is a no-op in release builds
+    (its body is debug-only there: measured, the next ``bind()`` of the shader the context
+    believes bound left another program current); binding one of Blender's built-in shaders,
+    which Blender never frees, moves it on both."""
+    gpu.shader.unbind()
+    gpu.shader.from_builtin("UNIFORM_COLOR").bind()
+
+
 class BlenderHost(Host):
     name = "blender"
 
@@ -305,7 +316,7 @@ class BlenderHost(Host):
                 # address was never bound and the freed one's GL program ran instead (the path
                 # search got the preview shader's output: garbage records). Unbinding first makes
                 # bind() really bind; unbinding after lets our programs be freed safely.
-                gpu.shader.unbind()
+                unbind_shader(gpu)
                 shader.bind()
                 if ubo is not None:
                     ubo.update(self._pack(program.spec, values))
@@ -314,7 +325,7 @@ class BlenderHost(Host):
                     shader.uniform_sampler(name, textures[name].native)
                 mesh.native.draw(shader)
             finally:
-                gpu.shader.unbind()
+                unbind_shader(gpu)
                 gpu.state.face_culling_set("NONE")
                 gpu.state.blend_set("NONE")
                 gpu.state.depth_test_set("NONE")
@@ -334,7 +345,7 @@ class BlenderHost(Host):
         for obj in objects:
             if isinstance(obj, Program) and obj.native is not None:
                 with contextlib.suppress(SystemError):  # no GPU context: nothing is bound
-                    self._gpu.shader.unbind()
+                    unbind_shader(self._gpu)
             obj.native = None
 
     def close(self):
