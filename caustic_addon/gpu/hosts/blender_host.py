@@ -126,10 +126,10 @@ def _block_layout(spec: ShaderSpec):
 def unbind_shader(gpu) -> None:
     """Move Blender's bound-shader pointer off any shader of ours (see :meth:`BlenderHost.draw`).
 
-    ``gpu.shader.unbind()`` resets it on Blender 5.0, but on 4.2 it is a no-op in release builds
-    (its body is debug-only there: measured, the next ``bind()`` of the shader the context
-    believes bound left another program current); binding one of Blender's built-in shaders,
-    which Blender never frees, moves it on both."""
+    ``gpu.shader.unbind()`` resets it on Blender 5.0 but not on 4.2 (measured with bpy 4.2.23:
+    after it, ``bind()`` of the shader the context believed bound left another GL program
+    current); binding one of Blender's built-in shaders, which Blender never frees, moves it on
+    both."""
     gpu.shader.unbind()
     gpu.shader.from_builtin("UNIFORM_COLOR").bind()
 
