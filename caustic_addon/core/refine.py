@@ -32,12 +32,19 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from . import transport as tp
+from .raster import along
 
 __all__ = ["Lattice", "RayStore", "refine", "leaf_fans", "clip_mixed", "coarse_demand", "COMPACT", "compact"]
 
 #: texels within which the landings of rays on different paths count as one landing (see
 #: :func:`compact`)
 COMPACT = 0.5
+#: how bad a cell is where its rays took two paths (three or more: 1); its split priority is this
+#: times its landed flux. Measured against the photon references (bunny: noise 0.47%): 0.3 takes
+#: the bunny at 256^2 / 512^2 rays from 12.6% / 6.3% L1 to 11.8% / 6.0% (0.5: 11.9% / 6.0%; the
+#: ball, wine glass and glass of water within 0.1%), but the studio's table and backdrop at 256^2
+#: rays, 32^2 texels, from 0.25% / 0.79% to 0.37% / 1.02%: kept at 0.1
+MIXED2 = 0.1
 
 
 def compact(fate, receiver, island, uv_texels):
@@ -47,7 +54,7 @@ def compact(fate, receiver, island, uv_texels):
     cut along the boundary would put it."""
     landed = (fate == tp.LANDED).all(axis=1)
     same = (receiver == receiver[:, :1]).all(axis=1) & (island == island[:, :1]).all(axis=1)
-    ext = uv_texels.max(axis=1) - uv_texels.min(axis=1)
+    ext = along(np.maximum, uv_texels) - along(np.minimum, uv_texels)
     return landed & same & (np.linalg.norm(ext, axis=1) <= COMPACT)
 
 
@@ -104,11 +111,16 @@ class RayStore:
         s, t = self.lat.param(i, j)
         rec = self.trace_fn(s, t)
         self.traced += ids.size
+        n_old = self.ids.size
         all_ids = np.concatenate([self.ids, ids])
         order = np.argsort(all_ids, kind="stable")
         self.ids = all_ids[order]
-        self.rec = rec if self.rec is None else tp.PathRecord.concat([self.rec, rec])
-        self.rec = self.rec.take(order)
+        if self.rec is None:
+            self.rec = rec.take(order)
+        else:  # the old and the new rays each put in their sorted place (one copy)
+            where = np.empty(order.size, np.int64)
+            where[order] = np.arange(order.size)
+            self.rec = tp.PathRecord.interleave(self.rec, where[:n_old], rec, where[n_old:])
         self.key = np.concatenate([self.key, rec.key()])[order]  # the new rays' keys only
 
     def rows(self, ids) -> np.ndarray:
@@ -165,16 +177,16 @@ def _priority(store: RayStore, lat, lev, ci, cj, size, tol, flux_fn):
     # the cell's four fan triangles (centre, corner k, corner k + 1)
     fan = np.stack([np.full(4, 4), np.arange(4), (np.arange(4) + 1) % 4], axis=1)  # (4, 3)
     Ft = flux_fn(st[:, fan].reshape(-1, 3, 2)).reshape(m, 4)
-    wl = np.where(landed, rec.weight[rows].mean(axis=2), 0.0)  # (m, 5)
-    carried = Ft * wl[:, fan].mean(axis=2)  # landed flux of each fan triangle
+    wl = np.where(landed, along(np.add, rec.weight[rows], 2, mean=True), 0.0)  # (m, 5)
+    carried = Ft * along(np.add, wl[:, fan], 2, mean=True)  # landed flux of each fan triangle
     wt = np.where(on_tex, wl, 0.0)
     q = uv[:, fan]  # (m, 4, 3, 2)
     e1, e2 = q[:, :, 1] - q[:, :, 0], q[:, :, 2] - q[:, :, 0]
     area = 0.5 * np.abs(e1[..., 0] * e2[..., 1] - e1[..., 1] * e2[..., 0])
     F = Ft.sum(axis=1)
-    lw = wt.mean(axis=1)  # landed weight on the texture
-    lo = np.where(landed[..., None], uv, np.inf).min(axis=1)
-    hi = np.where(landed[..., None], uv, -np.inf).max(axis=1)
+    lw = along(np.add, wt, mean=True)  # landed weight on the texture
+    lo = along(np.minimum, np.where(landed[..., None], uv, np.inf))
+    hi = along(np.maximum, np.where(landed[..., None], uv, -np.inf))
     foot = np.where(any_landed, np.linalg.norm(np.maximum(hi - lo, 0), axis=1), 0.0)
     # rays that took different paths but all land within COMPACT texels on one receiver island
     # (a scanned mesh's bumps change the path, not where it lands) are treated as one path
@@ -196,7 +208,7 @@ def _priority(store: RayStore, lat, lev, ci, cj, size, tol, flux_fn):
     # a cell on a boundary between paths is cut along it (straight within a fan triangle); where
     # three or more paths meet the deposit falls back to corner shares
     n_keys = 1 + (np.sort(key, axis=1)[:, 1:] != np.sort(key, axis=1)[:, :-1]).sum(axis=1)
-    bad_mixed = np.where(n_keys >= 3, 1.0, 0.1)
+    bad_mixed = np.where(n_keys >= 3, 1.0, MIXED2)
     bad = np.where(mixed, bad_mixed, np.where(any_landed, smooth, 0.0))
     prio = np.where((mixed | (bad > tol)) & (lw > 0), F * lw * bad, 0.0)
     return prio, mixed

@@ -123,6 +123,17 @@ def _block_layout(spec: ShaderSpec):
     return order, pad
 
 
+def unbind_shader(gpu) -> None:
+    """Move Blender's bound-shader pointer off any shader of ours (see :meth:`BlenderHost.draw`).
+
+    ``gpu.shader.unbind()`` resets it on Blender 5.0 but not on 4.2 (measured with bpy 4.2.23:
+    after it, ``bind()`` of the shader the context believed bound left another GL program
+    current); binding one of Blender's built-in shaders, which Blender never frees, moves it on
+    both."""
+    gpu.shader.unbind()
+    gpu.shader.from_builtin("UNIFORM_COLOR").bind()
+
+
 class BlenderHost(Host):
     name = "blender"
 
@@ -309,6 +320,13 @@ class BlenderHost(Host):
                 gpu.state.depth_test_set("NONE")
                 gpu.state.depth_mask_set(False)
             try:
+                # Blender binds a shader only when its context's bound-shader pointer differs, and
+                # freeing the bound shader (any Python GPUShader dropped after drawing, as the
+                # preview's) leaves that pointer dangling: a shader allocated later at the same
+                # address was never bound and the freed one's GL program ran instead (the path
+                # search got the preview shader's output: garbage records). Unbinding first makes
+                # bind() really bind; unbinding after lets our programs be freed safely.
+                unbind_shader(gpu)
                 shader.bind()
                 if ubo is not None:
                     ubo.update(self._pack(program.spec, values))
@@ -317,6 +335,7 @@ class BlenderHost(Host):
                     shader.uniform_sampler(name, textures[name].native)
                 mesh.native.draw(shader)
             finally:
+                unbind_shader(gpu)
                 gpu.state.face_culling_set("NONE")
                 gpu.state.blend_set("NONE")
                 gpu.state.depth_test_set("NONE")
@@ -331,8 +350,12 @@ class BlenderHost(Host):
         return np.array(buf, dtype=np.float32).reshape(h, w, 4)
 
     def release(self, *objects):
-        # Blender frees GPU objects when their Python wrappers go; drop ours.
+        # Blender frees GPU objects when their Python wrappers go; drop ours (a program unbound
+        # first: see draw()).
         for obj in objects:
+            if isinstance(obj, Program) and obj.native is not None:
+                with contextlib.suppress(SystemError):  # no GPU context: nothing is bound
+                    unbind_shader(self._gpu)
             obj.native = None
 
     def close(self):
