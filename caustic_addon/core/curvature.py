@@ -3,7 +3,7 @@
 Each triangle's three vertex normals are a ray triplet. In the 2PP frame of the triangle (z along
 the mean of the three normals, uv plane through the centroid) the ray characteristic equation
 gives K = A / C and 2H = B / C for the triangle (eq. 13); a vertex takes the area-weighted mean of
-its triangles.
+its triangles (for H, less that mean's second-order smoothing bias).
 
 The coefficients are computed in a frame-free vector form that is algebraically the same as
 :func:`caustic_addon.core.rayspace.triplet_coefficients_from_rays`: with d the unit frame axis,
@@ -66,6 +66,35 @@ class CurvatureResult(tuple):
             setattr(self, name, value)
         return self
 
+    # ``faces`` and ``normals`` are kept corner- / component-major as the estimator used them
+    # and turned row-major when first read (a millisecond on a 200k-face mesh that most
+    # callers never spend)
+    @property
+    def faces(self):
+        if self._faces is None:
+            self._faces = np.ascontiguousarray(self._ft.T)
+        return self._faces
+
+    @faces.setter
+    def faces(self, value):
+        self._faces, self._ft = value, None
+
+    @property
+    def normals(self):
+        if self._normals is None:
+            self._normals = np.ascontiguousarray(self._nt.T)
+        return self._normals
+
+    @normals.setter
+    def normals(self, value):
+        self._normals, self._nt = value, None
+
+    @classmethod
+    def _lazy(cls, h, k, ft, nt, **extra):
+        self = cls(h, k, **extra)
+        self._ft, self._faces, self._nt, self._normals = ft, None, nt, None
+        return self
+
     @property
     def H(self):  # noqa: N802 - the paper's symbol
         return self[0]
@@ -90,14 +119,18 @@ def _check_arrays(vertices, faces):
         raise MeshError("Face indices must be integers.")
     if f.min() < 0 or f.max() >= v.shape[0]:
         raise MeshError("Face indices point outside the vertex array.")
-    v = v.astype(np.float64)
+    v = np.asarray(v, dtype=np.float64)  # (never written to; copied about the origin next)
+    _check_finite(v)
+    return v, f.astype(np.int64, copy=False)
+
+
+def _check_finite(v):
     if not np.isfinite(v).all():
         bad = ~np.isfinite(v).all(axis=1)
         raise MeshError(
             f"The mesh has {int(bad.sum())} vertices with NaN or infinite coordinates "
             f"(first at index {int(np.flatnonzero(bad)[0])})."
         )
-    return v, f.astype(np.int64, copy=False)
 
 
 CHUNK = 16384  # faces per step: the temporaries of one step stay in cache (2x faster on 200k)
@@ -183,7 +216,7 @@ def _duplicate_mask(lo, mid, hi, n):
     if not same.any():
         return dup
     repeated = np.unique(ordered[1:][same])
-    bits = max(8, int(np.ceil(np.log2(repeated.size))) + 3)
+    bits = max(8, int(np.ceil(np.log2(repeated.size))) + 6)  # about 1% false candidates
     table = np.zeros(1 << bits, bool)
     table[_hash(repeated, bits)] = True
     cand = np.flatnonzero(table[_hash(key, bits)])
@@ -198,41 +231,57 @@ def _duplicate_mask(lo, mid, hi, n):
 
 def _prepare(vertices, faces):
     """``(v, vt, faces, origin, dropped)``: checked float64 vertices about the local origin (also
-    as a (3, n) array) and the kept :class:`_Faces`."""
-    v, f = _check_arrays(vertices, faces)
-    origin = 0.5 * (v.min(axis=0) + v.max(axis=0))
-    v = v - origin
-    vt = np.ascontiguousarray(v.T)
-    ft = np.ascontiguousarray(f.T)
+    as a (3, n) array; ``v`` is its transposed view) and the kept :class:`_Faces`.
+
+    The faces to drop by their indices (a repeated corner, a repeat of an earlier face) go
+    before anything is measured, so only the kept faces are measured and nothing measured is
+    copied again, but where a face has zero area (rare). (The checks of :func:`_check_arrays`,
+    in its order, on the arrays this makes anyway.)"""
+    v = np.asarray(vertices)
+    f = np.asarray(faces)
+    if not (
+        v.ndim == 2 and v.shape[-1] == 3 and v.shape[0] and f.ndim == 2 and f.shape[-1] == 3 and f.size
+    ) or not np.issubdtype(f.dtype, np.integer):
+        v, f = _check_arrays(v, f)  # (raises the error that applies)
+    n = v.shape[0]
+    ft = np.ascontiguousarray(f.T, dtype=np.int64)
     m0 = ft.shape[1]
     a, b, c = ft
     lo = np.minimum(np.minimum(a, b), c)
     hi = np.maximum(np.maximum(a, b), c)
+    if lo.min() < 0 or hi.max() >= n:
+        raise MeshError("Face indices point outside the vertex array.")
+    vt = np.array(v.T, dtype=np.float64, order="C")
+    _check_finite(vt.T)
+    origin = 0.5 * (vt.min(axis=1) + vt.max(axis=1))
+    vt -= origin[:, None]
     mid = a + b + c - lo - hi
-    cross = np.empty((3, m0))
-    edge2 = np.empty((3, m0))
+    keep = (lo != mid) & (mid != hi)
+    # (a repeat of a dropped face is dropped with it: same corners, same area)
+    keep &= ~_duplicate_mask(lo, mid, hi, np.int64(n))
+    if not keep.all():
+        ft = ft.take(np.flatnonzero(keep), axis=1)
+    m = ft.shape[1]
+    cross = np.empty((3, m))
+    edge2 = np.empty((3, m))
 
     def measure(sl):
-        p0, p1, p2 = (_gather(vt, ft[k, sl]) for k in range(3))
-        e0, e1, e2 = _sub(p1, p0), _sub(p2, p1), _sub(p0, p2)
-        cr = _cross(e2, e0)  # (p0 - p2) x (p1 - p0) = (p1 - p0) x (p2 - p0)
-        for i in range(3):
-            cross[i, sl] = cr[i]
-        edge2[0, sl] = _dot(e0, e0)
-        edge2[1, sl] = _dot(e1, e1)
-        edge2[2, sl] = _dot(e2, e2)
+        p0, p1, p2 = (vt.take(ft[k, sl], axis=1) for k in range(3))
+        e0, e1, e2 = p1 - p0, p2 - p1, p0 - p2
+        cross[:, sl] = _cross(e2, e0)  # (p0 - p2) x (p1 - p0) = (p1 - p0) x (p2 - p0)
+        edge2[0, sl] = _dot3(e0, e0)
+        edge2[1, sl] = _dot3(e1, e1)
+        edge2[2, sl] = _dot3(e2, e2)
 
-    _run_chunks(measure, m0)
+    _run_chunks(measure, m)
     area2 = cross[0] ** 2 + cross[1] ** 2 + cross[2] ** 2
-    keep = (lo != mid) & (mid != hi)
-    keep &= area2 > (np.finfo(np.float64).eps * float(edge2.max())) ** 2
-    # (a repeat of a dropped face is dropped with it: same corners, same area)
-    keep &= ~_duplicate_mask(lo, mid, hi, np.int64(v.shape[0]))
-    if not keep.all():
-        sel = np.flatnonzero(keep)
-        ft, cross, edge2 = ft.take(sel, axis=1), cross.take(sel, axis=1), edge2.take(sel, axis=1)
-        area2 = area2.take(sel)
-    return v, vt, _Faces(ft, cross, edge2, 0.5 * np.sqrt(area2)), origin, int(m0 - ft.shape[1])
+    if m:
+        flat = ~(area2 > (np.finfo(np.float64).eps * float(edge2.max())) ** 2)
+        if flat.any():
+            sel = np.flatnonzero(~flat)
+            ft, cross, edge2 = ft.take(sel, axis=1), cross.take(sel, axis=1), edge2.take(sel, axis=1)
+            area2 = area2.take(sel)
+    return vt.T, vt, _Faces(ft, cross, edge2, 0.5 * np.sqrt(area2)), origin, int(m0 - ft.shape[1])
 
 
 def prepare_mesh(vertices, faces):
@@ -243,7 +292,7 @@ def prepare_mesh(vertices, faces):
     twin's) are dropped; ``dropped`` counts them.
     """
     v, _vt, fd, origin, dropped = _prepare(vertices, faces)
-    return v, fd.faces, origin, dropped
+    return np.ascontiguousarray(v), fd.faces, origin, dropped
 
 
 def _normals(vt, fd: _Faces, weighting="max"):
@@ -256,9 +305,11 @@ def _normals(vt, fd: _Faces, weighting="max"):
     m = ft.shape[1]
     twice_area = 2.0 * fd.area
     acc = np.zeros((4, n))
+    if weighting == "max":
+        inv_l2 = 1.0 / l2
     for k in range(3):  # corner k lies between edges k - 1 and k
         if weighting == "max":
-            w = 1.0 / (l2[k] * l2[k - 1])
+            w = inv_l2[k] * inv_l2[k - 1]
         elif weighting == "area":
             w = np.ones(m)
         else:
@@ -351,24 +402,56 @@ def _face_coefficients(p, nr, on_surface=True):
     return a, b, c, d
 
 
+def _dot3(a, b):
+    """Column-wise dot products of two (3, c) arrays."""
+    p = a * b
+    p[0] += p[1]
+    p[0] += p[2]
+    return p[0]
+
+
+def _cross3(a, b):
+    """Column-wise cross products of two (3, c) arrays, as a (3, c) array."""
+    out = np.empty_like(a)
+    np.multiply(a[1], b[2], out=out[0])
+    out[0] -= a[2] * b[1]
+    np.multiply(a[2], b[0], out=out[1])
+    out[1] -= a[0] * b[2]
+    np.multiply(a[0], b[1], out=out[2])
+    out[2] -= a[1] * b[0]
+    return out
+
+
 def _in_plane(vt, nt, ft, sl):
     """The in-plane differences of one chunk of faces, unnormalised (see :func:`_face_hk`):
-    ``(D, dw1, dw2, dx1, dx2)`` as component tuples."""
+    ``(D, dw1, dw2, dx1, dx2)``, each a (3, c) array (rows x, y, z). The vectors are worked on
+    whole (one call for three components)."""
     i0, i1, i2 = ft[0, sl], ft[1, sl], ft[2, sl]
-    p0 = _gather(vt, i0)
-    e1, e2 = _sub(_gather(vt, i1), p0), _sub(_gather(vt, i2), p0)
-    n0, n1, n2 = _gather(nt, i0), _gather(nt, i1), _gather(nt, i2)
-    d = _add(_add(n0, n1), n2)
-    ia0, ia1, ia2 = 1.0 / _dot(n0, d), 1.0 / _dot(n1, d), 1.0 / _dot(n2, d)
-    t1, t2 = _dot(e1, d), _dot(e2, d)
+    p0 = vt.take(i0, axis=1)
+    e1 = vt.take(i1, axis=1)
+    e1 -= p0
+    e2 = vt.take(i2, axis=1)
+    e2 -= p0
+    n0, n1, n2 = nt.take(i0, axis=1), nt.take(i1, axis=1), nt.take(i2, axis=1)
+    d = n0 + n1
+    d += n2
+    ia0, ia1, ia2 = 1.0 / _dot3(n0, d), 1.0 / _dot3(n1, d), 1.0 / _dot3(n2, d)
+    t1, t2 = _dot3(e1, d), _dot3(e2, d)
     r0 = (t1 + t2) * (-1.0 / 3.0)  # (p0 - centroid) . D
     s0, s1, s2 = r0 * ia0, (r0 + t1) * ia1, (r0 + t2) * ia2
-    w0 = _scale(n0, ia0)
-    dw1, dw2 = _sub(_scale(n1, ia1), w0), _sub(_scale(n2, ia2), w0)
-    q0 = _scale(n0, s0)
-    dx1 = _sub(e1, _sub(_scale(n1, s1), q0))
-    dx2 = _sub(e2, _sub(_scale(n2, s2), q0))
-    return d, dw1, dw2, dx1, dx2
+    w0 = n0 * ia0
+    dw1 = n1 * ia1
+    dw1 -= w0
+    dw2 = n2 * ia2
+    dw2 -= w0
+    q0 = n0 * s0
+    n1 *= s1
+    n2 *= s2
+    e1 -= n1  # dx1 = e1 - (n1 s1 - n0 s0)
+    e1 += q0
+    e2 -= n2
+    e2 += q0
+    return d, dw1, dw2, e1, e2
 
 
 def _face_hk(vt, nt, ft, h, k):
@@ -387,12 +470,19 @@ def _face_hk(vt, nt, ft, h, k):
     with np.errstate(divide="ignore", invalid="ignore"):
         for sl in _chunks(m):
             d, dw1, dw2, dx1, dx2 = _in_plane(vt, nt, ft, sl)
-            cx, cw = _cross(d, dx1), _cross(d, dw1)
-            a = _dot(cw, dw2)
-            b = _dot(cw, dx2) + _dot(cx, dw2)
-            c = _dot(cx, dx2)
-            dd = _dot(d, d)
-            pairs = 2.0 * (_dot(dx1, dw1) + _dot(dx2, dw2)) - (_dot(dx1, dw2) + _dot(dx2, dw1))
+            cx, cw = _cross3(d, dx1), _cross3(d, dw1)
+            a = _dot3(cw, dw2)
+            b = _dot3(cw, dx2)
+            b += _dot3(cx, dw2)
+            c = _dot3(cx, dx2)
+            dd = _dot3(d, d)
+            # 2 (dx1.dw1 + dx2.dw2) - (dx1.dw2 + dx2.dw1), as two dots
+            other = 2.0 * dw2
+            other -= dw1  # 2 dw2 - dw1
+            dw1 *= 2.0
+            dw1 -= dw2  # 2 dw1 - dw2
+            pairs = _dot3(dx1, dw1)
+            pairs += _dot3(dx2, other)
             q = dd * pairs * (1.0 / 18.0)
             bq = b + q * a
             c = c + q * bq
@@ -463,23 +553,25 @@ def _mean_over(ft, weights, values, n, faces=None):
             s += np.bincount(idx, weights=x, minlength=n)
     ok = wsum > 0
     inv = np.divide(1.0, wsum, out=np.zeros(n), where=ok)
-    return [s * inv for s in sums], ok
+    return [s * inv for s in sums], ok, wsum
 
 
 def _vertex_means(ft, area, fvalid, face_values, on_border, used, n, boundary):
     """Per-vertex area-weighted means of ``face_values`` with the border treatment of
-    :func:`vertex_curvature`; returns ``(means, ok)``."""
+    :func:`vertex_curvature`; returns ``(means, ok, wsum)``, ``wsum`` the sums of the areas
+    that entered a vertex's own mean."""
     if boundary == "plain" or not on_border.any():
-        return _mean_over(ft, np.where(fvalid, area, 0.0), face_values, n)
+        return _mean_over(ft, area if fvalid.all() else np.where(fvalid, area, 0.0), face_values, n)
     interior_face = fvalid & ~_on_any_corner(on_border, ft)
-    means, ok = _mean_over(ft, np.where(interior_face, area, 0.0), face_values, n)
+    means, ok, wsum = _mean_over(ft, np.where(interior_face, area, 0.0), face_values, n)
     ok &= ~on_border
     means = [np.where(ok, x, 0.0) for x in means]
     # Vertices left without an interior face: the mean of their neighbours that have one,
     # then (for wide borders) the plain mean of their own faces.
     todo = ~ok & used
     if todo.any():
-        near = ft[:, np.flatnonzero(_on_any_corner(todo, ft))]
+        near_sel = np.flatnonzero(_on_any_corner(todo, ft))
+        near = ft[:, near_sel]
         e = np.concatenate([near[[0, 1]], near[[1, 2]], near[[2, 0]]], axis=1)
         e = np.concatenate([e, e[::-1]], axis=1)
         src_ok = ok[e[1]] & todo[e[0]]
@@ -491,14 +583,78 @@ def _vertex_means(ft, area, fvalid, face_values, on_border, used, n, boundary):
             x[got] = s[got] / cnt[got]
         ok = ok | got
         rest = todo & ~got
-        if rest.any():
-            sel = np.flatnonzero(fvalid & _on_any_corner(rest, ft))
-            plain, okp = _mean_over(ft, area, face_values, n, faces=sel)
+        if rest.any():  # (their faces are among the near ones)
+            sel = near_sel[fvalid[near_sel] & _on_any_corner(rest, near)]
+            plain, okp, _ = _mean_over(ft, area, face_values, n, faces=sel)
             take = rest & okp
             for x, p in zip(means, plain, strict=True):
                 x[take] = p[take]
             ok = ok | take
-    return means, ok
+    return means, ok, wsum
+
+
+def _second_order(ft, fd: _Faces, fvalid, x, ok, n, wsum):
+    """``x`` (per-vertex means of the faces' values) less the one-ring mean's second-order
+    smoothing bias.
+
+    A face's value belongs to its centroid c_f, so the area-weighted mean M over a vertex's
+    faces is H + 1/2 tr(S Hess H) + ..., with S the faces' second moment of (c_f - p) about
+    the vertex p. The neighbours' mean N (each neighbour counted once per face it shares, with
+    that face's area) adds 1/2 tr(R Hess) + ..., R the neighbours' second moment; so
+    M - (tr S / tr R)(N(M) - M) cancels the isotropic part of the bias, all of it where S and
+    R are proportional (a regular grid: a third of the step to the neighbours' mean). The step
+    is taken as N(N(M)) - N(M) instead, the same second-order term measured on the smoothed
+    field: the plain step made white noise on the vertices 25% worse, this one 3-4%.
+
+    Per face only sums are scattered: with T = x0 + x1 + x2 a corner's two neighbours add up to
+    T - x_k, and with L = l0 + l1 + l2 (squared edge lengths) and l_opp the edge opposite the
+    corner, |c_f - p_k|^2 = (2 (L - l_opp) - l_opp) / 9 and the neighbours' |p_j - p_k|^2 sum
+    to L - l_opp. ``wsum`` is the vertices' sum of face areas (that of their mean, which for the
+    vertices used here is over all their faces). Applied from the fourth ring inside a border
+    (or a vertex that is not ``ok``) on, so that no one-sided mean enters."""
+    x0 = x
+    w = fd.area if fvalid.all() else np.where(fvalid, fd.area, 0.0)
+    l2 = fd.edge2
+    wl = w * (l2[0] + l2[1] + l2[2])
+    # The rings to leave out come with the sums: NaN on the faces with a corner that is not ok
+    # (and the invalid ones) marks their corners' sum_l, the first ring, whose means are
+    # one-sided; put into x, it spreads one ring further with each neighbour mean.
+    all_valid = fvalid.all()
+    if not ok.all() or not all_valid:
+        bad_face = _on_any_corner(~ok, ft)
+        if not all_valid:
+            bad_face |= ~fvalid
+        wl[bad_face] = np.nan
+    sum_l, sum_opp = np.zeros(n), np.zeros(n)
+    for k in range(3):
+        idx = ft[k]
+        sum_l += np.bincount(idx, weights=wl, minlength=n)
+        sum_opp += np.bincount(idx, weights=w * l2[(k + 1) % 3], minlength=n)
+    tr_r = sum_l - sum_opp  # (times 2, as tr S below times 9, and both times wsum; > 0 with faces)
+    with np.errstate(divide="ignore"):
+        inv = 0.5 / wsum  # (inf where a vertex has no face of its own mean: NaN after it)
+
+    def neighbour_mean(y):  # (sum of T over the faces / wsum - y) / 2
+        wt = w * (y.take(ft[0]) + y.take(ft[1]) + y.take(ft[2]))
+        acc = np.bincount(ft[0], weights=wt, minlength=n)
+        acc += np.bincount(ft[1], weights=wt, minlength=n)
+        acc += np.bincount(ft[2], weights=wt, minlength=n)
+        return acc * inv - 0.5 * y
+
+    with np.errstate(invalid="ignore", divide="ignore"):
+        n1 = neighbour_mean(x + 0.0 * sum_l)  # (NaN from the first ring on)
+        step = neighbour_mean(n1) - n1
+        # alpha = tr S / tr R = (2 (sum_l - sum_opp) - sum_opp) / 9 / ((sum_l - sum_opp) / 2)
+        alpha = (4.0 / 9.0) - (2.0 / 9.0) * (sum_opp / tr_r)
+        return np.where(np.isfinite(step), x0 - alpha * step, x0)
+
+
+def _touches(face_mask, ft, n):
+    """Vertices that are a corner of at least one face in ``face_mask``."""
+    hit = np.zeros(n, bool)
+    if face_mask.any():
+        hit[ft[:, face_mask].ravel()] = True
+    return hit
 
 
 def _given_normals(normals, shape):
@@ -512,7 +668,14 @@ def _given_normals(normals, shape):
 
 
 def vertex_curvature(
-    vertices, faces, normals=None, *, weighting="max", boundary="interior", radius: float = 0.0
+    vertices,
+    faces,
+    normals=None,
+    *,
+    weighting="max",
+    boundary="interior",
+    radius: float = 0.0,
+    second_order: bool = True,
 ):
     """Per-vertex mean and Gaussian curvature ``(H, K)`` from normal-ray triplets.
 
@@ -532,6 +695,11 @@ def vertex_curvature(
     triangle, take the mean of their neighbours' interior values. ``boundary="plain"`` keeps the
     plain area-weighted mean everywhere. (Normals fitted to a quadric of the two-ring at the
     border were tried and were worse on the Dini surface's rim; see the README.)
+
+    ``second_order`` (default True): H at a vertex is the area-weighted mean of its faces' H
+    less that mean's second-order smoothing bias, estimated from the neighbours' means
+    (:func:`_second_order`), from the fourth ring inside a border on. K keeps the plain mean
+    (the same correction made the catenoid's K worse). False gives the plain mean for H too.
 
     Returns a :class:`CurvatureResult` (unpacks as ``H, K``) with the mask ``valid``: vertices no
     face uses, vertices whose normal cancelled to zero and vertices with no usable triangle get
@@ -568,21 +736,23 @@ def vertex_curvature(
 
     used = np.zeros(n, bool)
     used[ft.ravel()] = True
-    (h, k), ok = _vertex_means(ft, fd.area, fvalid, [fh, fk], on_border, used, n, boundary)
+    (h, k), ok, wsum = _vertex_means(ft, fd.area, fvalid, [fh, fk], on_border, used, n, boundary)
     valid = ok & used & nvalid
+    if second_order:
+        h = _second_order(ft, fd, fvalid, h, valid & ~on_border, n, wsum)
     h = np.where(valid, h, 0.0)
     k = np.where(valid, k, 0.0)
-    return CurvatureResult(
+    return CurvatureResult._lazy(
         h,
         k,
+        ft,
+        nt,
         valid=valid,
         boundary=on_border,
         face_H=fh,
         face_K=fk,
         face_valid=fvalid,
-        faces=fd.faces,
         dropped_faces=dropped,
-        normals=np.ascontiguousarray(nt.T),
         radius=radius,
     )
 
@@ -755,7 +925,7 @@ def principal_directions(vertices, faces, result: CurvatureResult):
     on_border = np.asarray(result.boundary)
     used = np.zeros(n, bool)
     used[ft.ravel()] = True
-    means, ok = _vertex_means(ft, fd.area, fvalid, list(tens), on_border, used, n, "interior")
+    means, ok, _ = _vertex_means(ft, fd.area, fvalid, list(tens), on_border, used, n, "interior")
     sxx, syy, szz, sxy, sxz, syz = means
     nrm = nt.T
     # tangent basis at each vertex

@@ -23,6 +23,9 @@ Margin: a jump flood (Rong and Tan 2006) finds, for every texel within ``margin`
 baked one, the nearest baked texel (Euclidean, in texels; JFA+1, whose rare misses pick a seed
 a fraction of a texel farther), in floor(log2(margin)) + 2 passes instead of one pass per pixel
 of margin; the bake writes the seeds alongside its values and the last pass copies the values.
+The own-UV bake floods only the tiles near the UV islands' border edges (:func:`margin_band`),
+with the same result texel for texel; without directions it carries the values along the flood
+(:func:`_carried_bake`, two textures).
 
 Layout of the float targets (RGBA32F): target 0 = (H, K, k1, flag) and, when directions are
 asked, target 1 = (d1, 0) and target 2 = (d2, 0) (world space, unit, a line field: the sign is
@@ -138,19 +141,30 @@ void main()
 )
 
 
-def _values_raster(targets: int) -> ShaderSpec:
+MAX_TARGETS = 6  # colour targets of one framebuffer that every host takes (Blender: 6)
+
+
+def _values_raster(targets: int, copies: bool = False, first: bool = True) -> ShaderSpec:
     """Per-corner vec4 values interpolated into ``targets`` colour targets (flag 1 in target 0)
-    and the texel's own jump-flood seed in one more."""
-    outs = tuple(f"o{i}" for i in range(targets)) + ("o_seed",)
+    and the texel's own jump-flood seed in one more. With ``copies`` the seed goes into a second
+    target too and the values into ``targets`` more (the banded margin's textures, see
+    :func:`margin_band`); ``first`` False: only those copies (for a second draw, where one
+    framebuffer cannot take them all)."""
+    outs = tuple(f"o{i}" for i in range(targets)) + ("o_seed",) if first else ()
     body = "".join(f"  o{i} = w{i};\n" for i in range(targets))
+    body += "  o0.w = 1.0;\n  o_seed = vec4(floor(gl_FragCoord.xy), 1.0, 0.0);\n"
+    if not first:
+        body = "".join(f"  vec4 o{i} = w{i};\n" for i in range(targets))
+        body += "  o0.w = 1.0;\n  vec4 o_seed = vec4(floor(gl_FragCoord.xy), 1.0, 0.0);\n"
+    if copies:
+        outs += ("o_seed2",) + tuple(f"c{i}" for i in range(targets))
+        body += "  o_seed2 = o_seed;\n" + "".join(f"  c{i} = o{i};\n" for i in range(targets))
     return ShaderSpec(
-        name=f"caustic_uv_values{targets}",
+        name=f"caustic_uv_values{targets}{'c' if copies else ''}{'' if first else 'x'}",
         vertex_source="void main()\n{\n"
         + "".join(f"  w{i} = a{i};\n" for i in range(targets))
         + "  gl_Position = vec4(uv * 2.0 - 1.0, 0.0, 1.0);\n}\n",
-        fragment_source="void main()\n{\n"
-        + body
-        + "  o0.w = 1.0;\n  o_seed = vec4(floor(gl_FragCoord.xy), 1.0, 0.0);\n}\n",
+        fragment_source="void main()\n{\n" + body + "}\n",
         vertex_in=(("vec2", "uv"),) + tuple(("vec4", f"a{i}") for i in range(targets)),
         varyings=tuple(("smooth", "vec4", f"w{i}") for i in range(targets)),
         fragment_out=outs,
@@ -611,11 +625,295 @@ class _Gpu:
         self.made.clear()
 
 
-def _margin(g: _Gpu, sources, width, height, margin, seed=None):
+BAND_TILE = 32  # texels per side of the banded margin's tiles
+BAND_MAX_FRACTION = 0.6  # above this share of the texture the band is drawn as one full quad
+# finding the band costs about 0.5 us a face on the CPU, a full-screen flood about 0.1 us a texel:
+# below this many texels a face the full-screen passes are the cheaper (the dragon, 202k faces:
+# 1024^2 0.24 s full screen against 0.30 s banded, 2048^2 0.69 s against 0.59 s on llvmpipe)
+BAND_MIN_TEXELS_PER_FACE = 8
+
+
+def margin_band(cuv, faces, width, height, margin, tile=None, max_fraction=None):
+    """Where the margin of a UV raster can differ from the raster itself: a (tiles_y, tiles_x)
+    mask of the ``tile``-texel tiles within ``margin`` + 2 texels of a border edge of the UV
+    layout, or None when that is most of the texture (then a full-screen pass costs no more).
+
+    A border edge is any edge except one shared by exactly two faces (same vertex indices, same
+    UVs at both ends) that lie on opposite sides of it in UV space; so the union of the faces'
+    UV triangles has its whole outline on border edges. A tile farther than the margin from
+    every border edge lies wholly inside the union (each texel covered, its own seed) or wholly
+    outside and farther than the margin from every covered texel (no seed): the jump flood
+    leaves both as the raster wrote them, and reads them as such, so flooding only the band's
+    tiles gives the full-screen result texel for texel."""
+    tile = BAND_TILE if tile is None else tile
+    max_fraction = BAND_MAX_FRACTION if max_fraction is None else max_fraction
+    f = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+    m = len(f)
+    uv = np.asarray(cuv, dtype=np.float32).astype(np.float64).reshape(m, 3, 2) * (width, height)
+    a = f.T.reshape(-1)  # edge k of every face: corners k, k+1; the third corner k+2
+    b = np.roll(f, -1, axis=1).T.reshape(-1)
+    ua = uv.transpose(1, 0, 2).reshape(-1, 2)
+    ub = np.roll(uv, -1, axis=1).transpose(1, 0, 2).reshape(-1, 2)
+    uc = np.roll(uv, -2, axis=1).transpose(1, 0, 2).reshape(-1, 2)
+    swap = a > b
+    lo, hi = np.where(swap, b, a), np.where(swap, a, b)
+    p = np.where(swap[:, None], ub, ua)  # the edge from its lower vertex index to its higher
+    q = np.where(swap[:, None], ua, ub)
+    e, w = q - p, uc - p
+    side = np.sign(e[:, 0] * w[:, 1] - e[:, 1] * w[:, 0])
+    key = lo * (int(f.max()) + 1) + hi
+    order = np.argsort(key, kind="stable")
+    sk = key[order]
+    n = len(sk)
+    same_next = np.zeros(n, bool)
+    same_next[:-1] = sk[1:] == sk[:-1]
+    prev = np.concatenate([[False], same_next[:-1]])
+    after = np.concatenate([same_next[1:], [False]])
+    first = same_next & ~prev & ~after  # i, i + 1 are the key's only two edges
+    i0 = order[np.flatnonzero(first)]
+    i1 = order[np.flatnonzero(first) + 1]
+    inner = (p[i0] == p[i1]).all(1) & (q[i0] == q[i1]).all(1) & (side[i0] * side[i1] < 0)
+    border = np.ones(len(key), bool)
+    border[i0[inner]] = border[i1[inner]] = False
+    p, q = p[border], q[border]
+    nx, ny = -(-width // tile), -(-height // tile)
+    r = float(margin) + 2.0
+    lo_xy = np.floor((np.minimum(p, q) - r) / tile)
+    hi_xy = np.floor((np.maximum(p, q) + r) / tile)
+    keep = (hi_xy[:, 0] >= 0) & (hi_xy[:, 1] >= 0) & (lo_xy[:, 0] < nx) & (lo_xy[:, 1] < ny)
+    lo_xy = np.clip(lo_xy[keep], 0, (nx - 1, ny - 1)).astype(np.int64)
+    hi_xy = np.clip(hi_xy[keep], 0, (nx - 1, ny - 1)).astype(np.int64) + 1
+    diff = np.zeros((ny + 1) * (nx + 1), np.int64)  # 2D difference array of the tile rectangles
+    for (ix, iy), sign in (
+        ((lo_xy[:, 0], lo_xy[:, 1]), 1),
+        ((hi_xy[:, 0], lo_xy[:, 1]), -1),
+        ((lo_xy[:, 0], hi_xy[:, 1]), -1),
+        ((hi_xy[:, 0], hi_xy[:, 1]), 1),
+    ):
+        diff += sign * np.bincount(iy * (nx + 1) + ix, minlength=diff.size)
+    active = diff.reshape(ny + 1, nx + 1).cumsum(0).cumsum(1)[:ny, :nx] > 0
+    return None if active.mean() > max_fraction else active
+
+
+def tile_quads(active, width, height, tile=None):
+    """Clip-space triangles (k, 2) float32 covering the ``active`` tiles, one quad per run of
+    active tiles in a row."""
+    tile = BAND_TILE if tile is None else tile
+    ny, nx = active.shape
+    pad = np.zeros((ny, 1), bool)
+    step = np.diff(np.hstack([pad, active, pad]).astype(np.int8), axis=1)
+    ry, rx0 = np.nonzero(step == 1)
+    _, rx1 = np.nonzero(step == -1)
+    x0 = rx0 * tile / width * 2.0 - 1.0
+    x1 = np.minimum(rx1 * tile, width) / width * 2.0 - 1.0
+    y0 = ry * tile / height * 2.0 - 1.0
+    y1 = np.minimum((ry + 1) * tile, height) / height * 2.0 - 1.0
+    quads = np.stack([x0, y0, x1, y0, x1, y1, x0, y0, x1, y1, x0, y1], axis=1)
+    return quads.reshape(-1, 2).astype(np.float32)
+
+
+ZERO2 = ShaderSpec(
+    name="caustic_zero2",
+    vertex_source="void main() { gl_Position = vec4(pos, 0.0, 1.0); }\n",
+    fragment_source="void main() { o0 = vec4(0.0); o1 = vec4(0.0); }\n",
+    vertex_in=(("vec2", "pos"),),
+    fragment_out=("o0", "o1"),
+    libraries=(),
+)
+
+
+def _band_textures(g: _Gpu, active, width, height, targets):
+    """The banded raster's targets: values (read only where the raster wrote them, so not
+    cleared), the seeds and their copy (zeroed on the band's tiles and one tile around, all
+    that the jump flood reads: its steps are at most the margin <= one tile), the values'
+    copies (the result: cleared)."""
+    host = g.host
+    vals = [g.keep(host.texture_uncleared(width, height)) for _ in range(targets)]
+    seeds = [g.keep(host.texture_uncleared(width, height)) for _ in range(2)]
+    near = active.copy()
+    near[1:] |= active[:-1]
+    near[:-1] |= active[1:]
+    wide = near.copy()
+    wide[:, 1:] |= near[:, :-1]
+    wide[:, :-1] |= near[:, 1:]
+    p_zero = g.program(ZERO2)
+    host.draw(g.framebuffer(seeds), p_zero, g.mesh(p_zero, {"pos": tile_quads(wide, width, height)}))
+    finals = [g.texture(width, height) for _ in range(targets)]
+    return vals + seeds + finals
+
+
+_JFA_CARRY = """
+vec2 seed_of(vec4 t, ivec2 q)
+{
+  if (t.w >= 1.0) {
+    return vec2(q);
+  }
+  float i = -t.w - 1.0;  // y * row + x, exact: row is a power of two, i < 2^24
+  float y = floor(i / row);
+  return vec2(i - y * row, y);
+}
+
+vec4 nearest_carried(ivec2 c, out bool own)
+{
+  ivec2 size = textureSize(tex_seed, 0);
+  vec4 here_t = texelFetch(tex_seed, c, 0);
+  own = here_t.w >= 1.0;
+  if (own) {
+    return here_t;
+  }
+  vec2 here = vec2(c);
+  vec4 best = vec4(0.0);
+  vec2 bs = vec2(0.0);
+  float bd = 1e30;
+  if (here_t.w < 0.0) {
+    bs = seed_of(here_t, c);
+    vec2 e = bs - here;
+    bd = dot(e, e);
+    best = here_t;
+  }
+  for (int dy = -1; dy <= 1; dy++) {
+    for (int dx = -1; dx <= 1; dx++) {
+      ivec2 q = c + ivec2(dx, dy) * step;
+      if ((dx == 0 && dy == 0) || q.x < 0 || q.y < 0 || q.x >= size.x || q.y >= size.y) {
+        continue;
+      }
+      vec4 t = texelFetch(tex_seed, q, 0);
+      if (t.w != 0.0) {
+        vec2 s = seed_of(t, q);
+        vec2 e = s - here;
+        float d = dot(e, e);
+        if (d < bd) {
+          bd = d;
+          best = t;
+          bs = s;
+        }
+      }
+    }
+  }
+  if (bd > reach2) {
+    return vec4(0.0);
+  }
+  return vec4(best.xyz, -(bs.y * row + bs.x + 1.0));
+}
+"""
+
+JFA_CARRY_STEP = ShaderSpec(
+    name="caustic_jfa_carry_step",
+    vertex_source="void main() { gl_Position = vec4(pos, 0.0, 1.0); }\n",
+    fragment_source=_JFA_CARRY
+    + "void main() { bool own; out_seed = nearest_carried(ivec2(gl_FragCoord.xy), own); }\n",
+    vertex_in=(("vec2", "pos"),),
+    fragment_out=("out_seed",),
+    uniforms=(("int", "step"), ("float", "reach2"), ("float", "row")),
+    samplers=("tex_seed",),
+    libraries=(),
+)
+
+JFA_CARRY_LAST = ShaderSpec(
+    name="caustic_jfa_carry_last",
+    vertex_source="void main() { gl_Position = vec4(pos, 0.0, 1.0); }\n",
+    fragment_source=_JFA_CARRY
+    + """void main()
+{
+  bool own;
+  out_value = nearest_carried(ivec2(gl_FragCoord.xy), own);
+  if (!own && out_value.w != 0.0) {
+    out_value.w = 0.5;
+  }
+}
+""",
+    vertex_in=(("vec2", "pos"),),
+    fragment_out=("out_value",),
+    uniforms=(("int", "step"), ("float", "reach2"), ("float", "row")),
+    samplers=("tex_seed",),
+    libraries=(),
+)
+
+RASTER_TWICE = ShaderSpec(
+    name="caustic_uv_values_twice",
+    vertex_source="void main()\n{\n  w0 = a0;\n  gl_Position = vec4(uv * 2.0 - 1.0, 0.0, 1.0);\n}\n",
+    fragment_source="void main()\n{\n  o0 = vec4(w0.xyz, 1.0);\n  o1 = o0;\n}\n",
+    vertex_in=(("vec2", "uv"), ("vec4", "a0")),
+    varyings=(("smooth", "vec4", "w0"),),
+    fragment_out=("o0", "o1"),
+    libraries=(),
+)
+
+ZERO1 = ShaderSpec(
+    name="caustic_zero1",
+    vertex_source="void main() { gl_Position = vec4(pos, 0.0, 1.0); }\n",
+    fragment_source="void main() { o0 = vec4(0.0); }\n",
+    vertex_in=(("vec2", "pos"),),
+    fragment_out=("o0",),
+    libraries=(),
+)
+
+
+def _around(active):
+    """``active`` tiles and their eight neighbours."""
+    near = active.copy()
+    near[1:] |= active[:-1]
+    near[:-1] |= active[1:]
+    wide = near.copy()
+    wide[:, 1:] |= near[:, :-1]
+    wide[:, :-1] |= near[:, 1:]
+    return wide
+
+
+def _carry_row(width):
+    return 1 << int(np.ceil(np.log2(width)))
+
+
+def _carried_bake(g: _Gpu, attrs, active, width, height, margin):
+    """The banded margin of a one-target bake (H, K, k1, flag) with the values carried along
+    the flood instead of looked up through a seed texture: two textures instead of four. A
+    texel's w is 1 where it is covered (its own seed), -(index + 1) of its nearest seed so far
+    in the margin, 0 where no seed is near (index = y * row + x, row the power of two >= width:
+    decoded with float steps only); the last pass writes 0.5 for the margin. Needs
+    row * height <= 2^24 (see :func:`_carry_row`). Returns the result texture."""
+    host = g.host
+    steps = jfa_steps(int(margin))
+    # the last pass writes into the texture the raster wrote first when the passes before it
+    # are odd in number: that one is the result (cleared), the other only zeroed on the band
+    result_first = (len(steps) - 1) % 2 == 1
+    result = g.texture(width, height)
+    scratch = g.keep(host.texture_uncleared(width, height))
+    p_zero = g.program(ZERO1)
+    host.draw(
+        g.framebuffer([scratch]), p_zero, g.mesh(p_zero, {"pos": tile_quads(_around(active), width, height)})
+    )
+    ping, pong = (result, scratch) if result_first else (scratch, result)
+    prog = g.program(RASTER_TWICE)
+    host.draw(g.framebuffer([ping, pong]), prog, g.mesh(prog, attrs))
+    tris = tile_quads(active, width, height)
+    p_step, p_last = g.program(JFA_CARRY_STEP), g.program(JFA_CARRY_LAST)
+    q_step, q_last = g.mesh(p_step, {"pos": tris}), g.mesh(p_last, {"pos": tris})
+    src, dst = ping, pong
+    reach2 = float(margin) ** 2
+    for k, s in enumerate(steps):
+        last = k == len(steps) - 1
+        host.draw(
+            g.framebuffer([dst]),
+            p_last if last else p_step,
+            q_last if last else q_step,
+            uniforms={"step": s, "reach2": reach2, "row": float(_carry_row(width))},
+            textures={"tex_seed": src},
+        )
+        src, dst = dst, src
+    assert src is result
+    return result
+
+
+def _margin(g: _Gpu, sources, width, height, margin, seed=None, band=None):
     """Jump-flood ``sources`` (textures; flag in target 0's w) out to ``margin`` texels; returns
     the textures to read (the sources themselves for margin 0). ``seed``: a texture of the
     baked texels' own seeds (x, y, 1) when the bake wrote one, else it is made from the flags.
-    The last step copies the values, so the passes are the steps alone."""
+    The last step copies the values, so the passes are the steps alone.
+
+    ``band``: ``(triangles, spare, finals)`` to flood only where :func:`margin_band` says the
+    margin can differ from the raster: ``spare`` holds the same seeds as ``seed`` and ``finals``
+    the same values as ``sources`` (the raster wrote them twice), so what the passes do not draw
+    is already right in both ping-pong textures and in the result."""
     steps = jfa_steps(int(margin))
     if not steps:
         return sources
@@ -624,9 +922,13 @@ def _margin(g: _Gpu, sources, width, height, margin, seed=None):
         seed = g.texture(width, height)
         p_init = g.program(JFA_INIT)
         host.draw(g.framebuffer([seed]), p_init, g.quad(p_init), textures={"tex_src": sources[0]})
-    spare = g.texture(width, height)
     p_step = g.program(JFA_STEP)
-    q_step = g.quad(p_step)
+    if band is not None:
+        tris, spare, finals = band
+        q_step = g.mesh(p_step, {"pos": tris})
+    else:
+        spare = g.texture(width, height)
+        q_step = g.quad(p_step)
     src, dst = seed, spare
     reach2 = float(margin) ** 2
     for s in steps[:-1]:
@@ -638,14 +940,17 @@ def _margin(g: _Gpu, sources, width, height, margin, seed=None):
             textures={"tex_seed": src},
         )
         src, dst = dst, src
-    outs = [dst] + [g.texture(width, height) for _ in sources[1:]]
     p_last = g.program(_jfa_last(len(sources)))
+    if band is not None:
+        outs, q_last = list(finals), g.mesh(p_last, {"pos": tris})
+    else:
+        outs, q_last = [dst] + [g.texture(width, height) for _ in sources[1:]], g.quad(p_last)
     tex = {"tex_seed": src}
     tex.update({f"tex_v{i}": t for i, t in enumerate(sources)})
     host.draw(
         g.framebuffer(outs),
         p_last,
-        g.quad(p_last),
+        q_last,
         uniforms={"step": steps[-1], "reach2": reach2},
         textures=tex,
     )
@@ -653,24 +958,23 @@ def _margin(g: _Gpu, sources, width, height, margin, seed=None):
 
 
 def _read_result(host, textures, directions, stats):
-    """Read the targets back into a :class:`UVCurvature` (vertex and selected-to-active layout)."""
-    t0 = host.read_texture(textures[0])
+    """Read the targets back into a :class:`UVCurvature` (vertex and selected-to-active layout).
+
+    H, K, k1 and k2 are views of the one read-back buffer (k2 = 2H - k1 written over the flag
+    channel once coverage and filled are taken from it): at 4096^2 every fresh plane costs more
+    for its first touch of new memory than for the arithmetic."""
+    t0 = host.read_texture_owned(textures[0])
     flag = t0[..., 3]
     filled = flag > 0
-    H = np.ascontiguousarray(t0[..., 0])
-    k1 = np.ascontiguousarray(t0[..., 2])
-    res = UVCurvature(
-        H=H,
-        K=np.ascontiguousarray(t0[..., 1]),
-        coverage=(flag >= 1.0).astype(np.float32),
-        filled=filled,
-        k1=k1,
-        k2=np.where(filled, 2.0 * H - k1, 0.0).astype(np.float32),
-        stats=stats,
-    )
+    coverage = np.greater_equal(flag, 1.0).astype(np.float32)
+    H, K, k1, k2 = t0[..., 0], t0[..., 1], t0[..., 2], flag
+    np.multiply(H, 2.0, out=k2)
+    np.subtract(k2, k1, out=k2)
+    np.copyto(k2, 0.0, where=~filled)
+    res = UVCurvature(H=H, K=K, coverage=coverage, filled=filled, k1=k1, k2=k2, stats=stats)
     if directions:
-        res.d1 = np.ascontiguousarray(host.read_texture(textures[1])[..., :3])
-        res.d2 = np.ascontiguousarray(host.read_texture(textures[2])[..., :3])
+        res.d1 = host.read_texture_owned(textures[1])[..., :3]
+        res.d2 = host.read_texture_owned(textures[2])[..., :3]
     return res
 
 
@@ -694,6 +998,7 @@ def bake_uv_curvature(
     method: str = "vertex",
     outputs=("H", "K"),
     radius: float = 0.0,
+    band: bool = True,
 ) -> UVCurvature:
     """Bake the curvature of a triangle mesh into its UV layout on ``host``.
 
@@ -705,6 +1010,9 @@ def bake_uv_curvature(
     :func:`caustic_addon.core.curvature.vertex_curvature`). ``method``: "vertex" (default,
     interpolated per-vertex curvature) or "texel" (per-texel triplets; H and K only, no radius).
     ``origin``, ``max_step``, ``min_cos``: the texel method's local origin and neighbour tests.
+    ``band``: flood the margin only on the tiles near the UV islands' border edges
+    (:func:`margin_band`; the same texels as the full-screen passes) where the texture has
+    enough texels a face for that to pay; False: full screen.
     """
     if method not in METHODS:
         raise ValueError(f"unknown UV bake method {method!r}: use one of {METHODS}")
@@ -727,14 +1035,29 @@ def bake_uv_curvature(
     attrs = {"uv": cuv.reshape(-1, 2).astype(np.float32)}
     for i in range(targets):
         attrs[f"a{i}"] = cvals[:, :, i].reshape(-1, 4).astype(np.float32)
+    banded = band and 0 < margin <= BAND_TILE and width * height >= BAND_MIN_TEXELS_PER_FACE * len(f)
+    active = margin_band(cuv, f, width, height, margin) if banded else None
     g = _Gpu(host)
     try:
-        texs = [g.texture(width, height) for _ in range(targets + 1)]  # values and the seeds
-        fb = g.framebuffer(texs)
-        prog = g.program(_values_raster(targets))
-        mesh = g.mesh(prog, attrs)
-        host.draw(fb, prog, mesh)
-        outs = _margin(g, texs[:-1], width, height, margin, seed=texs[-1])
+        if active is not None and targets == 1 and _carry_row(width) * height <= 1 << 24:
+            out = _carried_bake(g, attrs, active, width, height, margin)
+            stats = {"method": "vertex", "radius": float(radius), "invalid_vertices": int((~res.valid).sum())}
+            return _read_result(host, [out], directions, stats)
+        if active is None:
+            texs = [g.texture(width, height) for _ in range(targets + 1)]  # values and the seeds
+            extra = None
+        else:
+            texs = _band_textures(g, active, width, height, targets)
+            extra = (tile_quads(active, width, height), texs[targets + 1], texs[targets + 2 :])
+        if active is None or len(texs) <= MAX_TARGETS:
+            passes = [(texs, _values_raster(targets, active is not None))]
+        else:  # the copies in a second draw
+            k = targets + 1
+            passes = [(texs[:k], _values_raster(targets)), (texs[k:], _values_raster(targets, True, False))]
+        for targets_of, spec in passes:
+            prog = g.program(spec)
+            host.draw(g.framebuffer(targets_of), prog, g.mesh(prog, attrs))
+        outs = _margin(g, texs[:targets], width, height, margin, seed=texs[targets], band=extra)
         stats = {"method": "vertex", "radius": float(radius), "invalid_vertices": int((~res.valid).sum())}
         return _read_result(host, outs, directions, stats)
     finally:
