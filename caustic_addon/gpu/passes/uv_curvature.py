@@ -797,23 +797,30 @@ vec4 nearest_carried(ivec2 c, out bool own)
 }
 """
 
-JFA_CARRY_STEP = ShaderSpec(
-    name="caustic_jfa_carry_step",
-    vertex_source="void main() { gl_Position = vec4(pos, 0.0, 1.0); }\n",
-    fragment_source=_JFA_CARRY
-    + "void main() { bool own; out_seed = nearest_carried(ivec2(gl_FragCoord.xy), own); }\n",
-    vertex_in=(("vec2", "pos"),),
-    fragment_out=("out_seed",),
-    uniforms=(("int", "step"), ("float", "reach2"), ("float", "row")),
-    samplers=("tex_seed",),
-    libraries=(),
+
+def _carry_spec(name: str, main: str, out: str) -> ShaderSpec:
+    """A pass of the flood that carries the values with the seeds (``_JFA_CARRY`` + ``main``)."""
+    return ShaderSpec(
+        name=name,
+        vertex_source="void main() { gl_Position = vec4(pos, 0.0, 1.0); }\n",
+        fragment_source=_JFA_CARRY + main,
+        vertex_in=(("vec2", "pos"),),
+        fragment_out=(out,),
+        uniforms=(("int", "step"), ("float", "reach2"), ("float", "row")),
+        samplers=("tex_seed",),
+        libraries=(),
+    )
+
+
+JFA_CARRY_STEP = _carry_spec(
+    "caustic_jfa_carry_step",
+    "void main() { bool own; out_seed = nearest_carried(ivec2(gl_FragCoord.xy), own); }\n",
+    "out_seed",
 )
 
-JFA_CARRY_LAST = ShaderSpec(
-    name="caustic_jfa_carry_last",
-    vertex_source="void main() { gl_Position = vec4(pos, 0.0, 1.0); }\n",
-    fragment_source=_JFA_CARRY
-    + """void main()
+JFA_CARRY_LAST = _carry_spec(
+    "caustic_jfa_carry_last",
+    """void main()
 {
   bool own;
   out_value = nearest_carried(ivec2(gl_FragCoord.xy), own);
@@ -822,11 +829,7 @@ JFA_CARRY_LAST = ShaderSpec(
   }
 }
 """,
-    vertex_in=(("vec2", "pos"),),
-    fragment_out=("out_value",),
-    uniforms=(("int", "step"), ("float", "reach2"), ("float", "row")),
-    samplers=("tex_seed",),
-    libraries=(),
+    "out_value",
 )
 
 RASTER_TWICE = ShaderSpec(
