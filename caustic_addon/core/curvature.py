@@ -229,6 +229,25 @@ def _duplicate_mask(lo, mid, hi, n):
     return dup
 
 
+def _measure(vt, ft):
+    """Every face's cross product (p1 - p0) x (p2 - p0) and its squared edge lengths, each a
+    (3, m) array, from the (3, n) vertices and (3, m) corners (in chunks)."""
+    m = ft.shape[1]
+    cross = np.empty((3, m))
+    edge2 = np.empty((3, m))
+
+    def measure(sl):
+        p0, p1, p2 = (vt.take(ft[k, sl], axis=1) for k in range(3))
+        e0, e1, e2 = p1 - p0, p2 - p1, p0 - p2
+        cross[:, sl] = _cross(e2, e0)  # (p0 - p2) x (p1 - p0) = (p1 - p0) x (p2 - p0)
+        edge2[0, sl] = _dot3(e0, e0)
+        edge2[1, sl] = _dot3(e1, e1)
+        edge2[2, sl] = _dot3(e2, e2)
+
+    _run_chunks(measure, m)
+    return cross, edge2
+
+
 def _prepare(vertices, faces):
     """``(v, vt, faces, origin, dropped)``: checked float64 vertices about the local origin (also
     as a (3, n) array; ``v`` is its transposed view) and the kept :class:`_Faces`.
@@ -262,18 +281,7 @@ def _prepare(vertices, faces):
     if not keep.all():
         ft = ft.take(np.flatnonzero(keep), axis=1)
     m = ft.shape[1]
-    cross = np.empty((3, m))
-    edge2 = np.empty((3, m))
-
-    def measure(sl):
-        p0, p1, p2 = (vt.take(ft[k, sl], axis=1) for k in range(3))
-        e0, e1, e2 = p1 - p0, p2 - p1, p0 - p2
-        cross[:, sl] = _cross(e2, e0)  # (p0 - p2) x (p1 - p0) = (p1 - p0) x (p2 - p0)
-        edge2[0, sl] = _dot3(e0, e0)
-        edge2[1, sl] = _dot3(e1, e1)
-        edge2[2, sl] = _dot3(e2, e2)
-
-    _run_chunks(measure, m)
+    cross, edge2 = _measure(vt, ft)
     area2 = cross[0] ** 2 + cross[1] ** 2 + cross[2] ** 2
     if m:
         flat = ~(area2 > (np.finfo(np.float64).eps * float(edge2.max())) ** 2)
@@ -338,18 +346,7 @@ def vertex_normals(v, f, weighting="max"):
     v = np.asarray(v, dtype=np.float64)
     vt = np.ascontiguousarray(v.T)
     ft = np.ascontiguousarray(np.asarray(f, dtype=np.int64).T)
-    m = ft.shape[1]
-    cross, edge2 = np.empty((3, m)), np.empty((3, m))
-
-    def measure(sl):
-        p0, p1, p2 = (_gather(vt, ft[k, sl]) for k in range(3))
-        e0, e1, e2 = _sub(p1, p0), _sub(p2, p1), _sub(p0, p2)
-        cr = _cross(e2, e0)
-        for i in range(3):
-            cross[i, sl] = cr[i]
-        edge2[0, sl], edge2[1, sl], edge2[2, sl] = _dot(e0, e0), _dot(e1, e1), _dot(e2, e2)
-
-    _run_chunks(measure, m)
+    cross, edge2 = _measure(vt, ft)
     area = 0.5 * np.sqrt(cross[0] ** 2 + cross[1] ** 2 + cross[2] ** 2)
     nt, valid = _normals(vt, _Faces(ft, cross, edge2, area), weighting)
     return np.ascontiguousarray(nt.T), valid
