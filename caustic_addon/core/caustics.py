@@ -60,7 +60,15 @@ import numpy as np
 
 from . import rayspace
 from . import transport as tp
-from .raster import along, inside_fraction, splat_exact, splat_points, splat_squares, splat_supersampled
+from .raster import (
+    _bincount_into,
+    along,
+    inside_fraction,
+    splat_exact,
+    splat_points,
+    splat_squares,
+    splat_supersampled,
+)
 from .refine import Lattice, RayStore, _mix_records, clip_mixed, compact, leaf_fans, refine
 from .scene import BakeResult, BakeSettings, CausticScene, SceneError
 from .tracing import MeshTracer
@@ -431,7 +439,7 @@ def _splat(acc, uv, w, size, coverage, receiver, chunk=200_000):
         if shifts is not None:
             # a light sample's footprint: its caustic at every shift, 1/m of the flux each; a
             # triangle under SMALL_TEXELS on a side lands whole in its shifted centroid's texel
-            ext = (uk.max(axis=1) - uk.min(axis=1)).max(axis=1)
+            ext = (along(np.maximum, uk) - along(np.minimum, uk)).max(axis=1)
             big = ext >= max(BIG_TEXELS, BIG_SPAN * float(np.ptp(shifts, axis=0).max()))
             if big.any():
                 _splat_once(acc, k, uk[big], wk[big], size, coverage, chunk)
@@ -446,10 +454,7 @@ def _splat(acc, uv, w, size, coverage, receiver, chunk=200_000):
                     off = ws[~ok].sum(axis=0)
                     acc.books["off_texture"] += off
                     acc.off_texture[k] += off
-                    flat = acc.flux[k].reshape(-1, 3)
-                    idx = q[ok, 1] * size + q[ok, 0]
-                    for ch in range(3):
-                        flat[:, ch] += np.bincount(idx, weights=ws[ok, ch], minlength=size * size)
+                    _bincount_into(acc.flux[k].reshape(-1, 3), q[ok, 1] * size + q[ok, 0], ws[ok])
                 uk, wk = uk[~small], wk[~small]
             for sh in shifts:
                 _splat_once(acc, k, uk + sh, wk, size, coverage, chunk)

@@ -71,7 +71,7 @@ import numpy as np
 
 from . import optics
 from .scene import SceneError
-from .tracing import MeshTracer, face_components, vertex_normals
+from .tracing import MeshTracer, _dot, face_components, vertex_normals
 
 __all__ = [
     "LANDED",
@@ -391,11 +391,6 @@ def prepare_receivers(receivers) -> ReceiverSet:
 
 # ---------------------------------------------------------------------------------------------
 # the trace
-
-
-def _dot(a, b):
-    """Row-wise dot product of (n, 3) arrays (``einsum('ij,ij->i')``'s numbers, faster)."""
-    return (a[:, 0] * b[:, 0] + a[:, 2] * b[:, 2]) + a[:, 1] * b[:, 1]
 
 
 #: a ray is not tested against plane receivers whose plane it meets this much (relative to the
