@@ -65,7 +65,6 @@ class _State:
         self.passes_key = None
         self.shader = None
         self.batches = []  # one GPUBatch per receiver, drawn with its caustic texture
-        self.albedo = 0.8  # the first receiver's
         self.albedos = [0.8]  # every receiver's
         self.pinned = None  # Roles kept from the selection
         self.roles = None  # the roles the passes last ran with
@@ -326,7 +325,6 @@ def update_preview(depsgraph, roles, eff, pv, force: bool = False) -> bool:
         state.message = str(exc)
         raise
     state.albedos = [_albedo(r) for r in roles.all_receivers]
-    state.albedo = state.albedos[0]
     if len(roles.all_lights) > 1:
         n = len(roles.all_lights)
         state.note = f"The preview shows the first light ('{roles.light.name}'); a bake sums all {n}."
@@ -395,12 +393,12 @@ def _receiver_batches() -> list:
         return []
     if state.cache.get("receiver_draw") is not state.batches or not state.batches:
         state.batches = []
+        fmt = gpu.types.GPUVertFormat()
+        fmt.attr_add(id="pos", comp_type="F32", len=3, fetch_mode="FLOAT")
+        fmt.attr_add(id="uv", comp_type="F32", len=2, fetch_mode="FLOAT")
         for rec in recs:
             pos = np.ascontiguousarray(rec.vertices[rec.faces].reshape(-1, 3), dtype=np.float32)
             uv = np.ascontiguousarray(np.asarray(rec.uv).reshape(-1, 2), dtype=np.float32)
-            fmt = gpu.types.GPUVertFormat()
-            fmt.attr_add(id="pos", comp_type="F32", len=3, fetch_mode="FLOAT")
-            fmt.attr_add(id="uv", comp_type="F32", len=2, fetch_mode="FLOAT")
             vbo = gpu.types.GPUVertBuf(fmt, pos.shape[0])
             vbo.attr_fill("pos", pos)
             vbo.attr_fill("uv", uv)
@@ -411,13 +409,13 @@ def _receiver_batches() -> list:
 
 def display_scale(eff, pv, albedo: float | None = None) -> float:
     """Irradiance (W/m^2) to the colour the preview adds: rho / pi x energy scale x 2^exposure."""
-    rho = state.albedo if albedo is None else albedo
+    rho = state.albedos[0] if albedo is None else albedo
     return float(rho / np.pi * eff.energy_scale * 2.0 ** float(pv.exposure))
 
 
-def draw_receiver(view_matrix, projection_matrix, scale, depth_bias: float = DEPTH_BIAS):
+def draw_receiver(view_matrix, projection_matrix, scales, depth_bias: float = DEPTH_BIAS):
     """Add the caustic on the receivers to the bound framebuffer (depth tested, additive);
-    ``scale``: one display scale for all, or one per receiver."""
+    ``scales``: each receiver's display scale (:func:`display_scale`)."""
     import gpu
     from mathutils import Matrix
 
@@ -428,7 +426,6 @@ def draw_receiver(view_matrix, projection_matrix, scale, depth_bias: float = DEP
     batches = _receiver_batches()
     if not batches:
         return False
-    scales = [float(x) for x in np.broadcast_to(np.asarray(scale, np.float64), (len(batches),))]
     shader = _shader()
     mvp = Matrix(np.asarray(projection_matrix, dtype=np.float64) @ np.asarray(view_matrix, dtype=np.float64))
     gpu.state.blend_set("ADDITIVE_PREMULT")
@@ -439,7 +436,7 @@ def draw_receiver(view_matrix, projection_matrix, scale, depth_bias: float = DEP
         shader.bind()
         shader.uniform_float("mvp", mvp)
         for batch, tex, sc in zip(batches, state.passes.image_textures, scales, strict=True):
-            shader.uniform_float("params", (sc, float(depth_bias), 0.0, 0.0))
+            shader.uniform_float("params", (float(sc), float(depth_bias), 0.0, 0.0))
             shader.uniform_sampler("caustic", tex.native)
             batch.draw(shader)
     finally:

@@ -142,9 +142,8 @@ class CausticPasses:
         self.host = host
         self.n, self.size = _grid_and_texture(rays, size)
         self.tracer: GPUTracer | None = None
-        self.t_img = host.texture(self.size, self.size)
-        self.fb_img = host.framebuffer([self.t_img])
-        self.t_imgs, self.fb_imgs = [self.t_img], [self.fb_img]  # one per receiver
+        self.t_imgs = [host.texture(self.size, self.size)]  # one per receiver, the first kept
+        self.fb_imgs = [host.framebuffer(self.t_imgs)]
         self.p_copy = host.shared_program(COPY)
         self.q_copy = host.fullscreen_mesh(self.p_copy)
         self.scene = None
@@ -183,7 +182,7 @@ class CausticPasses:
         st = BakeSettings(rays=self.n, size=self.size, dispersion=len(passes) > 1)
         self.result = cc.bake_caustics(self.scene, st, trace_rays=self.tracer)
         h = self.host
-        images = self.result.images or [self.result.image]
+        images = self._images()
         while len(self.t_imgs) < len(images):
             self.t_imgs.append(h.texture(self.size, self.size))
             self.fb_imgs.append(h.framebuffer([self.t_imgs[-1]]))
@@ -195,15 +194,18 @@ class CausticPasses:
                 h.release(up)
         self.timings["passes"] = time.perf_counter() - t0
 
+    def _images(self) -> list:
+        return self.result.images or [self.result.image]
+
     @property
     def image_texture(self):
         """The first receiver's image (the same texture object every run)."""
-        return self.t_img
+        return self.t_imgs[0]
 
     @property
     def image_textures(self) -> list:
         """One texture per receiver of the last run (``scene.all_receivers``' order)."""
-        return self.t_imgs[: len(self.result.images or [self.result.image])] if self.result else [self.t_img]
+        return self.t_imgs[: len(self._images())] if self.result else self.t_imgs[:1]
 
     def image(self, k: int = 0) -> np.ndarray:
         return self.host.read(self.fb_imgs[k])[..., :3]
