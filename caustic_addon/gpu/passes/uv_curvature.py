@@ -151,11 +151,9 @@ def _values_raster(targets: int, copies: bool = False, first: bool = True) -> Sh
     :func:`margin_band`); ``first`` False: only those copies (for a second draw, where one
     framebuffer cannot take them all)."""
     outs = tuple(f"o{i}" for i in range(targets)) + ("o_seed",) if first else ()
-    body = "".join(f"  o{i} = w{i};\n" for i in range(targets))
-    body += "  o0.w = 1.0;\n  o_seed = vec4(floor(gl_FragCoord.xy), 1.0, 0.0);\n"
-    if not first:
-        body = "".join(f"  vec4 o{i} = w{i};\n" for i in range(targets))
-        body += "  o0.w = 1.0;\n  vec4 o_seed = vec4(floor(gl_FragCoord.xy), 1.0, 0.0);\n"
+    decl = "" if first else "vec4 "  # not outputs of this draw: locals for the copies
+    body = "".join(f"  {decl}o{i} = w{i};\n" for i in range(targets))
+    body += f"  o0.w = 1.0;\n  {decl}o_seed = vec4(floor(gl_FragCoord.xy), 1.0, 0.0);\n"
     if copies:
         outs += ("o_seed2",) + tuple(f"c{i}" for i in range(targets))
         body += "  o_seed2 = o_seed;\n" + "".join(f"  c{i} = o{i};\n" for i in range(targets))
@@ -712,14 +710,20 @@ def tile_quads(active, width, height, tile=None):
     return quads.reshape(-1, 2).astype(np.float32)
 
 
-ZERO2 = ShaderSpec(
-    name="caustic_zero2",
-    vertex_source="void main() { gl_Position = vec4(pos, 0.0, 1.0); }\n",
-    fragment_source="void main() { o0 = vec4(0.0); o1 = vec4(0.0); }\n",
-    vertex_in=(("vec2", "pos"),),
-    fragment_out=("o0", "o1"),
-    libraries=(),
-)
+def _zero_spec(n: int) -> ShaderSpec:
+    """Zeros into ``n`` colour targets (the banded margin's textures, on its tiles only)."""
+    outs = tuple(f"o{i}" for i in range(n))
+    return ShaderSpec(
+        name=f"caustic_zero{n}",
+        vertex_source="void main() { gl_Position = vec4(pos, 0.0, 1.0); }\n",
+        fragment_source="void main() { " + " ".join(f"{o} = vec4(0.0);" for o in outs) + " }\n",
+        vertex_in=(("vec2", "pos"),),
+        fragment_out=outs,
+        libraries=(),
+    )
+
+
+ZERO1, ZERO2 = _zero_spec(1), _zero_spec(2)
 
 
 def _band_textures(g: _Gpu, active, width, height, targets):
@@ -730,14 +734,10 @@ def _band_textures(g: _Gpu, active, width, height, targets):
     host = g.host
     vals = [g.keep(host.texture_uncleared(width, height)) for _ in range(targets)]
     seeds = [g.keep(host.texture_uncleared(width, height)) for _ in range(2)]
-    near = active.copy()
-    near[1:] |= active[:-1]
-    near[:-1] |= active[1:]
-    wide = near.copy()
-    wide[:, 1:] |= near[:, :-1]
-    wide[:, :-1] |= near[:, 1:]
     p_zero = g.program(ZERO2)
-    host.draw(g.framebuffer(seeds), p_zero, g.mesh(p_zero, {"pos": tile_quads(wide, width, height)}))
+    host.draw(
+        g.framebuffer(seeds), p_zero, g.mesh(p_zero, {"pos": tile_quads(_around(active), width, height)})
+    )
     finals = [g.texture(width, height) for _ in range(targets)]
     return vals + seeds + finals
 
@@ -839,15 +839,6 @@ RASTER_TWICE = ShaderSpec(
     vertex_in=(("vec2", "uv"), ("vec4", "a0")),
     varyings=(("smooth", "vec4", "w0"),),
     fragment_out=("o0", "o1"),
-    libraries=(),
-)
-
-ZERO1 = ShaderSpec(
-    name="caustic_zero1",
-    vertex_source="void main() { gl_Position = vec4(pos, 0.0, 1.0); }\n",
-    fragment_source="void main() { o0 = vec4(0.0); }\n",
-    vertex_in=(("vec2", "pos"),),
-    fragment_out=("o0",),
     libraries=(),
 )
 
@@ -1042,9 +1033,9 @@ def bake_uv_curvature(
     active = margin_band(cuv, f, width, height, margin) if banded else None
     g = _Gpu(host)
     try:
+        stats = {"method": "vertex", "radius": float(radius), "invalid_vertices": int((~res.valid).sum())}
         if active is not None and targets == 1 and _carry_row(width) * height <= 1 << 24:
             out = _carried_bake(g, attrs, active, width, height, margin)
-            stats = {"method": "vertex", "radius": float(radius), "invalid_vertices": int((~res.valid).sum())}
             return _read_result(host, [out], directions, stats)
         if active is None:
             texs = [g.texture(width, height) for _ in range(targets + 1)]  # values and the seeds
@@ -1061,7 +1052,6 @@ def bake_uv_curvature(
             prog = g.program(spec)
             host.draw(g.framebuffer(targets_of), prog, g.mesh(prog, attrs))
         outs = _margin(g, texs[:targets], width, height, margin, seed=texs[targets], band=extra)
-        stats = {"method": "vertex", "radius": float(radius), "invalid_vertices": int((~res.valid).sum())}
         return _read_result(host, outs, directions, stats)
     finally:
         g.release()
