@@ -33,7 +33,10 @@ def bake_caustics(
         raise ValueError(f"unknown caustic backend {backend!r}: use one of {', '.join(BACKENDS)}")
     from .core.lights import bake_lights
 
-    return bake_lights(scene, settings, lambda sc, st: _bake_one(sc, st, backend))
+    # one light's samples are baked side by side where they are numpy bakes (not on a GPU host:
+    # its context belongs to this thread)
+    together = backend == "numpy" or (backend == "auto" and _host("auto") is None)
+    return bake_lights(scene, settings, lambda sc, st: _bake_one(sc, st, backend), together=together)
 
 
 def _bake_one(scene: CausticScene, settings: BakeSettings, backend: str) -> BakeResult:

@@ -399,3 +399,41 @@ def test_a_footprint_at_the_textures_edge_keeps_the_books():
         assert a.flux_received + off_a == pytest.approx(b.flux_received + off_b, rel=1e-12)
         assert (a.flux_emitted, a.flux_lost) == (b.flux_emitted, b.flux_lost)
         assert a.flux_dropped - off_a == pytest.approx(b.flux_dropped - off_b, rel=1e-12)
+
+
+def test_samples_baked_together_are_the_samples_baked_one_by_one(monkeypatch):
+    """One light's samples run side by side with their traces batched (numpy): each sample's
+    image is the one it gets alone (bitwise), in fewer trace calls; an error in one is raised."""
+    from caustic_addon.bake import _bake_one
+    from caustic_addon.core import transport as tp
+    from caustic_addon.core.lights import bake_lights
+
+    calls = [0]
+    trace = tp.trace
+
+    def counted(*a, **k):
+        calls[0] += 1
+        return trace(*a, **k)
+
+    monkeypatch.setattr(tp, "trace", counted)
+    sc = _ball(Light("POINT", position=(0.0, 0.0, 4.0), power=1000.0, radius=0.1))
+    st = BakeSettings(rays=256, size=64, light_samples=4)
+
+    def one(s, t):
+        return _bake_one(s, t, "numpy")
+
+    a = bake_lights(sc, st, one, together=False)
+    alone, calls[0] = calls[0], 0
+    b = bake_lights(sc, st, one, together=True)
+    assert b.extra["light_samples"] == 16
+    assert np.array_equal(a.image, b.image)
+    assert (a.flux_received, a.flux_dropped, a.flux_lost) == (b.flux_received, b.flux_dropped, b.flux_lost)
+    assert calls[0] < alone / 4, (calls[0], alone)
+    # a job that fails fails the whole, the others finishing (no worker left waiting)
+    bad = CausticScene([], sc.light, sc.receiver)
+    jobs = [lambda: caustics.bake_caustics(sc, st), lambda: caustics.bake_caustics(bad, st)] * 2
+    with pytest.raises(SceneError, match="No glass"):
+        caustics.bake_together(jobs, 4)
+    # memory bounds how many run at once
+    assert caustics.together_workers(36, 64, 1, 64) == 36
+    assert caustics.together_workers(36, 4096, 1, 135) == 1

@@ -52,6 +52,7 @@ texture + off outline, ``flux_lost`` Fresnel + absorption + colour (means of the
 
 from __future__ import annotations
 
+import threading
 import time
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -64,6 +65,7 @@ from .raster import (
     _bincount_into,
     along,
     inside_fraction,
+    splat_boxes,
     splat_exact,
     splat_points,
     splat_squares,
@@ -444,22 +446,55 @@ def _splat(acc, uv, w, size, coverage, receiver, chunk=200_000):
             if big.any():
                 _splat_once(acc, k, uk[big], wk[big], size, coverage, chunk)
                 uk, wk, ext = uk[~big], wk[~big], ext[~big]
-            wk = wk / shifts.shape[0]
-            small = ext < SMALL_TEXELS
-            if small.any():
-                c, ws = uk[small].mean(axis=1), wk[small]
-                for sh in shifts:
-                    q = np.floor(c + sh).astype(np.int64)
-                    ok = (q >= 0).all(axis=1) & (q < size).all(axis=1)
-                    off = ws[~ok].sum(axis=0)
-                    acc.books["off_texture"] += off
-                    acc.off_texture[k] += off
-                    _bincount_into(acc.flux[k].reshape(-1, 3), q[ok, 1] * size + q[ok, 0], ws[ok])
-                uk, wk = uk[~small], wk[~small]
-            for sh in shifts:
-                _splat_once(acc, k, uk + sh, wk, size, coverage, chunk)
+            m = shifts.shape[0]
+            wk = wk / m
+            step = max(1, chunk // m)  # copies of at most ``chunk`` triangles at once
+            for a in range(0, uk.shape[0], step):
+                sl = slice(a, a + step)
+                _splat_copies(acc, k, uk[sl], wk[sl], ext[sl], shifts, size, coverage)
         else:
             _splat_once(acc, k, uk, wk, size, coverage, chunk)
+
+
+def _splat_copies(acc, k, uk, wk, ext, shifts, size, coverage):
+    """Triangles ``uk`` (q, 3, 2) each with ``wk`` (q, 3) at every one of the ``shifts`` (m, 2)
+    into receiver ``k``'s flux image: one under ``SMALL_TEXELS`` on a side (``ext``) whole in
+    its shifted centroid's texel, the others as the axis-aligned box with the triangle's centroid
+    and its spread along x and y (second moments: a uniform triangle's variance is (S2 - P) / 18
+    per axis, S2 its corners' squares' sum and P their pairwise products', a uniform box's of side
+    W is W^2 / 12), with exact coverage of the box. On the ball's soft lights the boxes are 0.08 %
+    L1 from the shifted triangles' exact coverage, where the samples are ~1 % from the truth, for
+    a fraction of its cost (the exact raster's fixed cost per triangle, times m)."""
+    m = shifts.shape[0]
+    small = ext < SMALL_TEXELS
+    if coverage == "exact":
+        a, b, e = uk[:, 0], uk[:, 1], uk[:, 2]
+        c = (a + b + e) / 3.0
+        var = (a * a + b * b + e * e - a * b - b * e - e * a) / 18.0
+        wh = np.where(small[:, None], 0.0, np.sqrt(12.0 * np.maximum(var, 0.0)))
+    else:  # the supersampled raster's own coverage for the larger ones, shifted
+        sh = (uk[~small][None] + shifts[:, None, None]).reshape(-1, 3, 2)
+        _splat_once(acc, k, sh, np.tile(wk[~small], (m, 1)), size, coverage, sh.shape[0] + 1)
+        uk, wk, small = uk[small], wk[small], small[small]
+        c = uk.mean(axis=1)
+        wh = np.zeros_like(c)
+    if c.shape[0] == 0:
+        return
+    cs = (c[None] + shifts[:, None]).reshape(-1, 2)
+    ws = np.tile(wk, (m, 1))
+    pt = np.tile(small, m)
+    if pt.any():  # whole in the texel of the shifted centroid
+        q = np.floor(cs[pt]).astype(np.int64)
+        ok = (q >= 0).all(axis=1) & (q < size).all(axis=1)
+        off = ws[pt][~ok].sum(axis=0)
+        acc.books["off_texture"] += off
+        acc.off_texture[k] += off
+        _bincount_into(acc.flux[k].reshape(-1, 3), q[ok, 1] * size + q[ok, 0], ws[pt][ok])
+    if not pt.all():
+        img, off = splat_boxes(cs[~pt], np.tile(wh, (m, 1))[~pt], ws[~pt], size, size)
+        acc.flux[k] += img
+        acc.books["off_texture"] += off
+        acc.off_texture[k] += off
 
 
 def _splat_once(acc, k, uk, wk, size, coverage, chunk):
@@ -827,6 +862,7 @@ def _resolve(flux, receiver, chart, size, others=()):
 
 
 _SHARED: dict | None = None  #: within :func:`shared_preparation`: glass and receivers prepared
+_SHARED_LOCK = threading.Lock()  #: one preparation where bakes run together (:func:`bake_together`)
 
 
 @contextmanager
@@ -844,13 +880,134 @@ def shared_preparation():
 
 def _prepared(scene, local):
     """The glass and receiver sets of ``local`` (``scene`` localized), shared as above."""
+    if _SHARED is None:
+        return tp.prepare_glass(local.glasses), tp.prepare_receivers(local.all_receivers)
     key = (tuple(map(id, scene.glasses)), tuple(map(id, scene.all_receivers)))
-    if _SHARED is not None and key in _SHARED:
+    with _SHARED_LOCK:
+        if key not in _SHARED:  # the objects kept with it: their ids stay theirs
+            out = tp.prepare_glass(local.glasses), tp.prepare_receivers(local.all_receivers)
+            _SHARED[key] = ((scene.glasses, scene.all_receivers), out)
         return _SHARED[key][1]
-    out = tp.prepare_glass(local.glasses), tp.prepare_receivers(local.all_receivers)
-    if _SHARED is not None:  # the objects kept with it: their ids stay theirs
-        _SHARED[key] = ((scene.glasses, scene.all_receivers), out)
-    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# several bakes at once (one light's samples): their traces batched
+
+_THREAD = threading.local()  #: in a worker of :func:`bake_together`: ``.batch``, its _TraceBatch
+#: bakes run together hold at most this much memory (their images and ray stores)
+TOGETHER_BYTES = 512 * 2**20
+
+
+class _TraceBatch:
+    """The trace calls of bakes run in several threads, made as one: a call waits until every
+    worker still running waits in one too (or has left); the last to arrive traces them all
+    (grouped by glass, receivers, channel and cap; in chunks of at most ``TILE_RAYS``) and hands
+    each caller its rays' records. A ray's record does not depend on the rays traced with it, so
+    each bake's records, and so its image, are those it would get on its own.
+
+    Why: a light sample's bake bisects its path boundaries a few hundred rays at a time, where a
+    trace call's fixed cost (its numpy passes, Embree's calls) is many times the rays' own."""
+
+    def __init__(self, workers: int):
+        self._cv = threading.Condition()
+        self._live = workers
+        self._pending = []
+        self.calls = 0  #: traces made (for the bench)
+
+    def trace(self, glass, receivers, o, d, channel, cap):
+        job = {"args": (glass, receivers, channel, cap), "o": o, "d": d}
+        with self._cv:
+            self._pending.append(job)
+            self._run_if_all_wait()
+            while "rec" not in job and "error" not in job:
+                self._cv.wait()
+        if "error" in job:
+            raise job["error"]
+        return job["rec"]
+
+    def leave(self):
+        with self._cv:
+            self._live -= 1
+            self._run_if_all_wait()
+
+    def _run_if_all_wait(self):
+        if not self._pending or len(self._pending) < self._live:
+            return
+        jobs, self._pending = self._pending, []
+        groups = {}
+        for j in jobs:
+            glass, receivers, channel, cap = j["args"]
+            groups.setdefault((id(glass), id(receivers), channel, cap), []).append(j)
+        for group in groups.values():
+            glass, receivers, channel, cap = group[0]["args"]
+            try:
+                o = np.concatenate([j["o"] for j in group])
+                d = np.concatenate([j["d"] for j in group])
+                recs = [
+                    tp.trace(glass, receivers, o[a : a + TILE_RAYS], d[a : a + TILE_RAYS], channel, cap)
+                    for a in range(0, max(o.shape[0], 1), TILE_RAYS)
+                ]
+                self.calls += len(recs)
+                rec = recs[0] if len(recs) == 1 else tp.PathRecord.concat(recs)
+                a = 0
+                for j in group:
+                    n = j["o"].shape[0]
+                    j["rec"] = rec if len(group) == 1 else rec.take(slice(a, a + n))
+                    a += n
+            except BaseException as e:  # every caller of the batch gets it
+                for j in group:
+                    j["error"] = e
+        self._cv.notify_all()
+
+
+def together_workers(count: int, size: int, receivers: int, rays: int) -> int:
+    """How many of ``count`` bakes (``size``^2 texels on ``receivers`` receivers, ``rays``^2
+    rays each) :func:`bake_together` runs at once: as many as ``TOGETHER_BYTES`` holds (each its
+    image and its ray store), at least one."""
+    each = float(size) * size * BYTES_PER_TEXEL * receivers
+    each += min(rays * rays, TILE_RAYS) * 3 * tp.BYTES_PER_RAY
+    cap = min(TOGETHER_BYTES, 0.25 * _mem_available())
+    return int(max(1, min(count, cap // each)))
+
+
+def bake_together(jobs, workers: int) -> list:
+    """Run ``jobs`` (callables, each making numpy bakes: :func:`bake_caustics` without its own
+    ``trace_rays``) ``workers`` at a time, each in a thread of its own, their traces batched
+    (:class:`_TraceBatch`); their results, in order. The first error any job raised is raised."""
+    jobs = list(jobs)
+    workers = max(1, min(int(workers), len(jobs)))
+    if workers == 1:
+        return [job() for job in jobs]
+    batch = _TraceBatch(workers)
+    results = [None] * len(jobs)
+    errors = []
+    queue = iter(range(len(jobs)))
+    take = threading.Lock()
+
+    def work():
+        _THREAD.batch = batch
+        try:
+            while not errors:
+                with take:
+                    k = next(queue, None)
+                if k is None:
+                    break
+                try:
+                    results[k] = jobs[k]()
+                except BaseException as e:
+                    errors.append(e)
+        finally:
+            _THREAD.batch = None
+            batch.leave()
+
+    threads = [threading.Thread(target=work, name=f"caustic-bake-{i}", daemon=True) for i in range(workers)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    if errors:
+        raise errors[0]
+    return results
 
 
 def bake_caustics(
@@ -885,7 +1042,13 @@ def bake_caustics(
     light = sc.light
     timings["prepare"] = time.perf_counter() - t0
     t_trace = [0.0]
-    if trace_rays is None:
+    batch = getattr(_THREAD, "batch", None)
+    if trace_rays is None and batch is not None:
+
+        def trace_rays(o, d, channel):
+            return batch.trace(G, R, o, d, channel, cap)
+
+    elif trace_rays is None:
 
         def trace_rays(o, d, channel):
             return tp.trace(G, R, o, d, channel, cap)

@@ -448,10 +448,13 @@ def _sum_rgb(acc, fr):
     return fr if acc is None else {k: acc[k] + fr[k] for k in acc}
 
 
-def bake_lights(scene: CausticScene, settings, bake_one) -> BakeResult:
+def bake_lights(scene: CausticScene, settings, bake_one, together: bool = False) -> BakeResult:
     """Bake ``scene`` with every light (``scene.all_lights``), each sampled as :func:`plan_light`
     says, with ``bake_one(scene, settings)`` (the one core bake of a backend) per sample; images and
     flux books summed, and kept per light in ``extra['lights']``.
+
+    ``together``: ``bake_one`` is the numpy bake, and one light's samples run side by side with
+    their traces batched (:func:`caustic_addon.core.caustics.bake_together`: the same images).
 
     One light without extent is ``bake_one(scene, settings)`` itself (the same image, bitwise).
     """
@@ -477,13 +480,15 @@ def bake_lights(scene: CausticScene, settings, bake_one) -> BakeResult:
     first = None
     per_light = []
     notes = []
-    from .caustics import shared_preparation
+    from .caustics import bake_together, shared_preparation, together_workers
 
     for L, plan in zip(lights, plans, strict=True):
         st = replace(settings, rays=plan.rays)
         tl = time.perf_counter()
+        jobs = [lambda s=s, st=st: bake_one(one(s), st) for s in plan.samples]
+        workers = together_workers(len(jobs), int(st.size), len(recs), plan.rays) if together else 1
         with shared_preparation():  # the glass and receivers' tracers built once for all samples
-            results = [bake_one(one(s), st) for s in plan.samples]
+            results = bake_together(jobs, workers)
         for r in results:
             first = first or r
             image = r.image.astype(np.float64) if image is None else image + r.image

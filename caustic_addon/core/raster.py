@@ -216,23 +216,34 @@ def splat_squares(c, side, weight, width: int, height: int):
     sides ``side`` (m,) in texels, with exact texel coverage (separable: the overlap along x
     times the overlap along y). Returns ``(image (height, width, k), off (k,))``: what fell
     outside the grid."""
-    c = np.asarray(c, np.float64)
     side = np.asarray(side, np.float64)
+    return splat_boxes(c, np.stack([side, side], axis=-1), weight, width, height)
+
+
+def splat_boxes(c, sides, weight, width: int, height: int):
+    """Deposit ``weight`` (m, k) uniformly over axis-aligned rectangles centred at ``c`` (m, 2)
+    with sides ``sides`` (m, 2) (x, y) in texels, with exact texel coverage (separable: the
+    overlap along x times the overlap along y; a side of 0 is a line, or a point). Returns
+    ``(image (height, width, k), off (k,))``: what fell outside the grid."""
+    c = np.asarray(c, np.float64)
+    sides = np.asarray(sides, np.float64)
     w = np.asarray(weight, np.float64).reshape(c.shape[0], -1)
     k = w.shape[1]
     img = np.zeros((height * width, k))
     off = w.sum(axis=0)
-    for small in (True, False):  # a small window for most squares, a wide one for the rest
-        sel = (side <= 2.0) == small
+    big = sides.max(axis=1) if sides.size else np.zeros(0)
+    for small in (True, False):  # a small window for most boxes, a wide one for the rest
+        sel = (big <= 2.0) == small
         if not sel.any():
             continue
-        K = 3 if small else int(np.ceil(side[sel].max())) + 1
-        lo = c[sel] - 0.5 * side[sel, None]
-        hi = c[sel] + 0.5 * side[sel, None]
+        K = 3 if small else int(np.ceil(big[sel].max())) + 1
+        sd = np.maximum(sides[sel], 1e-12)  # (a point: its texel, as the limit of a small box)
+        lo = c[sel] - 0.5 * sd
+        hi = c[sel] + 0.5 * sd
         base = np.floor(lo).astype(np.int64)  # (q, 2)
         j = base[:, None, :] + np.arange(K)[None, :, None]  # (q, K, 2) texel index per axis
         ov = np.clip(np.minimum(hi[:, None], j + 1) - np.maximum(lo[:, None], j), 0.0, None)
-        ov /= side[sel, None, None]
+        ov /= sd[:, None, :]
         ok = (j >= 0) & (j < np.array([width, height]))
         ov = np.where(ok, ov, 0.0)
         f = ov[:, None, :, 0] * ov[:, :, None, 1]  # (q, Ky, Kx)
