@@ -35,8 +35,18 @@ def bake_caustics(
 
     # one light's samples are baked side by side where they are numpy bakes (not on a GPU host:
     # its context belongs to this thread)
-    together = backend == "numpy" or (backend == "auto" and _host("auto") is None)
-    return bake_lights(scene, settings, lambda sc, st: _bake_one(sc, st, backend), together=together)
+    return bake_lights(
+        scene, settings, lambda sc, st: _bake_one(sc, st, backend), together=_numpy_bakes(scene, backend)
+    )
+
+
+def _numpy_bakes(scene: CausticScene, backend: str) -> bool:
+    """Whether :func:`_bake_one` bakes ``scene`` (any of its lights' samples) with numpy."""
+    if backend == "numpy" or _host(backend) is None:
+        return True
+    from .gpu.passes.caustics import supported
+
+    return supported(scene) is not None
 
 
 def _bake_one(scene: CausticScene, settings: BakeSettings, backend: str) -> BakeResult:

@@ -15,5 +15,6 @@ def test_bench_soft_tiny(capsys):
         cells = [c.strip() for c in r.split("|")[1:-1]]
         assert int(cells[1]) > 1  # light samples
         assert re.fullmatch(r"[0-9]+x[0-9]+", cells[2])  # footprint shifts per sample
-        assert re.fullmatch(r"[0-9.]+%", cells[6])
-        assert re.fullmatch(r"[0-9.]+%", cells[7]) and re.fullmatch(r"[0-9.]+%", cells[8])  # photons
+        assert float(cells[5]) > 0 and float(cells[6]) > 0  # CPU and wall time against the ideal light
+        assert re.fullmatch(r"[0-9.]+%", cells[7])
+        assert re.fullmatch(r"[0-9.]+%", cells[8]) and re.fullmatch(r"[0-9.]+%", cells[9])  # photons

@@ -144,9 +144,11 @@ def test_radius_zero_light_is_todays_bake_bitwise():
 def test_samples_from_the_blur_at_the_texel_size():
     sc = _ball(Light("POINT", position=(0.0, 0.0, 4.0), power=1000.0, radius=0.1))
     # blur ~ 0.2 m / 3 m x 1 m = 0.067 m; texel 2 m / size: one sample per texel of blur, each
-    # spread over footprint^2 shifts at most half a texel apart; at 256^2 texels (8.5 texels of
-    # blur) 10 x 10 samples would trace more than the budget at MIN_RAYS each: 6 x 6, 3 x 3 shifts
-    for size, k, m in ((16, 1, 1), (64, 4, 2), (128, 6, 2), (256, 6, 3)):
+    # spread over footprint^2 shifts at most half a texel apart; at 128^2 texels (4.3 texels of
+    # blur) 6 x 6 samples would trace more than the budget at MIN_RAYS each: 4 x 4, 3 x 3 shifts;
+    # at 256^2 (8.5 texels) 4 x 4 samples' shifts, at most MAX_FOOTPRINT per axis, cannot reach
+    # half a texel: 6 x 6, 3 x 3 shifts
+    for size, k, m in ((16, 1, 1), (64, 4, 2), (128, 4, 3), (256, 6, 3)):
         p = plan_light(sc.light, sc.glasses, sc.receiver, BakeSettings(rays=512, size=size))
         assert (p.per_axis, p.footprint) == (k, m), (size, p.per_axis, p.footprint, p.blur, p.texel)
         assert p.count == (1 if k == 1 else k * k)
@@ -389,7 +391,9 @@ def test_a_footprint_at_the_textures_edge_keeps_the_books():
     sc = _ball(area, rec_half=0.06)  # the focus (0.1 m across) crosses the texture's edge
     st = BakeSettings(rays=64, size=8, light_samples=2)
     p = plan_light(area, sc.glasses, sc.receiver, st)
-    assert p.footprint == 4  # 0.1 m blur / 2 samples, 0.015 m texels: capped at MAX_FOOTPRINT
+    from caustic_addon.core.lights import MAX_FOOTPRINT
+
+    assert p.footprint == MAX_FOOTPRINT  # 0.1 m blur / 2 samples, 0.015 m texels: capped
     for s in p.samples:
         a = caustics.bake_caustics(CausticScene(sc.glasses, s, sc.receiver), st)
         b = caustics.bake_caustics(CausticScene(sc.glasses, replace(s, footprint=None), sc.receiver), st)

@@ -7,8 +7,9 @@ The bench's ball (radius 0.5 m, 1 m over a 2 m floor, IOR 1.5) under a 1000 W li
 the floor with extent: a point light of radius 0.1 m (a sphere, Soft Falloff off, and Blender's
 default Soft Falloff) and a 0.3 m disk area light facing down. For each: the ideal light's bake
 at ``--rays`` (the cost baseline, measured in the same run, CPU seconds of this process: the
-machine is shared), the bake with light samples at ``--rays`` (samples from the blur at the
-texel size, each spread over its footprint), and its L1 against a dense reference: the same bake
+machine is shared; wall seconds beside them, as one light's samples run side by side), the bake
+with light samples at ``--rays`` (samples from the blur at the texel size, each spread over its
+footprint), and its L1 against a dense reference: the same bake
 with ``--dense``^2 light samples of ``--dense-rays``^2 rays each (cached). With ``--photons N``,
 also against the independent photon trace (``tests/caustic_reference.py``, 2 x N^2 photons, its
 own noise printed next to it; cached). With ``--samples``, also Cycles path tracing of the
@@ -177,8 +178,8 @@ def main(argv=None) -> int:
     st = BakeSettings(rays=args.rays, size=args.size)
     _, c_ideal, w_ideal = _cpu_bake(bench_scenes.make_scene("sphere-point"), st)
     print(f"ideal point light (the cost baseline): {c_ideal:.2f} s CPU, {w_ideal:.2f} s wall")
-    head = "| light | samples | footprint | rays/sample | CPU s | x ideal | L1 vs dense |"
-    rule = "|---|---|---|---|---|---|---|"
+    head = "| light | samples | footprint | rays/sample | CPU s | x ideal | wall x ideal | L1 vs dense |"
+    rule = "|---|---|---|---|---|---|---|---|"
     if args.photons:
         head += " L1 vs photons | photon noise |"
         rule += "---|---|"
@@ -189,13 +190,13 @@ def main(argv=None) -> int:
     print(rule)
     for name, sc in soft_scenes().items():
         dense = _dense_reference(name, sc, args.size, args.dense, args.dense_rays, cache, print)
-        r, c, _ = _cpu_bake(sc, st)
+        r, c, w = _cpu_bake(sc, st)
         img = r.image[..., 1].astype(np.float64)
         fp = r.extra["lights"][0].get("footprint_per_axis", 1)
         row = (
             f"| {name} | {r.extra.get('light_samples')} | {fp}x{fp} | "
             f"{r.extra.get('rays_per_sample', args.rays)} | "
-            f"{c:.2f} | {c / c_ideal:.1f} | {100 * rel_l1(img, dense):.2f}% |"
+            f"{c:.2f} | {c / c_ideal:.1f} | {w / w_ideal:.1f} | {100 * rel_l1(img, dense):.2f}% |"
         )
         if args.photons:
             ph, noise = _photon_reference(sc, args.size, args.photons, cache, print)

@@ -74,9 +74,9 @@ __all__ = [
 MAX_PER_AXIS = 12  #: light samples per axis at most (N <= 144)
 #: a sample's footprint: its caustic shifted over its stratum's image at most this far apart
 FOOTPRINT_SPACING = 0.5  #: texels
-MAX_FOOTPRINT = 4  #: shifts per axis at most
+MAX_FOOTPRINT = 3  #: shifts per axis at most
 MIN_RAYS = 128  #: rays per axis of one light sample at least (or the whole budget, if smaller)
-RAY_FACTOR = 2.5  #: a light with extent traces this many times the ideal light's ray budget
+RAY_FACTOR = 1.5  #: a light with extent traces this many times the ideal light's ray budget
 
 
 def _concentric_map(a, b):
