@@ -441,3 +441,36 @@ def test_samples_baked_together_are_the_samples_baked_one_by_one(monkeypatch):
     # memory bounds how many run at once
     assert caustics.together_workers(36, 64, 1, 64) == 36
     assert caustics.together_workers(36, 4096, 1, 135) == 1
+
+
+def test_an_area_patchs_flux_into_the_frame_in_closed_form_is_the_quadratures():
+    """A plain-cosine area patch's flux into the light frame (Lambert's formula over the frame's
+    spherical quadrilateral) against the 1024^2-cell quadrature; a spread's profile is
+    integrated as before."""
+    glass = [Glass(*cs.uv_sphere(0.5, 32, 16, center=(0.0, 0.0, 1.0)))]
+    for pos, d in (
+        ((0.1, 0, 4.0), (0, 0.1, -1.0)),
+        ((2.0, 0, 2.0), (-1, 0, -0.3)),
+        ((0, 0, 1.8), (0, 0.5, -1.0)),
+    ):
+        light = Light("AREA", position=pos, direction=d, power=1000.0, shape="DISK", size=0.3)
+        for s in light_samples(light, 2, glass):
+            frame = caustics.fit_light_frame(s, glass)
+            assert caustics._projected_solid_angle(frame, s.direction) is not None
+            exact = caustics.emitted_flux(frame, s)
+            assert exact == pytest.approx(caustics._integrated_flux(frame, s, 1024), rel=1e-7)
+            narrow = replace(s, spread=np.radians(90))
+            assert caustics.emitted_flux(frame, narrow) == pytest.approx(
+                caustics._integrated_flux(frame, narrow, 1024), rel=1e-12
+            )
+            # (a narrower spread sends more along the normal: the same flux over a smaller cone)
+            assert (caustics.emitted_flux(frame, narrow) > exact).all()
+    # a window reaching behind the patch: None, and the quadrature (max(0, cos)) instead
+    s = light_samples(
+        Light("AREA", position=(0, 0, 2.0), direction=(1.0, 0, -0.2), power=1.0, size=0.1), 1, glass
+    )[0]
+    frame = caustics.fit_light_frame(s, glass)
+    assert caustics._projected_solid_angle(frame, s.direction) is None
+    assert caustics.emitted_flux(frame, s) == pytest.approx(
+        caustics._integrated_flux(frame, s, 1024), rel=1e-12
+    )

@@ -289,13 +289,41 @@ def emitted_flux(frame: LightFrame, light, cells: int = 1024) -> np.ndarray:
         return (2 * frame.half) ** 2 * light.strength * light.color
     if light.kind != "SPOT" and not light.area_patch:
         return float(_rect_solid_angle(frame, -1.0, -1.0, 1.0, 1.0)) * light.intensity * light.color
+    if light.area_patch and light.spread >= np.pi * (1 - 1e-7):
+        cos_w = _projected_solid_angle(frame, light.direction)
+        if cos_w is not None:  # a plain cosine (4 cos: :meth:`Light.spot_factor`), exactly
+            return 4.0 * cos_w * light.intensity * light.color
+    return _integrated_flux(frame, light, cells)
+
+
+def _projected_solid_angle(frame, n):
+    """The integral of n . w over the frame's window (a spherical quadrilateral: its edges are
+    great circles), exactly (Lambert: half the sum over its edges of the angle they span times
+    n . their unit normal), where the whole window lies in front of n; else None."""
+    _, v = frame.rays(np.array([-1.0, 1.0, 1.0, -1.0]), np.array([-1.0, -1.0, 1.0, 1.0]))
+    if not (v @ n > 0).all():
+        return None
+    tot = 0.0
+    for i in range(4):
+        a, b = v[i], v[(i + 1) % 4]
+        x = np.cross(a, b)
+        s = float(np.linalg.norm(x))
+        tot += np.arctan2(s, float(a @ b)) * float(n @ x) / s
+    return abs(0.5 * tot)
+
+
+def _integrated_flux(frame, light, cells):
+    """:func:`emitted_flux` by quadrature: the spot factor at the centre of each of ``cells``^2
+    cells times the cell's exact solid angle."""
     e = np.linspace(-1.0, 1.0, cells + 1)
     c = 0.5 * (e[1:] + e[:-1])
     tot = 0.0
-    for r in range(cells):
-        om = _rect_solid_angle(frame, e[:-1], e[r], e[1:], e[r + 1])
-        _, d = frame.rays(c, np.full(cells, c[r]))
-        tot += float((om * light.spot_factor(d)).sum())
+    step = max(1, (1 << 16) // cells)  # rows of cells at once (a light's samples each make this)
+    for r in range(0, cells, step):
+        r1 = min(cells, r + step)
+        om = _rect_solid_angle(frame, e[None, :-1], e[r:r1, None], e[None, 1:], e[r + 1 : r1 + 1, None])
+        _, d = frame.rays(np.broadcast_to(c[None], om.shape), np.broadcast_to(c[r:r1, None], om.shape))
+        tot += float((om.reshape(-1) * light.spot_factor(d.reshape(-1, 3))).sum())
     return tot * light.intensity * light.color
 
 
