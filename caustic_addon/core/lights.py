@@ -41,12 +41,13 @@ texels 6.5 % low); with the footprints they are (k m)^2 spots, for the cost of t
 (0.81 %). On a curved receiver each sample lands once. The rays stay a budget: the
 N samples together trace ``RAY_FACTOR`` times the ideal light's ``rays^2``, each
 ``rays * sqrt(RAY_FACTOR / N)`` per axis (at least ``MIN_RAYS``, at most ``rays``), so the cost of a
-light with extent is about RAY_FACTOR bakes plus N bakes' fixed overhead, until ``MIN_RAYS``
+light with extent is about RAY_FACTOR bakes plus N bakes' fixed overhead (on the CPU the N bakes
+run side by side, their traces batched: :func:`caustic_addon.core.caustics.bake_together`), until ``MIN_RAYS``
 holds: coarser grids lose a little flux at the glass's silhouette (the core bake at 64^2 rays
 through the ball receives 0.9 % less than at 512^2), and every sample's grid has the same
 orientation, so the ray triangles' traces line up into streaks where they are long (a backdrop
 far behind the glass; seen at 64^2 per sample, gone at 128^2). Large lights close to the glass
-then cost more (the studio sample's 19-degree softbox: 100 samples of 128^2 rays). Measured
+then cost more (the studio sample's 19-degree softbox: 144 samples of 128^2 rays). Measured
 figures are in the README's *Lights* section and ``bench soft``.
 """
 
@@ -74,7 +75,8 @@ __all__ = [
 MAX_PER_AXIS = 12  #: light samples per axis at most (N <= 144)
 #: a sample's footprint: its caustic shifted over its stratum's image at most this far apart
 FOOTPRINT_SPACING = 0.5  #: texels
-MAX_FOOTPRINT = 3  #: shifts per axis at most
+#: shifts per axis at most (a rigid move over a larger stratum measured worse: see plan_light)
+MAX_FOOTPRINT = 3
 MIN_RAYS = 128  #: rays per axis of one light sample at least (or the whole budget, if smaller)
 RAY_FACTOR = 1.5  #: a light with extent traces this many times the ideal light's ray budget
 
@@ -423,9 +425,10 @@ def plan_light(light: Light, glasses, receiver, settings) -> LightPlan:
         if planar and k > 1:
             # with footprints: no more samples than the ray budget gives MIN_RAYS^2 rays each
             # (more would trace more than RAY_FACTOR bakes' rays), unless the footprints cannot
-            # reach FOOTPRINT_SPACING then (the 0.3 m disk over the ball at 128^2 texels: 6 x 6
-            # samples of 135^2 rays with 3 x 3 shifts, 1.00% L1 to the photon trace in 6.6x the
-            # ideal light's time, against 8 x 8 of 128^2 with 2 x 2: 1.28% in 9.3x)
+            # reach FOOTPRINT_SPACING then. Measured over the ball at 128^2 texels against the
+            # photon trace: the 0.1 m point light's 4 x 4 samples of 157^2 rays with 3 x 3 shifts
+            # 1.11% in 2.3x the ideal light's time, 6 x 6 of 135^2 with 2 x 2 1.13% in 3.1x; the
+            # 0.3 m disk's 6 x 6 with 3 x 3 1.02%, 4 x 4 with 4 x 4 shifts 1.25%
             budget = 2 * int(rays * np.sqrt(RAY_FACTOR) / MIN_RAYS / 2)
             reach = 2 * int(np.ceil(x / (MAX_FOOTPRINT * FOOTPRINT_SPACING) / 2))
             k = min(k, max(budget, reach, 2))
