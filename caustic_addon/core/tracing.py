@@ -57,8 +57,8 @@ def face_components(faces, same=None) -> np.ndarray:
     ``same(f1, f2, edge)`` may veto an adjacency (vectorised: arrays of face ids and the edge's
     two vertex ids, returns a boolean mask), e.g. for UV seams. Labels are 0..k-1.
     Without ``same`` the faces are joined through shared vertices (the smoothing patches of a
-    glass: a sharp edge in Blender splits the vertices), found by a breadth-first walk whose cost
-    is linear in the faces (:func:`_vertex_components`).
+    glass: a sharp edge in Blender splits the vertices), found by a union-find in whole-array
+    steps (:func:`_vertex_components`).
     """
     if same is None:
         return _vertex_components(faces)
@@ -96,49 +96,39 @@ def face_components(faces, same=None) -> np.ndarray:
 
 def _vertex_components(faces) -> np.ndarray:
     """Faces labelled by connected component through shared vertices, 0..k-1 in order of each
-    component's first face: a breadth-first walk, one vectorised step per ring of faces."""
+    component's first face.
+
+    A union-find over the vertices in whole-array steps: each round hooks the roots of a face's
+    three corners onto the smallest of them, then pointer jumping flattens the trees (every
+    vertex points at its root); a face whose corners share a root stays so and drops out. The
+    roots only merge and fall, so the rounds end; a mesh takes a handful of them.
+    """
     f = np.asarray(faces, dtype=np.int64)
     m = f.shape[0]
     if m == 0:
         return np.zeros(0, np.int64)
-    fv = f.reshape(-1)
-    nv = int(fv.max()) + 1
-    order = np.argsort(fv, kind="stable")
-    vf = order // 3  # faces around each vertex, grouped by vertex
-    start = np.searchsorted(fv[order], np.arange(nv + 1))
-    label = np.full(m, -1, np.int64)
-    stamp_v = np.zeros(nv, np.int64)
-    stamp_f = np.zeros(m, np.int64)
-
-    def distinct(x, stamp):  # each value once, without sorting
-        k = np.arange(x.size)
-        stamp[x] = k
-        return x[stamp[x] == k]
-
-    comp = 0
-    seed = 0
-    while True:
-        while seed < m and label[seed] >= 0:
-            seed += 1
-        if seed >= m:
-            break
-        label[seed] = comp
-        front = np.array([seed])
-        seen_v = np.zeros(nv, bool)
-        while front.size:
-            verts = f[front].reshape(-1)
-            verts = distinct(verts[~seen_v[verts]], stamp_v)
-            seen_v[verts] = True
-            cnt = start[verts + 1] - start[verts]
-            if cnt.sum() == 0:
+    parent = np.arange(int(f.max()) + 1)
+    a, b, c = f[:, 0], f[:, 1], f[:, 2]
+    while a.size:
+        ra, rb, rc = parent[a], parent[b], parent[c]
+        lo = np.minimum(np.minimum(ra, rb), rc)
+        live = (ra != lo) | (rb != lo) | (rc != lo)
+        if not live.all():
+            a, b, c, ra, rb, rc, lo = (x[live] for x in (a, b, c, ra, rb, rc, lo))
+            if not a.size:
                 break
-            base = np.repeat(start[verts] - (np.cumsum(cnt) - cnt), cnt)
-            nb = vf[base + np.arange(int(cnt.sum()))]
-            nb = distinct(nb[label[nb] < 0], stamp_f)
-            label[nb] = comp
-            front = nb
-        comp += 1
-    return label
+        for r in (ra, rb, rc):  # roots hooked onto smaller roots: no cycles
+            np.minimum.at(parent, r, lo)
+        while True:  # pointer jumping
+            pp = parent[parent]
+            if np.array_equal(pp, parent):
+                break
+            parent = pp
+    root = parent[f[:, 0]]
+    first = np.full(parent.size, m)
+    np.minimum.at(first, root, np.arange(m))  # each component's first face, at its root
+    first = first[root]
+    return (np.cumsum(first == np.arange(m)) - 1)[first]
 
 
 def _cross(a, b):
