@@ -57,3 +57,25 @@ def test_smoothing_patches_of_a_closed_mesh_and_of_no_faces():
     _, f, _ = cs.uv_sphere(0.5, 32, 16)
     np.testing.assert_array_equal(T.face_components(f), np.zeros(len(f), np.int64))
     assert T.face_components(np.zeros((0, 3), np.int64)).shape == (0,)
+
+
+@pytest.mark.skipif(not T.have_embree(), reason="needs embreex")
+def test_embree_gets_the_mesh_by_array_copies_with_the_same_hits_as_embreex_builds(monkeypatch):
+    v, f, n = cs.uv_sphere(0.5, 64, 32, center=(0.0, 0.0, 1.0))
+    v = v + np.random.default_rng(3).normal(scale=1e-3, size=v.shape)  # no symmetry to lean on
+    rng = np.random.default_rng(4)
+    o = rng.normal(size=(20000, 3)) * 0.3 + [0.0, 0.0, 3.0]
+    d = rng.normal(size=(20000, 3)) * 0.15 + [0.0, 0.0, -1.0]
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    o[:2000] = v[f[:2000, 0]] + [0.0, 0.0, 2.0]  # rays straight at vertices and edges
+    d[:2000] = (v[f[:2000, 0]] - o[:2000]) / 2.0
+    fast = T.MeshTracer(v, f, n)
+    if not fast.fast_mesh:
+        pytest.skip("this platform's embreex hands over no library for ctypes")
+    monkeypatch.setattr(T, "FAST_MESH", False)
+    slow = T.MeshTracer(v, f, n)
+    assert not slow.fast_mesh
+    a, b = fast.intersect(o, d), slow.intersect(o, d)
+    assert a["hit"].sum() > 5000
+    for k in ("prim", "t", "b", "ns", "ng"):
+        np.testing.assert_array_equal(a[k], b[k])

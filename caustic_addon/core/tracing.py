@@ -11,6 +11,10 @@ vertex normals and normalised.
 
 from __future__ import annotations
 
+import ctypes
+import os
+from pathlib import Path
+
 import numpy as np
 
 __all__ = ["MeshTracer", "vertex_normals", "face_components", "have_embree"]
@@ -24,10 +28,106 @@ except Exception:  # noqa: BLE001
 
 #: meshes of at most this many faces keep a per-face table for the hits (bigger ones gather)
 FACE_TABLE = 1 << 18
+#: hand Embree the mesh's buffers with two array copies (:func:`_attach_triangles`) instead of
+#: embreex's ``TriangleMesh``, which reads every vertex and index through Python (0.37 s of a
+#: 1M-triangle glass's bake); the same buffers, so the same BVH and hits. False: TriangleMesh
+FAST_MESH = True
 
 
 def have_embree() -> bool:
     return _rtcs is not None
+
+
+_LIB = []  #: [the ctypes handle of the Embree that embreex loaded, or None], once looked up
+
+
+def _embree_lib():
+    """The Embree library embreex's modules are linked to, through ctypes; None where it cannot
+    be had for certain (no embreex; a platform without ``RTLD_NOLOAD``, such as Windows; no
+    bundled library in the wheel's folders). ``RTLD_NOLOAD`` opens only a library that is
+    already loaded, so this is never a second copy of Embree."""
+    if not _LIB:
+        _LIB.append(None)
+        if _rtcs is not None and hasattr(os, "RTLD_NOLOAD"):
+            pkg = Path(_rtcs.__file__).parent
+            for folder in (pkg.parent / "embreex.libs", pkg / ".dylibs", pkg):
+                for path in sorted(folder.glob("*embree4*")) if folder.is_dir() else ():
+                    try:
+                        lib = ctypes.CDLL(str(path), mode=os.RTLD_NOLOAD | os.RTLD_LAZY)
+                    except OSError:
+                        continue
+                    _LIB[0] = _declare(lib)
+                    break
+                if _LIB[0] is not None:
+                    break
+    return _LIB[0]
+
+
+def _declare(lib):
+    p, u, i, z = ctypes.c_void_p, ctypes.c_uint, ctypes.c_int, ctypes.c_size_t
+    for name, res, args in (
+        ("rtcGetSceneDevice", p, [p]),
+        ("rtcReleaseDevice", None, [p]),
+        ("rtcNewGeometry", p, [p, i]),
+        ("rtcSetNewGeometryBuffer", p, [p, i, u, i, z, z]),
+        ("rtcCommitGeometry", None, [p]),
+        ("rtcAttachGeometry", u, [p, p]),
+        ("rtcReleaseGeometry", None, [p]),
+    ):
+        fn = getattr(lib, name)
+        fn.restype, fn.argtypes = res, args
+    return lib
+
+
+def _scene_handle(scene):
+    """The ``RTCScene`` inside an embreex ``EmbreeScene``: its first C field after the object
+    header (``scene_i``, then ``is_committed``, then the device, as embreex declares them). The
+    layout is checked first: the object's size is that of those fields, and its public
+    ``is_committed`` reads back at the offset they give it. None where it is not so."""
+    head, word = object.__basicsize__, ctypes.sizeof(ctypes.c_void_p)
+    if type(scene).__basicsize__ != head + 3 * word:
+        return None
+    at = id(scene)  # CPython: the object's address
+    committed = scene.is_committed
+    try:
+        for probe in (0x2A5A17, 0):
+            scene.is_committed = probe
+            if ctypes.c_int.from_address(at + head + word).value != probe:
+                return None
+    finally:
+        scene.is_committed = committed
+    return ctypes.c_void_p.from_address(at + head).value or None
+
+
+def _attach_triangles(scene, v32, f32) -> bool:
+    """Add the triangle mesh (float32 vertices, int32 faces) to an uncommitted embreex scene as
+    embreex's ``TriangleMesh`` does (a FLOAT3 vertex buffer of stride 16, a UINT3 index buffer,
+    the geometry committed and attached), the buffers filled by numpy. False where this cannot
+    be done (then nothing was added)."""
+    lib = _embree_lib()
+    handle = _scene_handle(scene) if lib is not None else None
+    nv, nt = v32.shape[0], f32.shape[0]
+    if handle is None or nv == 0 or nt == 0:
+        return False
+    device = lib.rtcGetSceneDevice(handle)  # (a reference, released at once)
+    geom = lib.rtcNewGeometry(device, 0)  # RTC_GEOMETRY_TYPE_TRIANGLE
+    lib.rtcReleaseDevice(device)
+    if not geom:
+        return False
+    vb = lib.rtcSetNewGeometryBuffer(geom, 1, 0, 0x9003, 16, nv)  # VERTEX, slot 0, FLOAT3
+    ib = lib.rtcSetNewGeometryBuffer(geom, 0, 0, 0x5003, 12, nt)  # INDEX, slot 0, UINT3
+    if not vb or not ib:
+        lib.rtcReleaseGeometry(geom)
+        return False
+    vert = np.zeros((nv, 4), np.float32)
+    vert[:, :3] = v32
+    tri = np.ascontiguousarray(f32, dtype=np.uint32)
+    ctypes.memmove(vb, vert.ctypes.data, vert.nbytes)
+    ctypes.memmove(ib, tri.ctypes.data, tri.nbytes)
+    lib.rtcCommitGeometry(geom)
+    lib.rtcAttachGeometry(handle, geom)
+    lib.rtcReleaseGeometry(geom)  # the scene holds it
+    return True
 
 
 def vertex_normals(vertices, faces) -> np.ndarray:
@@ -164,9 +264,12 @@ class MeshTracer:
         lo, hi = self.v.min(axis=0), self.v.max(axis=0)
         self.scale = float(np.linalg.norm(hi - lo)) or 1.0
         self.embree = have_embree() if use_embree is None else bool(use_embree and have_embree())
+        self.fast_mesh = False  #: whether Embree got the mesh by :func:`_attach_triangles`
         if self.embree:
             self._scene = _rtcs.EmbreeScene(robust=True)
-            self._mesh = _EmbreeMesh(self._scene, self.v.astype(np.float32), self.f.astype(np.int32))
+            v32, f32 = self.v.astype(np.float32), self.f.astype(np.int32)
+            self.fast_mesh = FAST_MESH and _attach_triangles(self._scene, v32, f32)
+            self._mesh = None if self.fast_mesh else _EmbreeMesh(self._scene, v32, f32)
 
     def _edges(self, pr=None):
         """Corner 0, the edges from it and the unit geometric normal of faces ``pr`` (all faces
