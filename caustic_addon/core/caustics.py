@@ -71,7 +71,7 @@ from .raster import (
 )
 from .refine import Lattice, RayStore, _mix_records, clip_mixed, compact, leaf_fans, refine
 from .scene import BakeResult, BakeSettings, CausticScene, SceneError
-from .tracing import MeshTracer
+from .tracing import MeshTracer, bounds
 
 # the two-interface model of today's GPU passes (they and their tests import it from here)
 from .two_surface import (  # noqa: F401
@@ -166,10 +166,13 @@ def glass_bounds(glasses):
     for g in glasses:
         used = np.zeros(g.vertices.shape[0], bool)
         used[g.faces.reshape(-1)] = True  # (not np.unique: no sort of every face's corners)
-        v.append(g.vertices[used])
-    v = np.concatenate(v)
-    c = 0.5 * (v.min(axis=0) + v.max(axis=0))
-    r = float(np.sqrt(((v - c) ** 2).sum(axis=1).max()))
+        v.append(g.vertices if used.all() else g.vertices[used])
+    v = v[0] if len(v) == 1 else np.concatenate(v)
+    lo, hi = bounds(v)
+    c = 0.5 * (lo + hi)
+    d = v - c
+    # ((v - c) ** 2).sum(axis=1)'s numbers, a column at a time
+    r = float(np.sqrt((d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] + d[:, 2] * d[:, 2]).max()))
     return c, r
 
 

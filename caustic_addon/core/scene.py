@@ -24,6 +24,8 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from .tracing import bounds
+
 __all__ = [
     "Light",
     "spread_profile",
@@ -300,8 +302,8 @@ class CausticScene:
         Positions move by -origin in float64; directions and everything else are unchanged, and
         ``origin`` records the shift (images do not depend on it).
         """
-        allv = np.concatenate([g.vertices for g in self.glasses])
-        o = 0.5 * (allv.min(axis=0) + allv.max(axis=0))
+        box = [bounds(g.vertices) for g in self.glasses]
+        o = 0.5 * (np.min([lo for lo, _ in box], axis=0) + np.max([hi for _, hi in box], axis=0))
         glasses = [replace(g, vertices=g.vertices - o) for g in self.glasses]
         lights = [replace(L, position=L.position - o) for L in self.all_lights]
         recs = [replace(r, vertices=r.vertices - o) for r in self.all_receivers]

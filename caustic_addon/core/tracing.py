@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["MeshTracer", "vertex_normals", "face_components", "have_embree"]
+__all__ = ["MeshTracer", "vertex_normals", "face_components", "have_embree", "bounds"]
 
 try:  # pragma: no cover - depends on the environment
     from embreex import rtcore_scene as _rtcs
@@ -231,6 +231,19 @@ def _vertex_components(faces) -> np.ndarray:
     return (np.cumsum(first == np.arange(m)) - 1)[first]
 
 
+def bounds(v):
+    """Per-axis minimum and maximum of points ``v`` (n, 3): ``v.min(axis=0)``, ``v.max(axis=0)``,
+    one column at a time (numpy reduces an (n, 3) array over its rows some 30 times slower: 37 ms
+    against 1 ms for the half million vertices of a 1M-triangle mesh)."""
+    return np.array([v[:, k].min() for k in range(3)]), np.array([v[:, k].max() for k in range(3)])
+
+
+def _row_norm(x):
+    """Row-wise length of an (n, 3) array: ``np.linalg.norm(x, axis=1)``'s numbers (it adds the
+    squares in the order (x + y) + z), a column at a time."""
+    return np.sqrt(x[:, 0] * x[:, 0] + x[:, 1] * x[:, 1] + x[:, 2] * x[:, 2])
+
+
 def _cross(a, b):
     """Row-wise cross product of (n, 3) arrays, written column by column into one array (the
     same numbers as ``np.cross``, several times faster at these shapes)."""
@@ -261,7 +274,7 @@ class MeshTracer:
         # per triangle (the same numbers either way)
         self._face = np.stack(self._edges(), axis=1) if self.f.shape[0] <= FACE_TABLE else None
         self._fn = self.n[self.f] if self._face is not None else None  # (m, 3, 3) corner normals
-        lo, hi = self.v.min(axis=0), self.v.max(axis=0)
+        lo, hi = bounds(self.v)
         self.scale = float(np.linalg.norm(hi - lo)) or 1.0
         self.embree = have_embree() if use_embree is None else bool(use_embree and have_embree())
         self.fast_mesh = False  #: whether Embree got the mesh by :func:`_attach_triangles`
@@ -277,8 +290,8 @@ class MeshTracer:
         p = self.v[self.f if pr is None else self.f[pr]]
         e1 = p[:, 1] - p[:, 0]
         e2 = p[:, 2] - p[:, 0]
-        ng = np.cross(e1, e2)
-        return p[:, 0], e1, e2, ng / np.linalg.norm(ng, axis=1, keepdims=True).clip(1e-300)
+        ng = _cross(e1, e2)
+        return p[:, 0], e1, e2, ng / _row_norm(ng)[:, None].clip(1e-300)
 
     # ------------------------------------------------------------------------------------------
     def _candidates(self, o, d):

@@ -71,7 +71,7 @@ import numpy as np
 
 from . import optics
 from .scene import SceneError
-from .tracing import MeshTracer, _dot, face_components, vertex_normals
+from .tracing import MeshTracer, _dot, _row_norm, face_components, vertex_normals
 
 __all__ = [
     "LANDED",
@@ -254,20 +254,24 @@ class GlassSet:
 def merged_glass(glasses):
     """Every glass as one mesh: vertices, faces, unit vertex normals (the glass's own where it
     has them), the glass index of each face and its smooth patch (faces connected through shared
-    vertices)."""
+    vertices). Of a single glass the vertices and faces are its own arrays (read only)."""
     vs, fs, ns, gof = [], [], [], []
     off = 0
     for k, g in enumerate(glasses):
         vs.append(g.vertices)
-        fs.append(g.faces + off)
+        fs.append(g.faces + off if off else g.faces)
         if g.normals is not None and g.normals.shape == g.vertices.shape:
-            ns.append(g.normals / np.linalg.norm(g.normals, axis=1, keepdims=True).clip(1e-300))
+            ns.append(g.normals / _row_norm(g.normals)[:, None].clip(1e-300))
         else:
             ns.append(vertex_normals(g.vertices, g.faces))
         gof.append(np.full(g.faces.shape[0], k, np.int32))
         off += g.vertices.shape[0]
-    f = np.concatenate(fs)
-    return np.concatenate(vs), f, np.concatenate(ns), np.concatenate(gof), face_components(f)
+
+    def cat(parts):
+        return parts[0] if len(parts) == 1 else np.concatenate(parts)
+
+    f = cat(fs)
+    return cat(vs), f, cat(ns), cat(gof), face_components(f)
 
 
 def prepare_glass(glasses) -> GlassSet:
