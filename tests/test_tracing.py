@@ -79,3 +79,23 @@ def test_embree_gets_the_mesh_by_array_copies_with_the_same_hits_as_embreex_buil
     assert a["hit"].sum() > 5000
     for k in ("prim", "t", "b", "ns", "ng"):
         np.testing.assert_array_equal(a[k], b[k])
+
+
+@pytest.mark.skipif(not T.have_embree(), reason="needs embreex")
+def test_a_mesh_seeing_fewer_rays_than_triangles_gets_the_quick_build_with_the_same_hits():
+    v, f, n = cs.uv_sphere(0.5, 96, 48, center=(0.0, 0.0, 1.0))
+    v = v + np.random.default_rng(5).normal(scale=1e-3, size=v.shape)
+    rng = np.random.default_rng(6)
+    o = rng.normal(size=(20000, 3)) * 0.3 + [0.0, 0.0, 3.0]
+    d = rng.normal(size=(20000, 3)) * 0.15 + [0.0, 0.0, -1.0]
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    quick = T.MeshTracer(v, f, n, queries=len(f) - 1)
+    if not quick.fast_mesh:
+        pytest.skip("this platform's embreex hands over no library for ctypes")
+    assert quick.quick_build
+    standard = T.MeshTracer(v, f, n, queries=len(f))
+    assert not standard.quick_build and not T.MeshTracer(v, f, n).quick_build
+    a, b = quick.intersect(o, d), standard.intersect(o, d)
+    assert a["hit"].sum() > 5000
+    for k in ("prim", "t", "b", "ns", "ng"):
+        np.testing.assert_array_equal(a[k], b[k])

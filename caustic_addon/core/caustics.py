@@ -156,6 +156,9 @@ APPROX = 1e-5
 #: the frame's window is this much (relative) wider than the glass's bounding sphere, so that the
 #: rays on its border miss a glass whose vertices lie on that sphere by more than float32 rounding
 _MARGIN = 1e-6
+#: glass queries per ray of the budget, about (3.4 on the growth bench's sphere and bunny at
+#: 256^2 rays: the refinement's rays and a few segments each); the tracer's build hint
+GLASS_QUERIES = 4
 #: at most this many rays per tile (memory: about tp.BYTES_PER_RAY each, plus the trace's work)
 TILE_RAYS = 1 << 18
 
@@ -845,12 +848,14 @@ def shared_preparation():
         _SHARED = outer
 
 
-def _prepared(scene, local):
-    """The glass and receiver sets of ``local`` (``scene`` localized), shared as above."""
+def _prepared(scene, local, queries=None):
+    """The glass and receiver sets of ``local`` (``scene`` localized), shared as above (then the
+    glass's tracer is not told ``queries``, the glass rays of one bake: several will use it)."""
     key = (tuple(map(id, scene.glasses)), tuple(map(id, scene.all_receivers)))
     if _SHARED is not None and key in _SHARED:
         return _SHARED[key][1]
-    out = tp.prepare_glass(local.glasses), tp.prepare_receivers(local.all_receivers)
+    queries = queries if _SHARED is None else None
+    out = tp.prepare_glass(local.glasses, queries), tp.prepare_receivers(local.all_receivers)
     if _SHARED is not None:  # the objects kept with it: their ids stay theirs
         _SHARED[key] = ((scene.glasses, scene.all_receivers), out)
     return out
@@ -883,7 +888,8 @@ def bake_caustics(
     sc = scene.localized()
     timings = {}
     receivers = sc.all_receivers
-    G, R = _prepared(scene, sc)
+    dispersive = settings.dispersion and any(g.dispersive for g in sc.glasses)
+    G, R = _prepared(scene, sc, GLASS_QUERIES * n * n * (3 if dispersive else 1))
     frame = fit_light_frame(sc.light, sc.glasses, G.tracer)
     light = sc.light
     timings["prepare"] = time.perf_counter() - t0
@@ -893,7 +899,6 @@ def bake_caustics(
         def trace_rays(o, d, channel):
             return tp.trace(G, R, o, d, channel, cap)
 
-    dispersive = settings.dispersion and any(g.dispersive for g in sc.glasses)
     passes = [(0, [0]), (1, [1]), (2, [2])] if dispersive else [(1, [0, 1, 2])]
     books = {name: np.zeros(3) for name in BOOK_LINES}
     books["emitted"] = emitted_flux(frame, light)

@@ -32,6 +32,9 @@ FACE_TABLE = 1 << 18
 #: embreex's ``TriangleMesh``, which reads every vertex and index through Python (0.37 s of a
 #: 1M-triangle glass's bake); the same buffers, so the same BVH and hits. False: TriangleMesh
 FAST_MESH = True
+#: a mesh that will see fewer rays than it has triangles gets Embree's low build quality (see
+#: :class:`MeshTracer`); False: always the default (medium) quality
+QUICK_BUILD = True
 
 
 def have_embree() -> bool:
@@ -69,6 +72,8 @@ def _declare(lib):
         ("rtcGetSceneDevice", p, [p]),
         ("rtcReleaseDevice", None, [p]),
         ("rtcNewGeometry", p, [p, i]),
+        ("rtcSetGeometryBuildQuality", None, [p, i]),
+        ("rtcSetSceneBuildQuality", None, [p, i]),
         ("rtcSetNewGeometryBuffer", p, [p, i, u, i, z, z]),
         ("rtcCommitGeometry", None, [p]),
         ("rtcAttachGeometry", u, [p, p]),
@@ -99,11 +104,12 @@ def _scene_handle(scene):
     return ctypes.c_void_p.from_address(at + head).value or None
 
 
-def _attach_triangles(scene, v32, f32) -> bool:
+def _attach_triangles(scene, v32, f32, quick: bool = False) -> bool:
     """Add the triangle mesh (float32 vertices, int32 faces) to an uncommitted embreex scene as
     embreex's ``TriangleMesh`` does (a FLOAT3 vertex buffer of stride 16, a UINT3 index buffer,
-    the geometry committed and attached), the buffers filled by numpy. False where this cannot
-    be done (then nothing was added)."""
+    the geometry committed and attached), the buffers filled by numpy; ``quick``: Embree's low
+    build quality (a Morton-code BVH: built about 3x faster, traced about 1.4x slower). False
+    where this cannot be done (then nothing was added)."""
     lib = _embree_lib()
     handle = _scene_handle(scene) if lib is not None else None
     nv, nt = v32.shape[0], f32.shape[0]
@@ -124,6 +130,9 @@ def _attach_triangles(scene, v32, f32) -> bool:
     tri = np.ascontiguousarray(f32, dtype=np.uint32)
     ctypes.memmove(vb, vert.ctypes.data, vert.nbytes)
     ctypes.memmove(ib, tri.ctypes.data, tri.nbytes)
+    if quick:  # RTC_BUILD_QUALITY_LOW for the scene and the mesh (the mesh's alone: no faster)
+        lib.rtcSetSceneBuildQuality(handle, 0)
+        lib.rtcSetGeometryBuildQuality(geom, 0)
     lib.rtcCommitGeometry(geom)
     lib.rtcAttachGeometry(handle, geom)
     lib.rtcReleaseGeometry(geom)  # the scene holds it
@@ -265,7 +274,12 @@ def _dot(a, b):
 class MeshTracer:
     """Closest-hit queries against one triangle mesh (several glasses merged are fine)."""
 
-    def __init__(self, vertices, faces, normals=None, use_embree: bool | None = None):
+    def __init__(self, vertices, faces, normals=None, use_embree: bool | None = None, queries=None):
+        """``queries``: about how many rays will be traced against the mesh, where known; a mesh
+        of more triangles than that gets Embree's quick build (:data:`QUICK_BUILD`), whose build
+        saves about as much per triangle (0.3 us) as its BVH costs more per ray (0.2 us). Its
+        hits are Embree's robust ones on the same triangles (a BVH of another shape could only
+        break a tie at an edge otherwise: the bench scenes' images are bitwise the same)."""
         self.v = np.asarray(vertices, dtype=np.float64)
         self.f = np.asarray(faces, dtype=np.int64)
         self.n = vertex_normals(self.v, self.f) if normals is None else np.asarray(normals, np.float64)
@@ -278,10 +292,13 @@ class MeshTracer:
         self.scale = float(np.linalg.norm(hi - lo)) or 1.0
         self.embree = have_embree() if use_embree is None else bool(use_embree and have_embree())
         self.fast_mesh = False  #: whether Embree got the mesh by :func:`_attach_triangles`
+        self.quick_build = False  #: whether its BVH is Embree's quick one
         if self.embree:
             self._scene = _rtcs.EmbreeScene(robust=True)
             v32, f32 = self.v.astype(np.float32), self.f.astype(np.int32)
-            self.fast_mesh = FAST_MESH and _attach_triangles(self._scene, v32, f32)
+            self.quick_build = bool(QUICK_BUILD and queries is not None and queries < self.f.shape[0])
+            self.fast_mesh = FAST_MESH and _attach_triangles(self._scene, v32, f32, self.quick_build)
+            self.quick_build &= self.fast_mesh
             self._mesh = None if self.fast_mesh else _EmbreeMesh(self._scene, v32, f32)
 
     def _edges(self, pr=None):

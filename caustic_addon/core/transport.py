@@ -274,7 +274,9 @@ def merged_glass(glasses):
     return cat(vs), f, cat(ns), cat(gof), face_components(f)
 
 
-def prepare_glass(glasses) -> GlassSet:
+def prepare_glass(glasses, queries=None) -> GlassSet:
+    """``queries``: about how many rays the trace will send into the glass (the tracer's build
+    hint, :class:`MeshTracer`)."""
     v, f, n, gof, patch = merged_glass(glasses)
     patch = patch.astype(np.int32)
     obj_of_patch = np.zeros(int(patch.max()) + 1, np.int32)
@@ -284,7 +286,7 @@ def prepare_glass(glasses) -> GlassSet:
         return np.concatenate([np.asarray(rows, np.float64).reshape(len(glasses), -1), [air]])
 
     return GlassSet(
-        tracer=MeshTracer(v, f, n),
+        tracer=MeshTracer(v, f, n, queries=queries),
         object_of_face=gof,
         patch=patch,
         object_of_patch=obj_of_patch,
