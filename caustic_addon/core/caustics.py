@@ -73,7 +73,7 @@ from .raster import (
 )
 from .refine import Lattice, RayStore, _mix_records, clip_mixed, compact, leaf_fans, refine
 from .scene import BakeResult, BakeSettings, CausticScene, SceneError
-from .tracing import MeshTracer
+from .tracing import MeshTracer, bounds
 
 # the two-interface model of today's GPU passes (they and their tests import it from here)
 from .two_surface import (  # noqa: F401
@@ -158,6 +158,9 @@ APPROX = 1e-5
 #: the frame's window is this much (relative) wider than the glass's bounding sphere, so that the
 #: rays on its border miss a glass whose vertices lie on that sphere by more than float32 rounding
 _MARGIN = 1e-6
+#: glass queries per ray of the budget, about (3.4 on the growth bench's sphere and bunny at
+#: 256^2 rays: the refinement's rays and a few segments each); the tracer's build hint
+GLASS_QUERIES = 4
 #: at most this many rays per tile (memory: about tp.BYTES_PER_RAY each, plus the trace's work)
 TILE_RAYS = 1 << 18
 
@@ -168,10 +171,13 @@ def glass_bounds(glasses):
     for g in glasses:
         used = np.zeros(g.vertices.shape[0], bool)
         used[g.faces.reshape(-1)] = True  # (not np.unique: no sort of every face's corners)
-        v.append(g.vertices[used])
-    v = np.concatenate(v)
-    c = 0.5 * (v.min(axis=0) + v.max(axis=0))
-    r = float(np.sqrt(((v - c) ** 2).sum(axis=1).max()))
+        v.append(g.vertices if used.all() else g.vertices[used])
+    v = v[0] if len(v) == 1 else np.concatenate(v)
+    lo, hi = bounds(v)
+    c = 0.5 * (lo + hi)
+    d = v - c
+    # ((v - c) ** 2).sum(axis=1)'s numbers, a column at a time
+    r = float(np.sqrt((d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] + d[:, 2] * d[:, 2]).max()))
     return c, r
 
 
@@ -906,10 +912,11 @@ def shared_preparation():
         _SHARED = outer
 
 
-def _prepared(scene, local):
-    """The glass and receiver sets of ``local`` (``scene`` localized), shared as above."""
+def _prepared(scene, local, queries=None):
+    """The glass and receiver sets of ``local`` (``scene`` localized), shared as above (then the
+    glass's tracer is not told ``queries``, the glass rays of one bake: several will use it)."""
     if _SHARED is None:
-        return tp.prepare_glass(local.glasses), tp.prepare_receivers(local.all_receivers)
+        return tp.prepare_glass(local.glasses, queries), tp.prepare_receivers(local.all_receivers)
     key = (tuple(map(id, scene.glasses)), tuple(map(id, scene.all_receivers)))
     with _SHARED_LOCK:
         if key not in _SHARED:  # the objects kept with it: their ids stay theirs
@@ -1065,7 +1072,8 @@ def bake_caustics(
     sc = scene.localized()
     timings = {}
     receivers = sc.all_receivers
-    G, R = _prepared(scene, sc)
+    dispersive = settings.dispersion and any(g.dispersive for g in sc.glasses)
+    G, R = _prepared(scene, sc, GLASS_QUERIES * n * n * (3 if dispersive else 1))
     frame = fit_light_frame(sc.light, sc.glasses, G.tracer)
     light = sc.light
     timings["prepare"] = time.perf_counter() - t0
@@ -1081,7 +1089,6 @@ def bake_caustics(
         def trace_rays(o, d, channel):
             return tp.trace(G, R, o, d, channel, cap)
 
-    dispersive = settings.dispersion and any(g.dispersive for g in sc.glasses)
     passes = [(0, [0]), (1, [1]), (2, [2])] if dispersive else [(1, [0, 1, 2])]
     books = {name: np.zeros(3) for name in BOOK_LINES}
     books["emitted"] = emitted_flux(frame, light)

@@ -11,9 +11,13 @@ vertex normals and normalised.
 
 from __future__ import annotations
 
+import ctypes
+import os
+from pathlib import Path
+
 import numpy as np
 
-__all__ = ["MeshTracer", "vertex_normals", "face_components", "have_embree"]
+__all__ = ["MeshTracer", "vertex_normals", "face_components", "have_embree", "bounds"]
 
 try:  # pragma: no cover - depends on the environment
     from embreex import rtcore_scene as _rtcs
@@ -24,10 +28,115 @@ except Exception:  # noqa: BLE001
 
 #: meshes of at most this many faces keep a per-face table for the hits (bigger ones gather)
 FACE_TABLE = 1 << 18
+#: hand Embree the mesh's buffers with two array copies (:func:`_attach_triangles`) instead of
+#: embreex's ``TriangleMesh``, which reads every vertex and index through Python (0.37 s of a
+#: 1M-triangle glass's bake); the same buffers, so the same BVH and hits. False: TriangleMesh
+FAST_MESH = True
+#: a mesh that will see fewer rays than it has triangles gets Embree's low build quality (see
+#: :class:`MeshTracer`); False: always the default (medium) quality
+QUICK_BUILD = True
 
 
 def have_embree() -> bool:
     return _rtcs is not None
+
+
+_LIB = []  #: [the ctypes handle of the Embree that embreex loaded, or None], once looked up
+
+
+def _embree_lib():
+    """The Embree library embreex's modules are linked to, through ctypes; None where it cannot
+    be had for certain (no embreex; a platform without ``RTLD_NOLOAD``, such as Windows; no
+    bundled library in the wheel's folders). ``RTLD_NOLOAD`` opens only a library that is
+    already loaded, so this is never a second copy of Embree."""
+    if not _LIB:
+        _LIB.append(None)
+        if _rtcs is not None and hasattr(os, "RTLD_NOLOAD"):
+            pkg = Path(_rtcs.__file__).parent
+            for folder in (pkg.parent / "embreex.libs", pkg / ".dylibs", pkg):
+                for path in sorted(folder.glob("*embree4*")) if folder.is_dir() else ():
+                    try:
+                        lib = ctypes.CDLL(str(path), mode=os.RTLD_NOLOAD | os.RTLD_LAZY)
+                    except OSError:
+                        continue
+                    _LIB[0] = _declare(lib)
+                    break
+                if _LIB[0] is not None:
+                    break
+    return _LIB[0]
+
+
+def _declare(lib):
+    p, u, i, z = ctypes.c_void_p, ctypes.c_uint, ctypes.c_int, ctypes.c_size_t
+    for name, res, args in (
+        ("rtcGetSceneDevice", p, [p]),
+        ("rtcReleaseDevice", None, [p]),
+        ("rtcNewGeometry", p, [p, i]),
+        ("rtcSetGeometryBuildQuality", None, [p, i]),
+        ("rtcSetSceneBuildQuality", None, [p, i]),
+        ("rtcSetNewGeometryBuffer", p, [p, i, u, i, z, z]),
+        ("rtcCommitGeometry", None, [p]),
+        ("rtcAttachGeometry", u, [p, p]),
+        ("rtcReleaseGeometry", None, [p]),
+    ):
+        fn = getattr(lib, name)
+        fn.restype, fn.argtypes = res, args
+    return lib
+
+
+def _scene_handle(scene):
+    """The ``RTCScene`` inside an embreex ``EmbreeScene``: its first C field after the object
+    header (``scene_i``, then ``is_committed``, then the device, as embreex declares them). The
+    layout is checked first: the object's size is that of those fields, and its public
+    ``is_committed`` reads back at the offset they give it. None where it is not so."""
+    head, word = object.__basicsize__, ctypes.sizeof(ctypes.c_void_p)
+    if type(scene).__basicsize__ != head + 3 * word:
+        return None
+    at = id(scene)  # CPython: the object's address
+    committed = scene.is_committed
+    try:
+        for probe in (0x2A5A17, 0):
+            scene.is_committed = probe
+            if ctypes.c_int.from_address(at + head + word).value != probe:
+                return None
+    finally:
+        scene.is_committed = committed
+    return ctypes.c_void_p.from_address(at + head).value or None
+
+
+def _attach_triangles(scene, v32, f32, quick: bool = False) -> bool:
+    """Add the triangle mesh (float32 vertices, int32 faces) to an uncommitted embreex scene as
+    embreex's ``TriangleMesh`` does (a FLOAT3 vertex buffer of stride 16, a UINT3 index buffer,
+    the geometry committed and attached), the buffers filled by numpy; ``quick``: Embree's low
+    build quality (a Morton-code BVH: built about 3x faster, traced about 1.4x slower). False
+    where this cannot be done (then nothing was added)."""
+    lib = _embree_lib()
+    handle = _scene_handle(scene) if lib is not None else None
+    nv, nt = v32.shape[0], f32.shape[0]
+    if handle is None or nv == 0 or nt == 0:
+        return False
+    device = lib.rtcGetSceneDevice(handle)  # (a reference, released at once)
+    geom = lib.rtcNewGeometry(device, 0)  # RTC_GEOMETRY_TYPE_TRIANGLE
+    lib.rtcReleaseDevice(device)
+    if not geom:
+        return False
+    vb = lib.rtcSetNewGeometryBuffer(geom, 1, 0, 0x9003, 16, nv)  # VERTEX, slot 0, FLOAT3
+    ib = lib.rtcSetNewGeometryBuffer(geom, 0, 0, 0x5003, 12, nt)  # INDEX, slot 0, UINT3
+    if not vb or not ib:
+        lib.rtcReleaseGeometry(geom)
+        return False
+    vert = np.zeros((nv, 4), np.float32)
+    vert[:, :3] = v32
+    tri = np.ascontiguousarray(f32, dtype=np.uint32)
+    ctypes.memmove(vb, vert.ctypes.data, vert.nbytes)
+    ctypes.memmove(ib, tri.ctypes.data, tri.nbytes)
+    if quick:  # RTC_BUILD_QUALITY_LOW for the scene and the mesh (the mesh's alone: no faster)
+        lib.rtcSetSceneBuildQuality(handle, 0)
+        lib.rtcSetGeometryBuildQuality(geom, 0)
+    lib.rtcCommitGeometry(geom)
+    lib.rtcAttachGeometry(handle, geom)
+    lib.rtcReleaseGeometry(geom)  # the scene holds it
+    return True
 
 
 def vertex_normals(vertices, faces) -> np.ndarray:
@@ -57,8 +166,8 @@ def face_components(faces, same=None) -> np.ndarray:
     ``same(f1, f2, edge)`` may veto an adjacency (vectorised: arrays of face ids and the edge's
     two vertex ids, returns a boolean mask), e.g. for UV seams. Labels are 0..k-1.
     Without ``same`` the faces are joined through shared vertices (the smoothing patches of a
-    glass: a sharp edge in Blender splits the vertices), found by a breadth-first walk whose cost
-    is linear in the faces (:func:`_vertex_components`).
+    glass: a sharp edge in Blender splits the vertices), found by a union-find in whole-array
+    steps (:func:`_vertex_components`).
     """
     if same is None:
         return _vertex_components(faces)
@@ -96,49 +205,52 @@ def face_components(faces, same=None) -> np.ndarray:
 
 def _vertex_components(faces) -> np.ndarray:
     """Faces labelled by connected component through shared vertices, 0..k-1 in order of each
-    component's first face: a breadth-first walk, one vectorised step per ring of faces."""
+    component's first face.
+
+    A union-find over the vertices in whole-array steps: each round hooks the roots of a face's
+    three corners onto the smallest of them, then pointer jumping flattens the trees (every
+    vertex points at its root); a face whose corners share a root stays so and drops out. The
+    roots only merge and fall, so the rounds end; a mesh takes a handful of them.
+    """
     f = np.asarray(faces, dtype=np.int64)
     m = f.shape[0]
     if m == 0:
         return np.zeros(0, np.int64)
-    fv = f.reshape(-1)
-    nv = int(fv.max()) + 1
-    order = np.argsort(fv, kind="stable")
-    vf = order // 3  # faces around each vertex, grouped by vertex
-    start = np.searchsorted(fv[order], np.arange(nv + 1))
-    label = np.full(m, -1, np.int64)
-    stamp_v = np.zeros(nv, np.int64)
-    stamp_f = np.zeros(m, np.int64)
-
-    def distinct(x, stamp):  # each value once, without sorting
-        k = np.arange(x.size)
-        stamp[x] = k
-        return x[stamp[x] == k]
-
-    comp = 0
-    seed = 0
-    while True:
-        while seed < m and label[seed] >= 0:
-            seed += 1
-        if seed >= m:
-            break
-        label[seed] = comp
-        front = np.array([seed])
-        seen_v = np.zeros(nv, bool)
-        while front.size:
-            verts = f[front].reshape(-1)
-            verts = distinct(verts[~seen_v[verts]], stamp_v)
-            seen_v[verts] = True
-            cnt = start[verts + 1] - start[verts]
-            if cnt.sum() == 0:
+    parent = np.arange(int(f.max()) + 1)
+    a, b, c = f[:, 0], f[:, 1], f[:, 2]
+    while a.size:
+        ra, rb, rc = parent[a], parent[b], parent[c]
+        lo = np.minimum(np.minimum(ra, rb), rc)
+        live = (ra != lo) | (rb != lo) | (rc != lo)
+        if not live.all():
+            a, b, c, ra, rb, rc, lo = (x[live] for x in (a, b, c, ra, rb, rc, lo))
+            if not a.size:
                 break
-            base = np.repeat(start[verts] - (np.cumsum(cnt) - cnt), cnt)
-            nb = vf[base + np.arange(int(cnt.sum()))]
-            nb = distinct(nb[label[nb] < 0], stamp_f)
-            label[nb] = comp
-            front = nb
-        comp += 1
-    return label
+        for r in (ra, rb, rc):  # roots hooked onto smaller roots: no cycles
+            np.minimum.at(parent, r, lo)
+        while True:  # pointer jumping
+            pp = parent[parent]
+            if np.array_equal(pp, parent):
+                break
+            parent = pp
+    root = parent[f[:, 0]]
+    first = np.full(parent.size, m)
+    np.minimum.at(first, root, np.arange(m))  # each component's first face, at its root
+    first = first[root]
+    return (np.cumsum(first == np.arange(m)) - 1)[first]
+
+
+def bounds(v):
+    """Per-axis minimum and maximum of points ``v`` (n, 3): ``v.min(axis=0)``, ``v.max(axis=0)``,
+    one column at a time (numpy reduces an (n, 3) array over its rows some 30 times slower: 37 ms
+    against 1 ms for the half million vertices of a 1M-triangle mesh)."""
+    return np.array([v[:, k].min() for k in range(3)]), np.array([v[:, k].max() for k in range(3)])
+
+
+def _row_norm(x):
+    """Row-wise length of an (n, 3) array: ``np.linalg.norm(x, axis=1)``'s numbers (it adds the
+    squares in the order (x + y) + z), a column at a time."""
+    return np.sqrt(x[:, 0] * x[:, 0] + x[:, 1] * x[:, 1] + x[:, 2] * x[:, 2])
 
 
 def _cross(a, b):
@@ -162,7 +274,12 @@ def _dot(a, b):
 class MeshTracer:
     """Closest-hit queries against one triangle mesh (several glasses merged are fine)."""
 
-    def __init__(self, vertices, faces, normals=None, use_embree: bool | None = None):
+    def __init__(self, vertices, faces, normals=None, use_embree: bool | None = None, queries=None):
+        """``queries``: about how many rays will be traced against the mesh, where known; a mesh
+        of more triangles than that gets Embree's quick build (:data:`QUICK_BUILD`), whose build
+        saves about as much per triangle (0.3 us) as its BVH costs more per ray (0.2 us). Its
+        hits are Embree's robust ones on the same triangles (a BVH of another shape could only
+        break a tie at an edge otherwise: the bench scenes' images are bitwise the same)."""
         self.v = np.asarray(vertices, dtype=np.float64)
         self.f = np.asarray(faces, dtype=np.int64)
         self.n = vertex_normals(self.v, self.f) if normals is None else np.asarray(normals, np.float64)
@@ -171,12 +288,18 @@ class MeshTracer:
         # per triangle (the same numbers either way)
         self._face = np.stack(self._edges(), axis=1) if self.f.shape[0] <= FACE_TABLE else None
         self._fn = self.n[self.f] if self._face is not None else None  # (m, 3, 3) corner normals
-        lo, hi = self.v.min(axis=0), self.v.max(axis=0)
+        lo, hi = bounds(self.v)
         self.scale = float(np.linalg.norm(hi - lo)) or 1.0
         self.embree = have_embree() if use_embree is None else bool(use_embree and have_embree())
+        self.fast_mesh = False  #: whether Embree got the mesh by :func:`_attach_triangles`
+        self.quick_build = False  #: whether its BVH is Embree's quick one
         if self.embree:
             self._scene = _rtcs.EmbreeScene(robust=True)
-            self._mesh = _EmbreeMesh(self._scene, self.v.astype(np.float32), self.f.astype(np.int32))
+            v32, f32 = self.v.astype(np.float32), self.f.astype(np.int32)
+            self.quick_build = bool(QUICK_BUILD and queries is not None and queries < self.f.shape[0])
+            self.fast_mesh = FAST_MESH and _attach_triangles(self._scene, v32, f32, self.quick_build)
+            self.quick_build &= self.fast_mesh
+            self._mesh = None if self.fast_mesh else _EmbreeMesh(self._scene, v32, f32)
 
     def _edges(self, pr=None):
         """Corner 0, the edges from it and the unit geometric normal of faces ``pr`` (all faces
@@ -184,8 +307,8 @@ class MeshTracer:
         p = self.v[self.f if pr is None else self.f[pr]]
         e1 = p[:, 1] - p[:, 0]
         e2 = p[:, 2] - p[:, 0]
-        ng = np.cross(e1, e2)
-        return p[:, 0], e1, e2, ng / np.linalg.norm(ng, axis=1, keepdims=True).clip(1e-300)
+        ng = _cross(e1, e2)
+        return p[:, 0], e1, e2, ng / _row_norm(ng)[:, None].clip(1e-300)
 
     # ------------------------------------------------------------------------------------------
     def _candidates(self, o, d):
