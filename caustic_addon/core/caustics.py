@@ -324,12 +324,10 @@ def _integrated_flux(frame, light, cells):
     e = np.linspace(-1.0, 1.0, cells + 1)
     c = 0.5 * (e[1:] + e[:-1])
     tot = 0.0
-    step = max(1, (1 << 16) // cells)  # rows of cells at once (a light's samples each make this)
-    for r in range(0, cells, step):
-        r1 = min(cells, r + step)
-        om = _rect_solid_angle(frame, e[None, :-1], e[r:r1, None], e[None, 1:], e[r + 1 : r1 + 1, None])
-        _, d = frame.rays(np.broadcast_to(c[None], om.shape), np.broadcast_to(c[r:r1, None], om.shape))
-        tot += float((om.reshape(-1) * light.spot_factor(d.reshape(-1, 3))).sum())
+    for r in range(cells):
+        om = _rect_solid_angle(frame, e[:-1], e[r], e[1:], e[r + 1])
+        _, d = frame.rays(c, np.full(cells, c[r]))
+        tot += float((om * light.spot_factor(d)).sum())
     return tot * light.intensity * light.color
 
 
@@ -947,7 +945,6 @@ class _TraceBatch:
         self._cv = threading.Condition()
         self._live = workers
         self._pending = []
-        self.calls = 0  #: traces made (for the bench)
 
     def trace(self, glass, receivers, o, d, channel, cap):
         job = {"args": (glass, receivers, channel, cap), "o": o, "d": d}
@@ -982,7 +979,6 @@ class _TraceBatch:
                     tp.trace(glass, receivers, o[a : a + TILE_RAYS], d[a : a + TILE_RAYS], channel, cap)
                     for a in range(0, max(o.shape[0], 1), TILE_RAYS)
                 ]
-                self.calls += len(recs)
                 rec = recs[0] if len(recs) == 1 else tp.PathRecord.concat(recs)
                 a = 0
                 for j in group:
