@@ -122,3 +122,15 @@ def test_splat_squares_is_the_exact_coverage_of_the_squares():
     assert np.abs(img - splat_exact(tri, ww, 32, 30)).max() < 1e-12
     assert np.allclose(off, (ww * (1 - inside_fraction(tri, 32, 30))[:, None]).sum(0), atol=1e-10)
     assert off.min() > 0 and np.allclose(img.sum(axis=(0, 1)) + off, w.sum(0))
+
+
+def test_the_clip_reaches_the_mixed_leaves_that_carry_most_equal_ones_together():
+    from caustic_addon.core.refine import _clip_reach
+
+    carried = np.array([1.0, 8.0, 4.0, 4.0, 4.0, 2.0])
+    assert list(_clip_reach(carried, 1)) == [False, True, False, False, False, False]
+    # the count ends inside the group of the three equal leaves: all three are reached
+    assert list(_clip_reach(carried, 2)) == [False, True, True, True, True, False]
+    assert list(_clip_reach(carried, 4)) == [False, True, True, True, True, False]
+    assert list(_clip_reach(carried, 5)) == [False, True, True, True, True, True]
+    assert not _clip_reach(carried, 0).any() and _clip_reach(carried, 99).all()

@@ -69,7 +69,16 @@ from .raster import (
     splat_squares,
     splat_supersampled,
 )
-from .refine import Lattice, RayStore, _mix_records, clip_mixed, compact, leaf_fans, refine
+from .refine import (
+    Lattice,
+    RayStore,
+    _groups_by_size,
+    _mix_records,
+    clip_mixed,
+    compact,
+    leaf_fans,
+    refine,
+)
 from .scene import BakeResult, BakeSettings, CausticScene, SceneError
 from .tracing import MeshTracer
 
@@ -605,17 +614,6 @@ def _whole(P, tris, size):
     f = P.field("fate", tris)
     near = compact(f, P.field("receiver", tris), P.field("island", tris), P.field("uv", tris) * size)
     return one | near
-
-
-def _groups_by_size(x, descending):
-    """Order of ``x`` by its value quantised to steps of 2^(1/4) and the end of each group of
-    equal steps: triangles that a symmetry makes equal stay together, so rounding cannot pick a
-    different few of them."""
-    q = np.floor(4 * np.log2(np.maximum(x, 1e-300))).astype(np.int64)
-    order = np.argsort(-q if descending else q, kind="stable")
-    qs = q[order]
-    ends = np.r_[np.nonzero(qs[1:] != qs[:-1])[0] + 1, qs.size]
-    return order, ends
 
 
 def _least_in_groups(f, slack):

@@ -39,11 +39,13 @@ __all__ = ["Lattice", "RayStore", "refine", "leaf_fans", "clip_mixed", "coarse_d
 #: texels within which the landings of rays on different paths count as one landing (see
 #: :func:`compact`)
 COMPACT = 0.5
-#: how bad a cell is where its rays took two paths (three or more: 1); its split priority is this
-#: times its landed flux. Measured against the photon references (bunny: noise 0.47%): 0.3 takes
-#: the bunny at 256^2 / 512^2 rays from 12.6% / 6.3% L1 to 11.8% / 6.0% (0.5: 11.9% / 6.0%; the
-#: ball, wine glass and glass of water within 0.1%), but the studio's table and backdrop at 256^2
-#: rays, 32^2 texels, from 0.25% / 0.79% to 0.37% / 1.02%: kept at 0.1
+#: how bad a cell is where its rays took two paths and the clip is expected to cut it (three or
+#: more paths, or two beyond the mixed leaves that the clip's share of the budget reaches: 1,
+#: they become corner shares); its split priority is this times its landed flux. Measured
+#: against the photon references: 0.3 for every two-path cell takes the bunny at 256^2 / 512^2
+#: rays from 12.6% / 6.3% L1 to 11.8% / 6.0%, but the studio's table and backdrop at 256^2 rays,
+#: 32^2 texels, from 0.25% / 0.79% to 0.37% / 1.02%; 0.1 within the clip's reach and 1 beyond
+#: it gives the bunny 12.3% / 6.3% and the studio 0.16% / 0.64%
 MIXED2 = 0.1
 
 
@@ -157,7 +159,8 @@ def _cell_points(lat: Lattice, lev, ci, cj):
 
 
 def _priority(store: RayStore, lat, lev, ci, cj, size, tol, flux_fn):
-    """Split priority of cells (0: leave it), and whether they are mixed (rays disagree).
+    """Split priority of cells (0: leave it), and whether they are mixed (rays disagree): 0 no,
+    2 two paths among their rays, 3 three or more.
 
     ``flux_fn(st (q, 3, 2)) -> (q,)`` is the emitted flux of triangles in (s, t).
     """
@@ -211,7 +214,30 @@ def _priority(store: RayStore, lat, lev, ci, cj, size, tol, flux_fn):
     bad_mixed = np.where(n_keys >= 3, 1.0, MIXED2)
     bad = np.where(mixed, bad_mixed, np.where(any_landed, smooth, 0.0))
     prio = np.where((mixed | (bad > tol)) & (lw > 0), F * lw * bad, 0.0)
-    return prio, mixed
+    return prio, np.where(mixed, np.where(n_keys >= 3, 3, 2), 0).astype(np.int8)
+
+
+def _groups_by_size(x, descending):
+    """Order of ``x`` by its value quantised to steps of 2^(1/4) and the end of each group of
+    equal steps: cells or triangles that a symmetry makes equal stay together, so rounding cannot
+    pick a different few of them."""
+    q = np.floor(4 * np.log2(np.maximum(x, 1e-300))).astype(np.int64)
+    order = np.argsort(-q if descending else q, kind="stable")
+    qs = q[order]
+    ends = np.r_[np.nonzero(qs[1:] != qs[:-1])[0] + 1, qs.size]
+    return order, ends
+
+
+def _clip_reach(carried, count):
+    """Mask of the mixed leaves the clip is expected to cut: the ``count`` that carry most, the
+    group of equal (quantised) flux that the count ends in included whole."""
+    out = np.zeros(carried.size, bool)
+    if carried.size == 0 or count <= 0:
+        return out
+    order, ends = _groups_by_size(carried, descending=True)
+    starts = np.r_[0, ends[:-1]]
+    out[order[: ends[starts < count][-1]]] = True
+    return out
 
 
 def _pick(idx, prio, left):
@@ -244,14 +270,25 @@ def refine(store: RayStore, size: int, tol: float, budget: int, flux_fn, clip_co
     done_l, done_i, done_j = [], [], []
     while True:
         can = (prio > 0) & (lev < lat.depth)
-        reserve = clip_cost * int(mixed.sum())
+        n_mixed = int((mixed > 0).sum())
+        reserve = clip_cost * n_mixed
         if clip_cap is not None:
             reserve = min(reserve, int(clip_cap))
         left = budget - store.traced - reserve
-        store.mixed_leaves = int(mixed.sum())
+        store.mixed_leaves = n_mixed
         if not can.any() or left < 8:
             break
-        idx = _pick(np.nonzero(can)[0], prio, left)
+        eff = prio
+        if clip_cap is not None and n_mixed:
+            # the clip cuts the mixed leaves that carry most, as many as its cap pays for; a
+            # two-path leaf beyond those becomes corner shares, as bad as three paths
+            mx = np.nonzero(mixed > 0)[0]
+            carried = np.where(mixed[mx] == 2, prio[mx] / MIXED2, prio[mx])
+            beyond = mx[~_clip_reach(carried, int(clip_cap) // max(int(clip_cost), 1)) & (mixed[mx] == 2)]
+            if beyond.size:
+                eff = prio.copy()
+                eff[beyond] = prio[beyond] / MIXED2
+        idx = _pick(np.nonzero(can)[0], eff, left)
         if idx.size == 0:
             break
         split = np.zeros(lev.size, bool)
