@@ -213,26 +213,33 @@ def splat_points(p, weight, width: int, height: int):
 
 def splat_squares(c, side, weight, width: int, height: int):
     """Deposit ``weight`` (m, k) uniformly over axis-aligned squares centred at ``c`` (m, 2) with
-    sides ``side`` (m,) in texels, with exact texel coverage (separable: the overlap along x
-    times the overlap along y). Returns ``(image (height, width, k), off (k,))``: what fell
-    outside the grid."""
+    sides ``side`` (m,) in texels, with exact texel coverage (:func:`splat_boxes`). Returns
+    ``(image (height, width, k), off (k,))``: what fell outside the grid."""
     c = np.asarray(c, np.float64)
-    side = np.asarray(side, np.float64)
-    w = np.asarray(weight, np.float64).reshape(c.shape[0], -1)
+    h = 0.5 * np.asarray(side, np.float64)[:, None]
+    return splat_boxes(c - h, c + h, weight, width, height)
+
+
+def splat_boxes(lo, hi, weight, width: int, height: int):
+    """Deposit ``weight`` (m, k) uniformly over the axis-aligned boxes from ``lo`` to ``hi`` (m, 2)
+    in texels, with exact texel coverage (separable: the overlap along x times the overlap along
+    y). Returns ``(image (height, width, k), off (k,))``: what fell outside the grid."""
+    lo = np.asarray(lo, np.float64)
+    hi = np.asarray(hi, np.float64)
+    side = hi - lo
+    w = np.asarray(weight, np.float64).reshape(lo.shape[0], -1)
     k = w.shape[1]
     img = np.zeros((height * width, k))
     off = w.sum(axis=0)
-    for small in (True, False):  # a small window for most squares, a wide one for the rest
-        sel = (side <= 2.0) == small
+    for small in (True, False):  # a small window for most boxes, a wide one for the rest
+        sel = (side.max(axis=1) <= 2.0) == small
         if not sel.any():
             continue
         K = 3 if small else int(np.ceil(side[sel].max())) + 1
-        lo = c[sel] - 0.5 * side[sel, None]
-        hi = c[sel] + 0.5 * side[sel, None]
-        base = np.floor(lo).astype(np.int64)  # (q, 2)
+        base = np.floor(lo[sel]).astype(np.int64)  # (q, 2)
         j = base[:, None, :] + np.arange(K)[None, :, None]  # (q, K, 2) texel index per axis
-        ov = np.clip(np.minimum(hi[:, None], j + 1) - np.maximum(lo[:, None], j), 0.0, None)
-        ov /= side[sel, None, None]
+        ov = np.clip(np.minimum(hi[sel][:, None], j + 1) - np.maximum(lo[sel][:, None], j), 0.0, None)
+        ov /= side[sel, None, :]
         ok = (j >= 0) & (j < np.array([width, height]))
         ov = np.where(ok, ov, 0.0)
         f = ov[:, None, :, 0] * ov[:, :, None, 1]  # (q, Ky, Kx)
