@@ -144,9 +144,11 @@ def test_radius_zero_light_is_todays_bake_bitwise():
 def test_samples_from_the_blur_at_the_texel_size():
     sc = _ball(Light("POINT", position=(0.0, 0.0, 4.0), power=1000.0, radius=0.1))
     # blur ~ 0.2 m / 3 m x 1 m = 0.067 m; texel 2 m / size: one sample per texel of blur, each
-    # spread over footprint^2 shifts at most half a texel apart; at 256^2 texels (8.5 texels of
-    # blur) 10 x 10 samples would trace more than the budget at MIN_RAYS each: 6 x 6, 3 x 3 shifts
-    for size, k, m in ((16, 1, 1), (64, 4, 2), (128, 6, 2), (256, 6, 3)):
+    # spread over footprint^2 shifts at most half a texel apart; at 128^2 texels (4.3 texels of
+    # blur) 6 x 6 samples would trace more than the budget at MIN_RAYS each: 4 x 4, 3 x 3 shifts;
+    # at 256^2 (8.5 texels) 4 x 4 samples' shifts, at most MAX_FOOTPRINT per axis, cannot reach
+    # half a texel: 6 x 6, 3 x 3 shifts
+    for size, k, m in ((16, 1, 1), (64, 4, 2), (128, 4, 3), (256, 6, 3)):
         p = plan_light(sc.light, sc.glasses, sc.receiver, BakeSettings(rays=512, size=size))
         assert (p.per_axis, p.footprint) == (k, m), (size, p.per_axis, p.footprint, p.blur, p.texel)
         assert p.count == (1 if k == 1 else k * k)
@@ -389,7 +391,9 @@ def test_a_footprint_at_the_textures_edge_keeps_the_books():
     sc = _ball(area, rec_half=0.06)  # the focus (0.1 m across) crosses the texture's edge
     st = BakeSettings(rays=64, size=8, light_samples=2)
     p = plan_light(area, sc.glasses, sc.receiver, st)
-    assert p.footprint == 4  # 0.1 m blur / 2 samples, 0.015 m texels: capped at MAX_FOOTPRINT
+    from caustic_addon.core.lights import MAX_FOOTPRINT
+
+    assert p.footprint == MAX_FOOTPRINT  # 0.1 m blur / 2 samples, 0.015 m texels: capped
     for s in p.samples:
         a = caustics.bake_caustics(CausticScene(sc.glasses, s, sc.receiver), st)
         b = caustics.bake_caustics(CausticScene(sc.glasses, replace(s, footprint=None), sc.receiver), st)
@@ -399,3 +403,74 @@ def test_a_footprint_at_the_textures_edge_keeps_the_books():
         assert a.flux_received + off_a == pytest.approx(b.flux_received + off_b, rel=1e-12)
         assert (a.flux_emitted, a.flux_lost) == (b.flux_emitted, b.flux_lost)
         assert a.flux_dropped - off_a == pytest.approx(b.flux_dropped - off_b, rel=1e-12)
+
+
+def test_samples_baked_together_are_the_samples_baked_one_by_one(monkeypatch):
+    """One light's samples run side by side with their traces batched (numpy): each sample's
+    image is the one it gets alone (bitwise), in fewer trace calls; an error in one is raised."""
+    from caustic_addon.bake import _bake_one
+    from caustic_addon.core import transport as tp
+    from caustic_addon.core.lights import bake_lights
+
+    calls = [0]
+    trace = tp.trace
+
+    def counted(*a, **k):
+        calls[0] += 1
+        return trace(*a, **k)
+
+    monkeypatch.setattr(tp, "trace", counted)
+    sc = _ball(Light("POINT", position=(0.0, 0.0, 4.0), power=1000.0, radius=0.1))
+    st = BakeSettings(rays=256, size=64, light_samples=4)
+
+    def one(s, t):
+        return _bake_one(s, t, "numpy")
+
+    a = bake_lights(sc, st, one, together=False)
+    alone, calls[0] = calls[0], 0
+    b = bake_lights(sc, st, one, together=True)
+    assert b.extra["light_samples"] == 16
+    assert np.array_equal(a.image, b.image)
+    assert (a.flux_received, a.flux_dropped, a.flux_lost) == (b.flux_received, b.flux_dropped, b.flux_lost)
+    assert calls[0] < alone / 4, (calls[0], alone)
+    # a job that fails fails the whole, the others finishing (no worker left waiting)
+    bad = CausticScene([], sc.light, sc.receiver)
+    jobs = [lambda: caustics.bake_caustics(sc, st), lambda: caustics.bake_caustics(bad, st)] * 2
+    with pytest.raises(SceneError, match="No glass"):
+        caustics.bake_together(jobs, 4)
+    # memory bounds how many run at once
+    assert caustics.together_workers(36, 64, 1, 64) == 36
+    assert caustics.together_workers(36, 4096, 1, 135) == 1
+
+
+def test_an_area_patchs_flux_into_the_frame_in_closed_form_is_the_quadratures():
+    """A plain-cosine area patch's flux into the light frame (Lambert's formula over the frame's
+    spherical quadrilateral) against the 1024^2-cell quadrature; a spread's profile is
+    integrated as before."""
+    glass = [Glass(*cs.uv_sphere(0.5, 32, 16, center=(0.0, 0.0, 1.0)))]
+    for pos, d in (
+        ((0.1, 0, 4.0), (0, 0.1, -1.0)),
+        ((2.0, 0, 2.0), (-1, 0, -0.3)),
+        ((0, 0, 1.8), (0, 0.5, -1.0)),
+    ):
+        light = Light("AREA", position=pos, direction=d, power=1000.0, shape="DISK", size=0.3)
+        for s in light_samples(light, 2, glass):
+            frame = caustics.fit_light_frame(s, glass)
+            assert caustics._projected_solid_angle(frame, s.direction) is not None
+            exact = caustics.emitted_flux(frame, s)
+            assert exact == pytest.approx(caustics._integrated_flux(frame, s, 1024), rel=1e-7)
+            narrow = replace(s, spread=np.radians(90))
+            assert caustics.emitted_flux(frame, narrow) == pytest.approx(
+                caustics._integrated_flux(frame, narrow, 1024), rel=1e-12
+            )
+            # (a narrower spread sends more along the normal: the same flux over a smaller cone)
+            assert (caustics.emitted_flux(frame, narrow) > exact).all()
+    # a window reaching behind the patch: None, and the quadrature (max(0, cos)) instead
+    s = light_samples(
+        Light("AREA", position=(0, 0, 2.0), direction=(1.0, 0, -0.2), power=1.0, size=0.1), 1, glass
+    )[0]
+    frame = caustics.fit_light_frame(s, glass)
+    assert caustics._projected_solid_angle(frame, s.direction) is None
+    assert caustics.emitted_flux(frame, s) == pytest.approx(
+        caustics._integrated_flux(frame, s, 1024), rel=1e-12
+    )
