@@ -41,21 +41,19 @@ def _points(uv, keys):
     return C._Points(pts, rec, rec.key())
 
 
-def _shares(mag, size=64, uv=((0.25, 0.25), (0.75, 0.25), (0.5, 0.75)), receiver=(0, 1, 2), weight=(1, 1, 1)):
+def _shares(mag, size=64):
     from caustic_addon.core.scene import Light
 
     frame = C.LightFrame("ORTHOGRAPHIC", np.zeros(3), np.eye(3)[0], np.eye(3)[1], np.eye(3)[2], 1.0)
     light = Light("SUN", direction=(0, 0, -1.0), strength=1.0)
     acc = C._Acc(
-        flux=np.zeros((3, size, size, 3)),
+        flux=np.zeros((1, size, size, 3)),
         books={k: np.zeros(3) for k in C.BOOK_LINES},
         approx=np.zeros(3),
-        off_texture=np.zeros((3, 3)),
+        off_texture=np.zeros((1, 3)),
     )
     # three paths landing far apart (no cut, no whole deposit): a third of the flux per corner
-    P = _points(np.array(uv) + 0.5 / size, [8, 16, 24])
-    P.base.receiver[:] = receiver
-    P.base.weight[:] = np.array(weight, float)[:, None]
+    P = _points(np.array([[0.25, 0.25], [0.75, 0.25], [0.5, 0.75]]) + 0.5 / size, [8, 16, 24])
     C._corner_shares(acc, frame, light, size, np.ones(3), P, np.array([[0, 1, 2]]), "exact", mag)
     return acc, light
 
@@ -64,54 +62,23 @@ def test_corner_shares_spread_over_the_landing_area_of_their_third():
     size = 64
     # the triangle's (s, t) area is 0.5: a third lands on mag x 0.5 / 3 texels^2
     mag = np.full(3, 6.0)  # 1 texel^2 per share at 1x: a square of SHARE_SCALE texels a side
-    # each corner on its own receiver: no other landing to lie between, a square centred on it
     acc, light = _shares(mag, size)
+    img = acc.flux[0, ..., 1]
     F = 0.5 * light.strength  # the sun's flux through the triangle's window (S x area)
-    assert acc.flux[..., 1].sum() == pytest.approx(F, rel=1e-12) and acc.approx[1] == pytest.approx(
-        F, rel=1e-12
-    )
+    assert img.sum() == pytest.approx(F, rel=1e-12) and acc.approx[1] == pytest.approx(F, rel=1e-12)
     side = C.SHARE_SCALE * np.sqrt(6.0 * 0.5 / 3)
-    for k, c in enumerate([[0.25, 0.25], [0.75, 0.25], [0.5, 0.75]]):
-        img = acc.flux[k, ..., 1]
+    for c in ([0.25, 0.25], [0.75, 0.25], [0.5, 0.75]):
         x, y = (np.array(c) * size).astype(int)
-        assert img[y - 4 : y + 4, x - 4 : x + 4].sum() == pytest.approx(F / 3, rel=1e-9)
+        block = img[y - 4 : y + 4, x - 4 : x + 4]
+        assert block.sum() == pytest.approx(F / 3, rel=1e-9)
         # uniform over a square of ``side`` texels: its peak texel holds F/3 / side^2
-        assert img.max() == pytest.approx(F / 3 / side**2, rel=1e-9)
+        assert block.max() == pytest.approx(F / 3 / side**2, rel=1e-9)
     # unknown magnification: the one-texel tent (each share within 2 x 2 texels)
     acc, _ = _shares(None, size)
-    assert (acc.flux[..., 1] > 0).sum() <= 12 and acc.flux[..., 1].sum() == pytest.approx(F, rel=1e-12)
+    assert (acc.flux[0, ..., 1] > 0).sum() <= 12 and acc.flux[0, ..., 1].sum() == pytest.approx(F, rel=1e-12)
     # and never wider than SHARE_TEXELS on a side
     acc, _ = _shares(np.full(3, 1e6), size)
-    assert acc.flux[..., 1].max() == pytest.approx(F / 3 / C.SHARE_TEXELS**2, rel=1e-9)
-
-
-def test_corner_shares_spread_by_their_corners_landings_within_their_box():
-    # one receiver, a magnification of nearly nothing, corners landing 10 x 10 texels apart; only
-    # corner 0 carries weight. Its third took paths between its corner's and the others': it is
-    # spread over a square of SHARE_SPREAD times their spread centred on its corner, cut to the
-    # box of their landings (nothing landed outside it)
-    size = 64
-    far = np.array([[16, 16], [26, 16], [21, 26]]) / size
-    acc, light = _shares(np.full(3, 1e-24), size, far, receiver=(0, 0, 0), weight=(1, 0, 0))
-    img = acc.flux[0, ..., 1]
-    F = 0.5 * light.strength
-    assert img.sum() == pytest.approx(F / 3, rel=1e-12)
-    h = 0.5 * C.SHARE_SPREAD * 10 * np.sqrt(2)  # half the square's side
-    assert 0.5 < h <= C.SHARE_TEXELS / 2
-    assert img.max() == pytest.approx(F / 3 / h**2, rel=1e-9)  # the quarter inside the box
-    ys, xs = np.nonzero(img)
-    assert xs.min() == ys.min() == 16 and xs.max() == ys.max() == int(16.5 + h)
-    # corners landing far apart: the square is at most SHARE_TEXELS a side (a quarter of it here)
-    farther = np.array([[16, 16], [56, 16], [36, 56]]) / size
-    acc, _ = _shares(np.full(3, 1e-24), size, farther, receiver=(0, 0, 0), weight=(1, 0, 0))
-    assert acc.flux[0, ..., 1].max() == pytest.approx(F / 3 / (C.SHARE_TEXELS / 2) ** 2, rel=1e-9)
-    # the other corners off the texture (on the receiver's plane past it): no such blur
-    off = np.array([[16, 16], [96, 16], [36, -40]]) / size
-    acc, _ = _shares(np.full(3, 1e-24), size, off, receiver=(0, 0, 0), weight=(1, 0, 0))
-    assert (acc.flux[0, ..., 1] > 0).sum() <= 4
-    # nor toward corners on other receivers
-    acc, _ = _shares(np.full(3, 1e-9), size, far, receiver=(0, 1, 2), weight=(1, 0, 0))
-    assert (acc.flux[0, ..., 1] > 0).sum() <= 4
+    assert acc.flux[0, ..., 1].max() == pytest.approx(F / 3 / C.SHARE_TEXELS**2, rel=1e-9)
 
 
 def test_magnification_is_landing_area_over_parameter_area():

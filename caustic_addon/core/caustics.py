@@ -68,6 +68,7 @@ from .raster import (
     splat_boxes,
     splat_exact,
     splat_points,
+    splat_squares,
     splat_supersampled,
 )
 from .refine import (
@@ -143,11 +144,6 @@ SHARE_TEXELS = 8.0
 #: measured on the bunny at 256^2 / 512^2 rays: 15.2% / 7.2% L1 with one-texel tents, 13.9% /
 #: 6.9% at 1x, 12.9% / 6.7% at 3x, 12.6% at 6x)
 SHARE_SCALE = 3.0
-#: ... and at least this times the spread of its triangle's corners' landings on its receiver's
-#: texture (the diagonal of their box), cut to that box: the third stands for flux that took the
-#: paths between its corners' and lands somewhere among their landings, not at its own corner
-#: (measured on the bunny, see README)
-SHARE_SPREAD = 0.5
 #: a light sample's footprint (shifted copies of its caustic): a landed triangle under this many
 #: texels on a side is deposited whole at each copy's centroid (its place known to a twentieth of
 #: a texel) ...
@@ -607,11 +603,9 @@ def _corner_shares(acc, frame, light, size, mask, P, tris, coverage, mag=None):
     corner, landed at the corner's landing point or into that corner's books
     (``extra['flux_approx']`` counts what was landed either way). A landed share is spread over a
     square centred on the corner's landing, of the area a third of the triangle would land on at
-    the magnification of the single-path triangles around that corner (``mag``, per row), or of
-    ``SHARE_SPREAD`` times the spread of its triangle's corners' landings on its receiver's
-    texture where that is wider (at most ``SHARE_TEXELS`` on a side), the wider part cut to the
-    box of those landings; where that is under a texel or the magnification unknown, a one-texel
-    tent (:func:`splat_points`)."""
+    the magnification of the single-path triangles around that corner (``mag``, per row; at most
+    ``SHARE_TEXELS`` on a side); where that is under a texel or unknown, a one-texel tent
+    (:func:`splat_points`)."""
     if tris.shape[0] == 0:
         return
     uv = P.field("uv", tris) * size
@@ -637,7 +631,6 @@ def _corner_shares(acc, frame, light, size, mask, P, tris, coverage, mag=None):
         c = P.field("uv", rows[ok]) * size
         rk = P.field("receiver", rows[ok])
         side = np.zeros(c.shape[0])
-        centre, half = c, np.zeros(c.shape)
         if mag is not None:
             mt = np.where(tris < mag.size, mag[np.minimum(tris, mag.size - 1)], np.nan)
             with np.errstate(invalid="ignore"):
@@ -651,36 +644,8 @@ def _corner_shares(acc, frame, light, size, mask, P, tris, coverage, mag=None):
             a = np.repeat(np.abs(_area2(P.pts[tris])) / 3.0, 3)[ok]
             with np.errstate(invalid="ignore"):
                 side = np.nan_to_num(SHARE_SCALE * np.sqrt(m * a), nan=0.0)
-            # the landings of the triangle's corners on the share's receiver: the share took
-            # paths between its corner's and the others', so it is spread over a square of
-            # SHARE_SPREAD times their spread, centred on its corner, cut to their box (outside
-            # which none of them landed; the square above is not cut)
-            rt = P.field("receiver", tris)
-            luv = P.field("uv", tris) * size
-            # (landings on the texture: the affine chart's plane past it says nothing of where
-            # on the texture the flux between lands)
-            lt = (P.field("fate", tris) == tp.LANDED) & ((luv >= 0) & (luv <= size)).all(axis=2)
-            lo = np.zeros(tris.shape + (2,))
-            hi = np.zeros(tris.shape + (2,))
-            for j in range(3):
-                on = (lt & (rt == rt[:, j : j + 1]))[..., None]
-                lo[:, j] = along(np.minimum, np.where(on, luv, np.inf))
-                hi[:, j] = along(np.maximum, np.where(on, luv, -np.inf))
-            lo, hi = lo.reshape(-1, 2)[ok], hi.reshape(-1, 2)[ok]
-            off = ~(np.isfinite(lo) & np.isfinite(hi)).all(axis=1)  # the corner off the texture
-            lo[off], hi[off] = c[off], c[off]
-            hm = 0.5 * np.minimum(side, SHARE_TEXELS)[:, None]
-            spread = SHARE_SPREAD * np.linalg.norm(hi - lo, axis=1)
-            hs = 0.5 * np.minimum(np.maximum(side, spread), SHARE_TEXELS)
-            a0 = np.maximum(c - hs[:, None], np.minimum(lo, c - hm))
-            a1 = np.minimum(c + hs[:, None], np.maximum(hi, c + hm))
-            centre, half = 0.5 * (a0 + a1), 0.5 * (a1 - a0)
-        else:
-            a0 = a1 = c
-        sq = 2 * half.max(axis=1) > 1.0
-        # at least a texel wide (a share along a line)
-        a0, a1 = np.minimum(a0, centre - 0.5), np.maximum(a1, centre + 0.5)
-        half = np.maximum(half, 0.5)
+            side = np.minimum(side, SHARE_TEXELS)
+        sq = side > 1.0
         for k in np.unique(rk):  # each corner into the receiver it landed on
             pt = (rk == k) & ~sq
             if pt.any():
@@ -690,15 +655,14 @@ def _corner_shares(acc, frame, light, size, mask, P, tris, coverage, mag=None):
                 acc.off_texture[k] += off
             box = (rk == k) & sq
             if box.any() and coverage == "exact":
-                img, off = splat_boxes(0.5 * (a0[box] + a1[box]), a1[box] - a0[box], w[box], size, size)
+                img, off = splat_squares(c[box], side[box], w[box], size, size)
                 acc.flux[k] += img
                 acc.books["off_texture"] += off
                 acc.off_texture[k] += off
             elif box.any():
-                cc, hx, hy = centre[box], half[box, :1], half[box, 1:]
-                q = np.stack(
-                    [cc + np.c_[-hx, -hy], cc + np.c_[hx, -hy], cc + np.c_[hx, hy], cc + np.c_[-hx, hy]], 1
-                )
+                h = 0.5 * side[box, None]
+                cc = c[box]
+                q = np.stack([cc + np.c_[-h, -h], cc + np.c_[h, -h], cc + np.c_[h, h], cc + np.c_[-h, h]], 1)
                 quads = np.concatenate([q[:, [0, 1, 2]], q[:, [0, 2, 3]]])
                 ww = np.concatenate([w[box], w[box]]) * 0.5
                 _splat(acc, quads, ww, size, coverage, np.full(quads.shape[0], k))
