@@ -82,7 +82,7 @@ from .refine import (
     refine,
 )
 from .scene import BakeResult, BakeSettings, CausticScene, SceneError
-from .tracing import MeshTracer
+from .tracing import MeshTracer, bounds
 
 # the two-interface model of today's GPU passes (they and their tests import it from here)
 from .two_surface import (  # noqa: F401
@@ -167,6 +167,9 @@ APPROX = 1e-5
 #: the frame's window is this much (relative) wider than the glass's bounding sphere, so that the
 #: rays on its border miss a glass whose vertices lie on that sphere by more than float32 rounding
 _MARGIN = 1e-6
+#: glass queries per ray of the budget, about (3.4 on the growth bench's sphere and bunny at
+#: 256^2 rays: the refinement's rays and a few segments each); the tracer's build hint
+GLASS_QUERIES = 4
 #: at most this many rays per tile (memory: about tp.BYTES_PER_RAY each, plus the trace's work)
 TILE_RAYS = 1 << 18
 
@@ -177,10 +180,13 @@ def glass_bounds(glasses):
     for g in glasses:
         used = np.zeros(g.vertices.shape[0], bool)
         used[g.faces.reshape(-1)] = True  # (not np.unique: no sort of every face's corners)
-        v.append(g.vertices[used])
-    v = np.concatenate(v)
-    c = 0.5 * (v.min(axis=0) + v.max(axis=0))
-    r = float(np.sqrt(((v - c) ** 2).sum(axis=1).max()))
+        v.append(g.vertices if used.all() else g.vertices[used])
+    v = v[0] if len(v) == 1 else np.concatenate(v)
+    lo, hi = bounds(v)
+    c = 0.5 * (lo + hi)
+    d = v - c
+    # ((v - c) ** 2).sum(axis=1)'s numbers, a column at a time
+    r = float(np.sqrt((d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] + d[:, 2] * d[:, 2]).max()))
     return c, r
 
 
@@ -327,12 +333,10 @@ def _integrated_flux(frame, light, cells):
     e = np.linspace(-1.0, 1.0, cells + 1)
     c = 0.5 * (e[1:] + e[:-1])
     tot = 0.0
-    step = max(1, (1 << 16) // cells)  # rows of cells at once (a light's samples each make this)
-    for r in range(0, cells, step):
-        r1 = min(cells, r + step)
-        om = _rect_solid_angle(frame, e[None, :-1], e[r:r1, None], e[None, 1:], e[r + 1 : r1 + 1, None])
-        _, d = frame.rays(np.broadcast_to(c[None], om.shape), np.broadcast_to(c[r:r1, None], om.shape))
-        tot += float((om.reshape(-1) * light.spot_factor(d.reshape(-1, 3))).sum())
+    for r in range(cells):
+        om = _rect_solid_angle(frame, e[:-1], e[r], e[1:], e[r + 1])
+        _, d = frame.rays(c, np.full(cells, c[r]))
+        tot += float((om * light.spot_factor(d)).sum())
     return tot * light.intensity * light.color
 
 
@@ -904,10 +908,11 @@ def shared_preparation():
         _SHARED = outer
 
 
-def _prepared(scene, local):
-    """The glass and receiver sets of ``local`` (``scene`` localized), shared as above."""
+def _prepared(scene, local, queries=None):
+    """The glass and receiver sets of ``local`` (``scene`` localized), shared as above (then the
+    glass's tracer is not told ``queries``, the glass rays of one bake: several will use it)."""
     if _SHARED is None:
-        return tp.prepare_glass(local.glasses), tp.prepare_receivers(local.all_receivers)
+        return tp.prepare_glass(local.glasses, queries), tp.prepare_receivers(local.all_receivers)
     key = (tuple(map(id, scene.glasses)), tuple(map(id, scene.all_receivers)))
     with _SHARED_LOCK:
         if key not in _SHARED:  # the objects kept with it: their ids stay theirs
@@ -938,7 +943,6 @@ class _TraceBatch:
         self._cv = threading.Condition()
         self._live = workers
         self._pending = []
-        self.calls = 0  #: traces made (for the bench)
 
     def trace(self, glass, receivers, o, d, channel, cap):
         job = {"args": (glass, receivers, channel, cap), "o": o, "d": d}
@@ -973,7 +977,6 @@ class _TraceBatch:
                     tp.trace(glass, receivers, o[a : a + TILE_RAYS], d[a : a + TILE_RAYS], channel, cap)
                     for a in range(0, max(o.shape[0], 1), TILE_RAYS)
                 ]
-                self.calls += len(recs)
                 rec = recs[0] if len(recs) == 1 else tp.PathRecord.concat(recs)
                 a = 0
                 for j in group:
@@ -1063,7 +1066,8 @@ def bake_caustics(
     sc = scene.localized()
     timings = {}
     receivers = sc.all_receivers
-    G, R = _prepared(scene, sc)
+    dispersive = settings.dispersion and any(g.dispersive for g in sc.glasses)
+    G, R = _prepared(scene, sc, GLASS_QUERIES * n * n * (3 if dispersive else 1))
     frame = fit_light_frame(sc.light, sc.glasses, G.tracer)
     light = sc.light
     timings["prepare"] = time.perf_counter() - t0
@@ -1079,7 +1083,6 @@ def bake_caustics(
         def trace_rays(o, d, channel):
             return tp.trace(G, R, o, d, channel, cap)
 
-    dispersive = settings.dispersion and any(g.dispersive for g in sc.glasses)
     passes = [(0, [0]), (1, [1]), (2, [2])] if dispersive else [(1, [0, 1, 2])]
     books = {name: np.zeros(3) for name in BOOK_LINES}
     books["emitted"] = emitted_flux(frame, light)
