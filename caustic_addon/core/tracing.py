@@ -191,16 +191,21 @@ def face_components(faces, same=None) -> np.ndarray:
         new = parent.copy()
         np.minimum.at(new, pa, lo)
         np.minimum.at(new, pb, lo)
-        while True:  # pointer jumping
-            nn = new[new]
-            if np.array_equal(nn, new):
-                break
-            new = nn
+        new = _flatten(new)
         if np.array_equal(new, parent):
             break
         parent = new
     _, labels = np.unique(parent, return_inverse=True)
     return labels
+
+
+def _flatten(parent):
+    """Pointer jumping: a union-find forest whose every node points straight at its root."""
+    while True:
+        pp = parent[parent]
+        if np.array_equal(pp, parent):
+            return parent
+        parent = pp
 
 
 def _vertex_components(faces) -> np.ndarray:
@@ -228,11 +233,7 @@ def _vertex_components(faces) -> np.ndarray:
                 break
         for r in (ra, rb, rc):  # roots hooked onto smaller roots: no cycles
             np.minimum.at(parent, r, lo)
-        while True:  # pointer jumping
-            pp = parent[parent]
-            if np.array_equal(pp, parent):
-                break
-            parent = pp
+        parent = _flatten(parent)
     root = parent[f[:, 0]]
     first = np.full(parent.size, m)
     np.minimum.at(first, root, np.arange(m))  # each component's first face, at its root
