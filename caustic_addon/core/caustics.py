@@ -385,8 +385,13 @@ def _mem_available() -> float:
 BYTES_PER_TEXEL = 200
 
 
+def _bake_bytes(size: int, receivers: int, tile_rays: int = TILE_RAYS) -> float:
+    """Bytes a bake holds at its peak: its images and one tile of ``tile_rays`` rays' records."""
+    return float(size) * size * BYTES_PER_TEXEL * receivers + tile_rays * 3 * tp.BYTES_PER_RAY
+
+
 def _check_memory(size: int, receivers: int = 1) -> None:
-    need = float(size) * size * BYTES_PER_TEXEL * receivers + TILE_RAYS * 3 * tp.BYTES_PER_RAY
+    need = _bake_bytes(size, receivers)
     avail = _mem_available()
     if need > 0.8 * avail:
         raise SceneError(
@@ -993,8 +998,7 @@ def together_workers(count: int, size: int, receivers: int, rays: int) -> int:
     """How many of ``count`` bakes (``size``^2 texels on ``receivers`` receivers, ``rays``^2
     rays each) :func:`bake_together` runs at once: as many as ``TOGETHER_BYTES`` holds (each its
     image and its ray store), at least one."""
-    each = float(size) * size * BYTES_PER_TEXEL * receivers
-    each += min(rays * rays, TILE_RAYS) * 3 * tp.BYTES_PER_RAY
+    each = _bake_bytes(size, receivers, min(rays * rays, TILE_RAYS))
     cap = min(TOGETHER_BYTES, 0.25 * _mem_available())
     return int(max(1, min(count, cap // each)))
 
