@@ -82,7 +82,7 @@ from .refine import (
     refine,
 )
 from .scene import BakeResult, BakeSettings, CausticScene, SceneError
-from .tracing import MeshTracer, bounds
+from .tracing import MeshTracer, _row_norm, bounds
 
 # the two-interface model of today's GPU passes (they and their tests import it from here)
 from .two_surface import (  # noqa: F401
@@ -184,9 +184,7 @@ def glass_bounds(glasses):
     v = v[0] if len(v) == 1 else np.concatenate(v)
     lo, hi = bounds(v)
     c = 0.5 * (lo + hi)
-    d = v - c
-    # ((v - c) ** 2).sum(axis=1)'s numbers, a column at a time
-    r = float(np.sqrt((d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] + d[:, 2] * d[:, 2]).max()))
+    r = float(_row_norm(v - c).max())
     return c, r
 
 
