@@ -235,18 +235,17 @@ def test_each_error_is_one_sentence_in_report_and_panel_and_the_file_is_unchange
         assert filecmp.cmp(copies[0], copies[2], shallow=False), "a failing bake changed the .blend"
     else:
         # Blender 4.2 writes memory addresses into the file: two saves of the same data differ in
-        # pointer values only (measured: the window manager's notifier queue and timers, the
-        # camera's ID-properties pointer, the custom properties' IDProperty blocks' addresses and
-        # next / prev / group pointers). The failed bake's file has the same length and differs
-        # from the first save in pointer fields only, and only in fields that two saves of
-        # unchanged data differ in too.
-        from blend_diff import differing_fields
+        # pointer values (measured: the window manager's notifier queue and timers, the camera's
+        # ID-properties pointer, the IDProperty blocks' addresses; which of them differ changes
+        # from run to run with the allocator). The failed bake's file must hold the same blocks and
+        # differ only where data was written at another address: every differing pointer either
+        # moved with the block it points into, or points at runtime memory that neither file holds.
+        from blend_diff import unexplained_differences
 
         assert before.size == after.size, "a failing bake changed the .blend's length"
-        jitter = {k[:3] for k in differing_fields(copies[0], copies[1])}
-        changed = differing_fields(copies[0], copies[2])
-        assert all(k[3] for k in changed), f"a failing bake changed non-pointer fields: {changed}"
-        assert {k[:3] for k in changed} <= jitter, changed
+        for other in (copies[1], copies[2]):
+            changed = unexplained_differences(copies[0], other)
+            assert all(k[3] == "runtime pointer" for k in changed), f"{other} differs: {changed}"
     if case not in ("nan",):  # the panel's cheap checks see all but NaN (found when the mesh is read)
         from caustic_addon.ui.caustic_panels import _roles_problem
 
