@@ -41,7 +41,7 @@ def _points(uv, keys):
     return C._Points(pts, rec, rec.key())
 
 
-def _shares(mag, size=64):
+def _shares(mag, size=64, uv=((0.25, 0.25), (0.75, 0.25), (0.5, 0.75)), keys=(8, 16, 16)):
     from caustic_addon.core.scene import Light
 
     frame = C.LightFrame("ORTHOGRAPHIC", np.zeros(3), np.eye(3)[0], np.eye(3)[1], np.eye(3)[2], 1.0)
@@ -52,8 +52,8 @@ def _shares(mag, size=64):
         approx=np.zeros(3),
         off_texture=np.zeros((1, 3)),
     )
-    # three paths landing far apart (no cut, no whole deposit): a third of the flux per corner
-    P = _points(np.array([[0.25, 0.25], [0.75, 0.25], [0.5, 0.75]]) + 0.5 / size, [8, 16, 24])
+    # paths landing apart (no cut, no whole deposit): a third of the flux per corner
+    P = _points(np.array(uv) + 0.5 / size, list(keys))
     C._corner_shares(acc, frame, light, size, np.ones(3), P, np.array([[0, 1, 2]]), "exact", mag)
     return acc, light
 
@@ -79,6 +79,41 @@ def test_corner_shares_spread_over_the_landing_area_of_their_third():
     # and never wider than SHARE_TEXELS on a side
     acc, _ = _shares(np.full(3, 1e6), size)
     assert acc.flux[0, ..., 1].max() == pytest.approx(F / 3 / C.SHARE_TEXELS**2, rel=1e-9)
+
+
+def test_where_three_paths_meet_shares_spread_over_their_landings_box():
+    from caustic_addon.core.raster import splat_boxes
+
+    size, mag = 64, np.full(3, 6.0)  # alone, a square of SHARE_SCALE texels a side (as above)
+    F = 0.5 * 1.0
+    # three paths landing far apart: boxes of SHARE_TEXELS a side, where two paths gave SHARE_SCALE
+    acc, _ = _shares(mag, size, keys=(8, 16, 24))
+    img = acc.flux[0, ..., 1]
+    assert img.sum() == pytest.approx(F, rel=1e-12) and acc.approx[1] == pytest.approx(F, rel=1e-12)
+    assert img.max() == pytest.approx(F / 3 / C.SHARE_TEXELS**2, rel=1e-9)
+    # ... each holding its own landing, inside the box around all three: nothing outside it
+    lo, hi = (np.array([0.25, 0.25]) + 0.5 / size) * size, (np.array([0.75, 0.75]) + 0.5 / size) * size
+    yy, xx = np.mgrid[:size, :size] + 0.5
+    assert img[(xx < lo[0] - 0.5) | (xx > hi[0] + 0.5) | (yy < lo[1] - 0.5) | (yy > hi[1] + 0.5)].max() == 0
+    # landings 6 and 16 texels apart (over SPREAD_TEXELS): boxes 6 texels wide and SHARE_TEXELS
+    # (8) high, each shifted inside the 6 x 16 box around the three to hold its own landing
+    uv = np.array([[0.25, 0.25], [0.25 + 6 / size, 0.25], [0.25, 0.25 + 16 / size]])
+    acc, _ = _shares(mag, size, uv=uv, keys=(8, 16, 24))
+    o = (uv[0] + 0.5 / size) * size
+    centres = o + np.array([[3.0, 4.0], [3.0, 4.0], [3.0, 12.0]])
+    want, _ = splat_boxes(centres, np.tile([6.0, 8.0], (3, 1)), np.full((3, 3), F / 3), size, size)
+    assert np.hypot(6, 16) > C.SPREAD_TEXELS and C.SHARE_TEXELS == 8
+    assert np.allclose(acc.flux[0], want, rtol=0, atol=1e-12 * F)
+    # two paths: squares centred on each landing, as before
+    acc, _ = _shares(mag, size, uv=uv, keys=(8, 16, 16))
+    assert not np.allclose(acc.flux[0], want, rtol=0, atol=1e-6 * F)
+    side = C.SHARE_SCALE * np.sqrt(6.0 * 0.5 / 3)
+    assert acc.flux[0, ..., 1].max() == pytest.approx(F / 3 / side**2, rel=1e-9)
+    # three paths landing within SPREAD_TEXELS (4 and 3 texels apart): squares as for two
+    near = np.array([[0.25, 0.25], [0.25 + 4 / size, 0.25], [0.25, 0.25 + 3 / size]])
+    a3, _ = _shares(mag, size, uv=near, keys=(8, 16, 24))
+    a2, _ = _shares(mag, size, uv=near, keys=(8, 16, 16))
+    assert np.array_equal(a3.flux, a2.flux)
 
 
 def test_magnification_is_landing_area_over_parameter_area():

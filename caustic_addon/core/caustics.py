@@ -68,7 +68,6 @@ from .raster import (
     splat_boxes,
     splat_exact,
     splat_points,
-    splat_squares,
     splat_supersampled,
 )
 from .refine import (
@@ -144,6 +143,10 @@ SHARE_TEXELS = 8.0
 #: measured on the bunny at 256^2 / 512^2 rays: 15.2% / 7.2% L1 with one-texel tents, 13.9% /
 #: 6.9% at 1x, 12.9% / 6.7% at 3x, 12.6% at 6x)
 SHARE_SCALE = 3.0
+#: where three paths or more meet in a triangle and its corners landed more than this many
+#: texels apart on a receiver island, their shares are spread over the box around those landings
+#: (see :func:`_corner_shares`)
+SPREAD_TEXELS = 16.0
 #: a light sample's footprint (shifted copies of its caustic): a landed triangle under this many
 #: texels on a side is deposited whole at each copy's centroid (its place known to a twentieth of
 #: a texel) ...
@@ -604,6 +607,21 @@ def _area2(p):
     return 0.5 * (e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
 
 
+def _landed_box(P, tris, size):
+    """(lo, hi), each (k, 3, 2): for each corner of each triangle, the box (texels) around the
+    corners that landed on its receiver island (empty, lo > hi, where the corner did not land)."""
+    uv = P.field("uv", tris) * size
+    landed = P.field("fate", tris) == tp.LANDED
+    place = P.field("receiver", tris).astype(np.int64) * (1 << 32) + P.field("island", tris)
+    lo = np.full(tris.shape + (2,), np.inf)
+    hi = np.full(tris.shape + (2,), -np.inf)
+    for c in range(3):
+        on = ((place == place[:, c : c + 1]) & landed & landed[:, c : c + 1])[..., None]
+        lo[:, c] = np.where(on, uv, np.inf).min(axis=1)
+        hi[:, c] = np.where(on, uv, -np.inf).max(axis=1)
+    return lo, hi
+
+
 def _corner_shares(acc, frame, light, size, mask, P, tris, coverage, mag=None):
     """Triangles where several paths meet and that are left: deposited whole where their corners
     all landed on one receiver island within ``FALLBACK_TEXELS``, else a third of the flux per
@@ -611,8 +629,10 @@ def _corner_shares(acc, frame, light, size, mask, P, tris, coverage, mag=None):
     (``extra['flux_approx']`` counts what was landed either way). A landed share is spread over a
     square centred on the corner's landing, of the area a third of the triangle would land on at
     the magnification of the single-path triangles around that corner (``mag``, per row; at most
-    ``SHARE_TEXELS`` on a side); where that is under a texel or unknown, a one-texel tent
-    (:func:`splat_points`)."""
+    ``SHARE_TEXELS`` on a side), or, where three paths or more meet in the triangle and its
+    corners landed over ``SPREAD_TEXELS`` apart, over the box around those that landed on its
+    receiver island (each side at most ``SHARE_TEXELS``); where that is under a texel or
+    unknown, a one-texel tent (:func:`splat_points`)."""
     if tris.shape[0] == 0:
         return
     uv = P.field("uv", tris) * size
@@ -652,7 +672,25 @@ def _corner_shares(acc, frame, light, size, mask, P, tris, coverage, mag=None):
             with np.errstate(invalid="ignore"):
                 side = np.nan_to_num(SHARE_SCALE * np.sqrt(m * a), nan=0.0)
             side = np.minimum(side, SHARE_TEXELS)
-        sq = side > 1.0
+        sides = np.stack([side, side], axis=1)
+        if mag is not None:
+            # where three paths or more meet in the triangle and its corners landed far apart, a
+            # share stands for light that lands anywhere between their landings: spread over the
+            # box around those on its receiver island (at most SHARE_TEXELS a side, shifted to
+            # hold its own landing). Measured against the photon references (128^2 texels; the
+            # bunny 2 x 6400^2 photons, the others 2 x 4096^2) at 256^2 / 512^2 rays: the bunny
+            # 12.31% / 6.30% -> 10.86% / 5.65% L1, the glass of water 0.80% / 0.46% -> 0.82% /
+            # 0.46%, the wine glass 1.89% / 0.83% -> 1.87% / 0.83%, the ball 0.32% / 0.15% both;
+            # with no SPREAD_TEXELS the bunny 10.84% / 5.63%, the water 0.83% / 0.46%, the wine
+            # glass 1.93% / 0.84%; for two paths too the water 1.56% / 1.02%, the bunny no better
+            lo, hi = (x.reshape(-1, 2)[ok] for x in _landed_box(P, tris, size))
+            span = np.minimum(hi - lo, SHARE_TEXELS)
+            wide = np.repeat(_n_keys(P.key[tris]) >= 3, 3)[ok]
+            wide &= (np.linalg.norm(hi - lo, axis=1) > SPREAD_TEXELS) & (np.linalg.norm(span, axis=1) > side)
+            if wide.any():
+                sides[wide] = span[wide]
+                c[wide] = np.clip(c[wide], lo[wide] + 0.5 * span[wide], hi[wide] - 0.5 * span[wide])
+        sq = sides.max(axis=1) > 1.0
         for k in np.unique(rk):  # each corner into the receiver it landed on
             pt = (rk == k) & ~sq
             if pt.any():
@@ -662,14 +700,16 @@ def _corner_shares(acc, frame, light, size, mask, P, tris, coverage, mag=None):
                 acc.off_texture[k] += off
             box = (rk == k) & sq
             if box.any() and coverage == "exact":
-                img, off = splat_squares(c[box], side[box], w[box], size, size)
+                img, off = splat_boxes(c[box], sides[box], w[box], size, size)
                 acc.flux[k] += img
                 acc.books["off_texture"] += off
                 acc.off_texture[k] += off
             elif box.any():
-                h = 0.5 * side[box, None]
+                hx, hy = 0.5 * sides[box, :1], 0.5 * sides[box, 1:]
                 cc = c[box]
-                q = np.stack([cc + np.c_[-h, -h], cc + np.c_[h, -h], cc + np.c_[h, h], cc + np.c_[-h, h]], 1)
+                q = np.stack(
+                    [cc + np.c_[-hx, -hy], cc + np.c_[hx, -hy], cc + np.c_[hx, hy], cc + np.c_[-hx, hy]], 1
+                )
                 quads = np.concatenate([q[:, [0, 1, 2]], q[:, [0, 2, 3]]])
                 ww = np.concatenate([w[box], w[box]]) * 0.5
                 _splat(acc, quads, ww, size, coverage, np.full(quads.shape[0], k))
