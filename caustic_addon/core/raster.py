@@ -223,8 +223,9 @@ def splat_squares(c, side, weight, width: int, height: int):
 def splat_boxes(c, sides, weight, width: int, height: int):
     """Deposit ``weight`` (m, k) uniformly over axis-aligned rectangles centred at ``c`` (m, 2)
     with sides ``sides`` (m, 2) (x, y) in texels, with exact texel coverage (separable: the
-    overlap along x times the overlap along y; a side of 0 is a line, or a point). Returns
-    ``(image (height, width, k), off (k,))``: what fell outside the grid."""
+    overlap along x times the overlap along y; a side of 0 is a line, or a point). Boxes over two
+    texels on a side go row by row (:func:`_boxes_by_rows`). Returns ``(image (height, width,
+    k), off (k,))``: what fell outside the grid."""
     c = np.asarray(c, np.float64)
     sides = np.asarray(sides, np.float64)
     w = np.asarray(weight, np.float64).reshape(c.shape[0], -1)
@@ -232,11 +233,12 @@ def splat_boxes(c, sides, weight, width: int, height: int):
     img = np.zeros((height * width, k))
     off = w.sum(axis=0)
     big = sides.max(axis=1) if sides.size else np.zeros(0)
-    for small in (True, False):  # a small window for most boxes, a wide one for the rest
-        sel = (big <= 2.0) == small
-        if not sel.any():
-            continue
-        K = 3 if small else int(np.ceil(big[sel].max())) + 1
+    wide = big > 2.0
+    if wide.any():
+        off -= _boxes_by_rows(img, c[wide], sides[wide], w[wide], width, height)
+    sel = ~wide  # the small boxes: a window of 3 x 3 texels each
+    if sel.any():
+        K = 3
         sd = np.maximum(sides[sel], 1e-12)  # (a point: its texel, as the limit of a small box)
         lo = c[sel] - 0.5 * sd
         hi = c[sel] + 0.5 * sd
@@ -256,6 +258,49 @@ def splat_boxes(c, sides, weight, width: int, height: int):
     return img.reshape(height, width, k), off
 
 
+def _boxes_by_rows(img, c, sides, w, width, height):
+    """Add boxes wider than a few texels to ``img`` (height * width, k); returns what landed on
+    the grid (k,). Each box row by row: its exact overlap with each row it covers, times its
+    coverage along the row as four steps (where it enters and fills its first texel, where it
+    leaves its last) summed along the row, so a box costs four entries per row, not one per
+    texel (the sum leaves rounding, ~1e-16 of the row's total, right of a box)."""
+    k = w.shape[1]
+    sd = sides
+    lo, hi = c - 0.5 * sd, c + 0.5 * sd
+    Ky = int(np.ceil(sd[:, 1].max())) + 1
+    y0 = np.floor(lo[:, 1]).astype(np.int64)
+    rows = y0[:, None] + np.arange(Ky)[None]  # (q, Ky)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        fy = np.clip(np.minimum(hi[:, None, 1], rows + 1) - np.maximum(lo[:, None, 1], rows), 0.0, None)
+        fy = np.where(sd[:, None, 1] > 0, fy / sd[:, None, 1], (rows == y0[:, None]).astype(np.float64))
+    fy = np.where((rows >= 0) & (rows < height), fy, 0.0)
+    # along x: the coverage of texel i is the sum of these steps at columns up to i
+    x0 = np.floor(lo[:, 0]).astype(np.int64)
+    x1 = np.floor(hi[:, 0]).astype(np.int64)
+    sx = np.maximum(sd[:, 0], 1e-300)
+    first = np.where(x1 > x0, (x0 + 1 - lo[:, 0]) / sx, 1.0)
+    lastc = np.where(x1 > x0, (hi[:, 0] - x1) / sx, 1.0)
+    inner = np.where(x1 > x0, 1.0 / sx, 0.0)
+    steps = np.stack([first, inner - first, lastc - inner, -lastc], axis=1)  # (q, 4)
+    cols = np.stack([x0, x0 + 1, x1, x1 + 1], axis=1)
+    cols = np.where(x1[:, None] > x0[:, None], cols, np.stack([x0, x0 + 1, x0 + 1, x0 + 1], axis=1))
+    cols = np.clip(cols, -1, width) + 1  # a step left of the grid counts from its first column
+    W2 = width + 2
+    f = fy[:, :, None] * steps[:, None, :]  # (q, Ky, 4)
+    idx = (np.clip(rows, 0, height - 1) * W2)[:, :, None] + cols[:, None, :]
+    keep = fy[:, :, None] > 0
+    keep = np.broadcast_to(keep, f.shape)
+    q = np.nonzero(keep)
+    buf = np.zeros((height * W2, k))
+    _bincount_into(buf, idx[keep], w[q[0]] * f[keep][:, None])
+    grid = np.cumsum(buf.reshape(height, W2, k), axis=1)[:, 1 : width + 1]
+    img += grid.reshape(height * width, k)
+    # on the grid: the box's share of rows on it times its share of the row's span on it
+    on_x = np.clip(np.minimum(hi[:, 0], width) - np.maximum(lo[:, 0], 0.0), 0.0, None) / sx
+    on_x = np.where(sd[:, 0] > 0, on_x, ((lo[:, 0] >= 0) & (lo[:, 0] < width)).astype(np.float64))
+    return (w * (fy.sum(axis=1) * on_x)[:, None]).sum(axis=0)
+
+
 def _split(e, ta, tb, c0, dc, limit):
     """Cut parameter intervals [ta, tb] of edges ``e`` where c0[e] + t dc[e] crosses an integer
     in [0, limit]. Returns the pieces (e, ta, tb) in order along each edge (no sorting needed:
@@ -271,17 +316,20 @@ def _split(e, ta, tb, c0, dc, limit):
     tot = int(m.sum())
     owner = np.repeat(np.arange(e.size), m)
     j = np.arange(tot) - off[owner]  # piece index within its interval
-    # breakpoint j (1..n) of interval i: the j-th crossing in increasing t
+    # breakpoint j (1..n) of interval i: the j-th crossing in increasing t, the integer
+    # lo + (j - 1) going up or hi - (j - 1) going down (exact integers either way)
     inc = dce > 0
-
-    def crossing(i, jj):
-        k = np.where(inc[i], lo[i] + (jj - 1), hi[i] - (jj - 1))
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t = (k - c0e[i]) / dce[i]
-        return np.minimum(np.maximum(t, ta[i]), tb[i])  # np.clip's numbers
-
-    start = np.where(j == 0, ta[owner], crossing(owner, j))
-    end = np.where(j == n[owner], tb[owner], crossing(owner, j + 1))
+    k = np.where(inc, lo - 1, hi + 1)[owner] + np.where(inc, 1.0, -1.0)[owner] * j
+    ta_o, tb_o = ta[owner], tb[owner]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (k - c0e[owner]) / dce[owner]
+    t = np.minimum(np.maximum(t, ta_o), tb_o)  # np.clip's numbers
+    # a piece starts at its interval's start or at its crossing, and ends where the next starts
+    start = np.where(j == 0, ta_o, t)
+    end = np.empty_like(start)
+    end[:-1] = start[1:]
+    last = j == n[owner]
+    end[last] = tb_o[last]
     return e[owner], start, end
 
 
