@@ -159,6 +159,19 @@ def test_splat_squares_is_the_exact_coverage_of_the_squares():
     assert off.min() > 0 and np.allclose(img.sum(axis=(0, 1)) + off, w.sum(0))
 
 
+def test_splat_boxes_of_zero_width_are_lines_with_their_whole_weight():
+    from caustic_addon.core.raster import splat_boxes
+
+    # a 5.3 x 0 box and a 0 x 4.5 box inside the grid, a 6 x 0 one half off its left edge
+    c = np.array([[27.54, 15.46], [10.25, 8.0], [0.0, 3.5]])
+    sides = np.array([[5.3, 0.0], [0.0, 4.5], [6.0, 0.0]])
+    img, off = splat_boxes(c, sides, np.eye(3), 32, 30)
+    assert np.allclose(img.sum(axis=(0, 1)), [1.0, 1.0, 0.5], rtol=0, atol=1e-12)
+    assert np.allclose(off, [0.0, 0.0, 0.5], rtol=0, atol=1e-12)
+    assert np.allclose(img[15, 25:30, 0], 1 / 5.3) and img[14, :, 0].max() == img[16, :, 0].max() == 0
+    assert np.allclose(img[8:10, 10, 1], 1 / 4.5) and img[:, 9, 1].max() == 0
+
+
 def test_the_clip_reaches_the_mixed_leaves_that_carry_most_equal_ones_together():
     from caustic_addon.core.refine import _clip_reach
 
