@@ -279,8 +279,11 @@ def _boxes_by_rows(img, c, sides, w, width, height):
     x1 = np.floor(hi[:, 0]).astype(np.int64)
     sx = np.maximum(sd[:, 0], 1e-300)
     first = np.where(x1 > x0, (x0 + 1 - lo[:, 0]) / sx, 1.0)
-    lastc = np.where(x1 > x0, (hi[:, 0] - x1) / sx, 1.0)
-    inner = np.where(x1 > x0, 1.0 / sx, 0.0)
+    # two texels: the second holds the rest (exactly, however thin the box); more: the inner
+    # texels 1 / side each (a side over a texel, so no step is large)
+    two = x1 == x0 + 1
+    lastc = np.where(two, 1.0 - first, np.where(x1 > x0, (hi[:, 0] - x1) / sx, 1.0))
+    inner = np.where(x1 > x0 + 1, 1.0 / sx, first)
     steps = np.stack([first, inner - first, lastc - inner, -lastc], axis=1)  # (q, 4)
     cols = np.stack([x0, x0 + 1, x1, x1 + 1], axis=1)
     cols = np.where(x1[:, None] > x0[:, None], cols, np.stack([x0, x0 + 1, x0 + 1, x0 + 1], axis=1))
@@ -293,12 +296,9 @@ def _boxes_by_rows(img, c, sides, w, width, height):
     q = np.nonzero(keep)
     buf = np.zeros((height * W2, k))
     _bincount_into(buf, idx[keep], w[q[0]] * f[keep][:, None])
-    grid = np.cumsum(buf.reshape(height, W2, k), axis=1)[:, 1 : width + 1]
-    img += grid.reshape(height * width, k)
-    # on the grid: the box's share of rows on it times its share of the row's span on it
-    on_x = np.clip(np.minimum(hi[:, 0], width) - np.maximum(lo[:, 0], 0.0), 0.0, None) / sx
-    on_x = np.where(sd[:, 0] > 0, on_x, ((lo[:, 0] >= 0) & (lo[:, 0] < width)).astype(np.float64))
-    return (w * (fy.sum(axis=1) * on_x)[:, None]).sum(axis=0)
+    grid = np.cumsum(buf.reshape(height, W2, k), axis=1)[:, 1 : width + 1].reshape(height * width, k)
+    img += grid
+    return grid.sum(axis=0)  # what landed on the grid (the rest is off it), as the image holds it
 
 
 def _split(e, ta, tb, c0, dc, limit):
