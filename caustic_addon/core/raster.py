@@ -272,7 +272,14 @@ def _boxes_by_rows(img, c, sides, w, width, height):
     rows = y0[:, None] + np.arange(Ky)[None]  # (q, Ky)
     with np.errstate(divide="ignore", invalid="ignore"):
         fy = np.clip(np.minimum(hi[:, None, 1], rows + 1) - np.maximum(lo[:, None, 1], rows), 0.0, None)
-        fy = np.where(sd[:, None, 1] > 0, fy / sd[:, None, 1], (rows == y0[:, None]).astype(np.float64))
+        fy = np.where(sd[:, None, 1] > 0, fy / sd[:, None, 1], 0.0)
+    # within one row: all of it; across two: the second row holds the rest (exact for a thin box)
+    y1 = np.floor(hi[:, 1]).astype(np.int64)
+    one = y1 == y0
+    fy[one] = (np.arange(Ky) == 0).astype(np.float64)
+    two_y = y1 == y0 + 1
+    if two_y.any():
+        fy[two_y, 1] = 1.0 - fy[two_y, 0]
     fy = np.where((rows >= 0) & (rows < height), fy, 0.0)
     # along x: the coverage of texel i is the sum of these steps at columns up to i
     x0 = np.floor(lo[:, 0]).astype(np.int64)
