@@ -607,14 +607,13 @@ def _area2(p):
     return 0.5 * (e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
 
 
-def _landed_box(P, tris, size):
-    """(lo, hi), each (k, 3, 2): for each corner of each triangle, the box (texels) around the
-    corners that landed on its receiver island (empty, lo > hi, where the corner did not land)."""
-    uv = P.field("uv", tris) * size
-    landed = P.field("fate", tris) == tp.LANDED
-    place = P.field("receiver", tris).astype(np.int64) * (1 << 32) + P.field("island", tris)
-    lo = np.full(tris.shape + (2,), np.inf)
-    hi = np.full(tris.shape + (2,), -np.inf)
+def _landed_box(uv, landed, receiver, island):
+    """(lo, hi), each (k, 3, 2): for each corner of each triangle (its landing ``uv`` in texels,
+    whether it ``landed``, on which ``receiver`` and ``island``; each (k, 3, ...)), the box around
+    the corners that landed on its receiver island (empty, lo > hi, where the corner did not land)."""
+    place = receiver.astype(np.int64) * (1 << 32) + island
+    lo = np.full(uv.shape, np.inf)
+    hi = np.full(uv.shape, -np.inf)
     for c in range(3):
         on = ((place == place[:, c : c + 1]) & landed & landed[:, c : c + 1])[..., None]
         lo[:, c] = np.where(on, uv, np.inf).min(axis=1)
@@ -636,16 +635,15 @@ def _corner_shares(acc, frame, light, size, mask, P, tris, coverage, mag=None):
     if tris.shape[0] == 0:
         return
     uv = P.field("uv", tris) * size
-    f = P.field("fate", tris)
-    near = (f == tp.LANDED).all(axis=1)
-    near &= (P.field("island", tris) == P.field("island", tris)[:, :1]).all(axis=1)
-    near &= (P.field("receiver", tris) == P.field("receiver", tris)[:, :1]).all(axis=1)
+    landed = P.field("fate", tris) == tp.LANDED
+    isl, rcv = P.field("island", tris), P.field("receiver", tris)
+    near = landed.all(axis=1) & (isl == isl[:, :1]).all(axis=1) & (rcv == rcv[:, :1]).all(axis=1)
     near &= np.linalg.norm(along(np.maximum, uv) - along(np.minimum, uv), axis=1) <= FALLBACK_TEXELS
     if near.any():
         before = acc.flux.sum(axis=(0, 1, 2)) + acc.books["off_texture"]
         _deposit(acc, frame, light, size, mask, P, tris[near], coverage)
         acc.approx += acc.flux.sum(axis=(0, 1, 2)) + acc.books["off_texture"] - before
-        tris = tris[~near]
+        tris, uv, landed, isl, rcv = (x[~near] for x in (tris, uv, landed, isl, rcv))
         if tris.shape[0] == 0:
             return
     F = _tri_flux(frame, light, P.pts[tris])[:, None] * (light.color * mask)[None] / 3.0
@@ -683,7 +681,7 @@ def _corner_shares(acc, frame, light, size, mask, P, tris, coverage, mag=None):
             # 0.46%, the wine glass 1.89% / 0.83% -> 1.87% / 0.83%, the ball 0.32% / 0.15% both;
             # with no SPREAD_TEXELS the bunny 10.84% / 5.63%, the water 0.83% / 0.46%, the wine
             # glass 1.93% / 0.84%; for two paths too the water 1.56% / 1.02%, the bunny no better
-            lo, hi = (x.reshape(-1, 2)[ok] for x in _landed_box(P, tris, size))
+            lo, hi = (x.reshape(-1, 2)[ok] for x in _landed_box(uv, landed, rcv, isl))
             span = np.minimum(hi - lo, SHARE_TEXELS)
             wide = np.repeat(_n_keys(P.key[tris]) >= 3, 3)[ok]
             wide &= (np.linalg.norm(hi - lo, axis=1) > SPREAD_TEXELS) & (np.linalg.norm(span, axis=1) > side)
