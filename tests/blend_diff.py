@@ -3,10 +3,10 @@
 A .blend is a 12-byte header, then blocks: code (4), length (4), the block's memory address when it
 was written (pointer size), SDNA struct index (4), count (4), then the data: ``count`` structs of
 that SDNA type. The DNA1 block describes every struct (field types and names; ``*name`` is a
-pointer). :func:`differing_fields` names the field behind every byte where two files differ, so a
-test can say exactly what differs (e.g. only memory addresses). :func:`unexplained_differences`
-drops the differences that relocation explains: a block written at another address, and every
-pointer that moved with the block it points into (same block, same offset in it).
+pointer). :func:`unexplained_differences` names the field behind every byte where two saves
+differ, so a test can say exactly what differs, and drops what relocation explains: a block
+written at another address, and every pointer that moved with the block it points into (the
+same block, the same offset in it).
 """
 
 from __future__ import annotations
@@ -65,12 +65,6 @@ def _sdna(buf, blocks):
     return types, tlen, structs
 
 
-def _field_at(offset, sidx, types, tlen, structs, ps, prefix=""):
-    """The (dotted name, is_pointer) of the field covering ``offset`` in struct ``sidx``."""
-    name, pointer, _ = _field_span(offset, sidx, types, tlen, structs, ps, prefix)
-    return name, pointer
-
-
 def _field_span(offset, sidx, types, tlen, structs, ps, prefix="", base_at=0):
     """(dotted name, is_pointer, where the field's value starts) for the byte at ``offset`` of
     struct ``sidx`` (or of an array of them); a pointer array's start is its element's."""
@@ -96,34 +90,6 @@ def _field_span(offset, sidx, types, tlen, structs, ps, prefix="", base_at=0):
     return prefix + "<padding>", False, base_at + offset
 
 
-def differing_fields(path_a, path_b):
-    """{(block code, struct, field, is_pointer): bytes} where files ``path_a`` and ``path_b``
-    (the same length) differ; a block header's address field is ('<code>', 'header', 'address')."""
-    a = open(path_a, "rb").read()
-    b = open(path_b, "rb").read()
-    assert len(a) == len(b)
-    ps, blocks = _blocks(a)
-    types, tlen, structs = _sdna(a, blocks)
-    diff = np.nonzero(np.frombuffer(a, np.uint8) != np.frombuffer(b, np.uint8))[0]
-    out: dict = {}
-    starts = np.array([blk[1] for blk in blocks])
-    for i in diff:
-        code, start, dstart, ln, sdna, _ = blocks[int(np.searchsorted(starts, i, side="right")) - 1]
-        c = code.rstrip(b"\0").decode(errors="replace")
-        if i < dstart:
-            key = (
-                c,
-                "header",
-                "address" if 8 <= i - start < 8 + ps else f"byte {i - start}",
-                8 <= i - start < 8 + ps,
-            )
-        else:
-            name, ptr = _field_at(i - dstart, sdna, types, tlen, structs, ps)
-            key = (c, types[structs[sdna][0]], name, ptr)
-        out[key] = out.get(key, 0) + 1
-    return out
-
-
 def _locate(address, starts, ends):
     """(block index, offset in its data) of the saved memory holding ``address``; None if the file
     does not hold it (runtime memory Blender does not write)."""
@@ -134,7 +100,7 @@ def _locate(address, starts, ends):
 
 
 def unexplained_differences(path_a, path_b):
-    """The :func:`differing_fields` of two saves that relocation does not explain.
+    """Where two saves differ in ways that relocation does not explain.
 
     Both files must have the same blocks in the same order (code, length, struct, count; else
     every block is reported). A block header's address differing is relocation; so is a pointer

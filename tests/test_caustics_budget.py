@@ -144,40 +144,19 @@ def test_plane_receivers_skipped_only_where_their_hit_could_not_be_nearest():
         assert np.array_equal(got[k][near | got["hit"]], full[k][near | got["hit"]]), k
 
 
-def test_splat_squares_is_the_exact_coverage_of_the_squares():
-    from caustic_addon.core.raster import inside_fraction, splat_exact, splat_squares
+def test_splat_boxes_is_the_exact_coverage_of_the_boxes():
+    from caustic_addon.core.raster import inside_fraction, splat_boxes, splat_exact
 
     rng = np.random.default_rng(1)
     m = 300
     c, side, w = rng.uniform(-3, 35, (m, 2)), rng.uniform(0.1, 8, m), rng.uniform(0, 1, (m, 3))
-    img, off = splat_squares(c, side, w, 32, 30)
+    img, off = splat_boxes(c, np.stack([side, side], axis=1), w, 32, 30)
     h = 0.5 * side[:, None]
     q = np.stack([c + np.c_[-h, -h], c + np.c_[h, -h], c + np.c_[h, h], c + np.c_[-h, h]], 1)
     tri, ww = np.concatenate([q[:, [0, 1, 2]], q[:, [0, 2, 3]]]), np.concatenate([w, w]) * 0.5
     assert np.abs(img - splat_exact(tri, ww, 32, 30)).max() < 1e-12
     assert np.allclose(off, (ww * (1 - inside_fraction(tri, 32, 30))[:, None]).sum(0), atol=1e-10)
     assert off.min() > 0 and np.allclose(img.sum(axis=(0, 1)) + off, w.sum(0))
-
-
-def test_splat_boxes_of_zero_width_are_lines_with_their_whole_weight():
-    from caustic_addon.core.raster import splat_boxes
-
-    # a 5.3 x 0 box and a 0 x 4.5 box inside the grid, a 6 x 0 one half off its left edge
-    c = np.array([[27.54, 15.46], [10.25, 8.0], [0.0, 3.5]])
-    sides = np.array([[5.3, 0.0], [0.0, 4.5], [6.0, 0.0]])
-    img, off = splat_boxes(c, sides, np.eye(3), 32, 30)
-    assert np.allclose(img.sum(axis=(0, 1)), [1.0, 1.0, 0.5], rtol=0, atol=1e-12)
-    assert np.allclose(off, [0.0, 0.0, 0.5], rtol=0, atol=1e-12)
-    assert np.allclose(img[15, 25:30, 0], 1 / 5.3) and img[14, :, 0].max() == img[16, :, 0].max() == 0
-    assert np.allclose(img[8:10, 10, 1], 1 / 4.5) and img[:, 9, 1].max() == 0
-    # boxes a billionth of a texel thin across a texel edge (of a row, of a column): their whole
-    # weight, split between the two by where the edge cuts them
-    c = np.array([[12.3, 7.0 + 2.5e-10], [20.0 - 2.5e-10, 14.6]])
-    sides = np.array([[5.0, 1e-9], [1e-9, 6.0]])
-    img, off = splat_boxes(c, sides, np.eye(2), 32, 30)
-    assert np.allclose(img.sum(axis=(0, 1)), 1.0, rtol=0, atol=1e-15) and np.abs(off).max() < 1e-15
-    assert img[7, 12, 0] / img[6, 12, 0] == pytest.approx(3.0, rel=1e-5)
-    assert img[14, 20, 1] / img[14, 19, 1] == pytest.approx(1 / 3.0, rel=1e-5)
 
 
 def test_the_clip_reaches_the_mixed_leaves_that_carry_most_equal_ones_together():

@@ -25,7 +25,6 @@ __all__ = [
     "splat_exact",
     "splat_supersampled",
     "splat_points",
-    "splat_squares",
     "signed_area",
     "inside_fraction",
     "along",
@@ -209,15 +208,6 @@ def splat_points(p, weight, width: int, height: int):
         _bincount_into(img, (r * width + c)[ok], ww[ok])
         off += ww[~ok].sum(axis=0)
     return img.reshape(height, width, k), off
-
-
-def splat_squares(c, side, weight, width: int, height: int):
-    """Deposit ``weight`` (m, k) uniformly over axis-aligned squares centred at ``c`` (m, 2) with
-    sides ``side`` (m,) in texels, with exact texel coverage (separable: the overlap along x
-    times the overlap along y). Returns ``(image (height, width, k), off (k,))``: what fell
-    outside the grid."""
-    side = np.asarray(side, np.float64)
-    return splat_boxes(c, np.stack([side, side], axis=-1), weight, width, height)
 
 
 def splat_boxes(c, sides, weight, width: int, height: int):
