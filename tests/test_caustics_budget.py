@@ -159,6 +159,27 @@ def test_splat_boxes_is_the_exact_coverage_of_the_boxes():
     assert off.min() > 0 and np.allclose(img.sum(axis=(0, 1)) + off, w.sum(0))
 
 
+def test_splat_boxes_of_zero_width_are_lines_with_their_whole_weight():
+    from caustic_addon.core.raster import splat_boxes
+
+    # a 5.3 x 0 box and a 0 x 4.5 box inside the grid, a 6 x 0 one half off its left edge
+    c = np.array([[27.54, 15.46], [10.25, 8.0], [0.0, 3.5]])
+    sides = np.array([[5.3, 0.0], [0.0, 4.5], [6.0, 0.0]])
+    img, off = splat_boxes(c, sides, np.eye(3), 32, 30)
+    assert np.allclose(img.sum(axis=(0, 1)), [1.0, 1.0, 0.5], rtol=0, atol=1e-12)
+    assert np.allclose(off, [0.0, 0.0, 0.5], rtol=0, atol=1e-12)
+    assert np.allclose(img[15, 25:30, 0], 1 / 5.3) and img[14, :, 0].max() == img[16, :, 0].max() == 0
+    assert np.allclose(img[8:10, 10, 1], 1 / 4.5) and img[:, 9, 1].max() == 0
+    # boxes a billionth of a texel thin across a texel edge (of a row, of a column): their whole
+    # weight, split between the two by where the edge cuts them
+    c = np.array([[12.3, 7.0 + 2.5e-10], [20.0 - 2.5e-10, 14.6]])
+    sides = np.array([[5.0, 1e-9], [1e-9, 6.0]])
+    img, off = splat_boxes(c, sides, np.eye(2), 32, 30)
+    assert np.allclose(img.sum(axis=(0, 1)), 1.0, rtol=0, atol=1e-15) and np.abs(off).max() < 1e-15
+    assert img[7, 12, 0] / img[6, 12, 0] == pytest.approx(3.0, rel=1e-5)
+    assert img[14, 20, 1] / img[14, 19, 1] == pytest.approx(1 / 3.0, rel=1e-5)
+
+
 def test_the_clip_reaches_the_mixed_leaves_that_carry_most_equal_ones_together():
     from caustic_addon.core.refine import _clip_reach
 
