@@ -190,3 +190,56 @@ def test_the_clip_reaches_the_mixed_leaves_that_carry_most_equal_ones_together()
     assert list(_clip_reach(carried, 4)) == [False, True, True, True, True, False]
     assert list(_clip_reach(carried, 5)) == [False, True, True, True, True, True]
     assert not _clip_reach(carried, 0).any() and _clip_reach(carried, 99).all()
+
+
+def _striped_trace(stripes):
+    """A trace of the light's (s, t) square whose rays land at (s, t) itself, on paths that change
+    across ``stripes`` equal stripes in s (one boundary: 2 stripes; a scanned mesh: many)."""
+
+    def trace(s, t):
+        rec = tp.PathRecord.empty(s.size)
+        rec.fate[:] = tp.LANDED
+        rec.receiver[:] = 0
+        rec.island[:] = 0
+        rec.uv[:] = np.stack([0.5 + 0.4 * s, 0.5 + 0.4 * t], axis=1)
+        rec.weight[:] = 1.0
+        rec.n_events[:] = 1
+        rec.events[:, 0] = np.floor((s + 1) * stripes / 2).astype(np.int64)
+        return rec
+
+    return trace
+
+
+def _area_flux(st):
+    """Emitted flux of triangles in (s, t): their area times a density that differs everywhere
+    (no two cells alike, so that the refinement's groups of equal priority are single cells)."""
+    e1, e2 = st[:, 1] - st[:, 0], st[:, 2] - st[:, 0]
+    c = st.mean(axis=1)
+    return 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]) * (3 + c[:, 0] + 0.37 * c[:, 1])
+
+
+def test_paths_too_fragmented_to_cut_leave_the_clip_nothing():
+    """Where the clip could cut only a few of the mixed cells (their estimated cost over
+    ``clip_afford`` times the budget: 40 stripes of paths), the refinement spends the clip's
+    reserve itself."""
+    from caustic_addon.core.refine import Lattice, RayStore, refine
+
+    budget = 12000
+
+    def traced(afford):
+        store = RayStore(Lattice(16, 4, (0, 16, 0, 16)), _striped_trace(40))
+        refine(store, 512, 1e-3, budget, _area_flux, clip_cost=30, clip_cap=0.3 * budget, clip_afford=afford)
+        return store.traced
+
+    kept, spent = traced(None), traced(0.5)
+    assert spent > kept + 0.1 * budget, (kept, spent)  # measured 7500 and 9199
+
+
+def test_a_ball_keeps_the_clip_its_silhouette_needs(monkeypatch):
+    """The ball's mixed cells (its silhouette) cost the clip a fifth of the budget: the rule for
+    fragmented paths never applies, the image is the one without it."""
+    sc = cs.sphere_scene(segments=48, rings=24)
+    st = BakeSettings(rays=128, size=64)
+    with_rule = C.bake_caustics(sc, st).image
+    monkeypatch.setattr(C, "CLIP_AFFORD", None)
+    assert np.array_equal(C.bake_caustics(sc, st).image, with_rule)

@@ -132,6 +132,14 @@ CLIP_SHARE = 0.3
 #: ... estimated at this many rays per cell whose rays disagree (measured: about 50 on a glass
 #: ball's silhouette, where thin bands of grazing paths lie between the main ones)
 CLIP_RESERVE = 30
+#: ... and none once that estimate exceeds this many times the budget: where paths are that
+#: fragmented (a scanned mesh, a thin wall's many grazing bands) the cut reaches only a few of
+#: the mixed cells, and splitting them is worth more. The estimate ends near 0.2-0.3 of the
+#: budget on a ball (its silhouette) or a receiver's edge, 3-5 on the wine glass, the glass of
+#: water and the bunny. Measured (L1 to the photon trace, 256^2 / 512^2 rays, 128^2 texels):
+#: the bunny 10.86% / 5.65% -> 9.12% / 4.40%, the wine glass 1.87% / 0.83% -> 1.51% / 0.71%, the
+#: glass of water 0.82% / 0.46% -> 1.00% / 0.29%, the ball unchanged (see README)
+CLIP_AFFORD = 0.5
 #: where paths still meet after the cut: landings within this many texels on one receiver
 #: island are deposited as one triangle (its corners' mean weight), farther apart a third of the
 #: flux per corner; both count in extra['flux_approx']
@@ -798,7 +806,14 @@ class _Points:
 
 def _bake_tile(acc, store, frame, light, size, mask, tol, budget, coverage, flux_fn, clip_iters):
     lev, ci, cj = refine(
-        store, size, tol, budget, flux_fn, clip_cost=CLIP_RESERVE, clip_cap=CLIP_SHARE * budget
+        store,
+        size,
+        tol,
+        budget,
+        flux_fn,
+        clip_cost=CLIP_RESERVE,
+        clip_cap=CLIP_SHARE * budget,
+        clip_afford=CLIP_AFFORD,
     )
     acc.leaves += lev.size
     todo = leaf_fans(store, lev, ci, cj)

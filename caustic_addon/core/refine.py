@@ -256,9 +256,21 @@ def _pick(idx, prio, left):
     return idx[order[: fit[-1]]]
 
 
-def refine(store: RayStore, size: int, tol: float, budget: int, flux_fn, clip_cost: int = 16, clip_cap=None):
+def refine(
+    store: RayStore,
+    size: int,
+    tol: float,
+    budget: int,
+    flux_fn,
+    clip_cost: int = 16,
+    clip_cap=None,
+    clip_afford=None,
+):
     """Refine the quadtree of ``store``'s tile within ``budget`` rays (the clip's estimate of
-    ``clip_cost`` rays per mixed leaf included, at most ``clip_cap`` in all). Returns the leaves
+    ``clip_cost`` rays per mixed leaf included, at most ``clip_cap`` in all). Once the mixed
+    leaves would cost the clip more than ``clip_afford`` times the budget, the paths are too
+    fragmented for cuts to pay: the clip is left nothing (what the refinement does not spend)
+    and every mixed leaf is split as eagerly as one with three paths. Returns the leaves
     ``(level, ci, cj)``."""
     lat = store.lat
     ci0, ci1, cj0, cj1 = lat.tile
@@ -272,6 +284,8 @@ def refine(store: RayStore, size: int, tol: float, budget: int, flux_fn, clip_co
         can = (prio > 0) & (lev < lat.depth)
         n_mixed = int((mixed > 0).sum())
         reserve = clip_cost * n_mixed
+        if clip_afford is not None and reserve > clip_afford * budget:
+            clip_cap = 0
         if clip_cap is not None:
             reserve = min(reserve, int(clip_cap))
         left = budget - store.traced - reserve
