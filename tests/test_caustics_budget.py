@@ -41,7 +41,9 @@ def _points(uv, keys):
     return C._Points(pts, rec, rec.key())
 
 
-def _shares(mag, size=64, uv=((0.25, 0.25), (0.75, 0.25), (0.5, 0.75)), keys=(8, 16, 16)):
+def _shares(
+    mag, size=64, uv=((0.25, 0.25), (0.75, 0.25), (0.5, 0.75)), keys=(8, 16, 16), jac=None, islands=(0, 0, 0)
+):
     from caustic_addon.core.scene import Light
 
     frame = C.LightFrame("ORTHOGRAPHIC", np.zeros(3), np.eye(3)[0], np.eye(3)[1], np.eye(3)[2], 1.0)
@@ -54,7 +56,8 @@ def _shares(mag, size=64, uv=((0.25, 0.25), (0.75, 0.25), (0.5, 0.75)), keys=(8,
     )
     # paths landing apart (no cut, no whole deposit): a third of the flux per corner
     P = _points(np.array(uv) + 0.5 / size, list(keys))
-    C._corner_shares(acc, frame, light, size, np.ones(3), P, np.array([[0, 1, 2]]), "exact", mag)
+    P.base.island[:] = islands
+    C._corner_shares(acc, frame, light, size, np.ones(3), P, np.array([[0, 1, 2]]), "exact", mag, jac)
     return acc, light
 
 
@@ -114,6 +117,48 @@ def test_where_three_paths_meet_shares_spread_over_their_landings_box():
     a3, _ = _shares(mag, size, uv=near, keys=(8, 16, 24))
     a2, _ = _shares(mag, size, uv=near, keys=(8, 16, 16))
     assert np.array_equal(a3.flux, a2.flux)
+
+
+def test_corner_shares_land_as_their_third_through_their_own_paths_map():
+    from caustic_addon.core.raster import splat_exact
+
+    size, mag, F = 64, np.full(3, 6.0), 0.5
+    uv = np.array([[0.25, 0.25], [0.75, 0.25], [0.5, 0.75]])
+    jac = np.tile(np.diag([4.0, 6.0]), (3, 1, 1))  # texels per unit of (s, t), each corner's path
+    acc, _ = _shares(mag, size, uv=uv, keys=(8, 16, 24), jac=jac)
+    img = acc.flux[0, ..., 1]
+    assert img.sum() == pytest.approx(F, rel=1e-12) and acc.approx[1] == pytest.approx(F, rel=1e-12)
+    # corner k's third: from it to its edges' midpoints and the centroid, mapped from its landing
+    st = np.array([[-0.5, -0.5], [0.5, -0.5], [-0.5, 0.5]])
+    want = np.zeros((size, size))
+    for k in range(3):
+        a, b, d = st[k], st[(k + 1) % 3], st[(k + 2) % 3]
+        q = np.array([a, (a + b) / 2, (a + b + d) / 3, (a + d) / 2]) - a
+        q = q @ jac[k].T + (uv[k] + 0.5 / size) * size
+        want += splat_exact(np.stack([q[[0, 1, 2]], q[[0, 2, 3]]]), np.full(2, F / 6), size, size)
+    assert np.allclose(img, want, rtol=0, atol=1e-12)
+    # a map that spreads far: the third at most SHARE_TEXELS across, about its landing
+    acc, _ = _shares(mag, size, uv=uv, keys=(8, 16, 24), jac=np.tile(np.diag([1e3, 1e3]), (3, 1, 1)))
+    corner0 = acc.flux[0, : size // 2 + 4, : size // 2 + 4, 1]
+    rows, cols = np.nonzero(corner0 > 1e-12 * corner0.max())  # (the raster's prefix sums leave 1e-17s)
+    assert cols.ptp() <= C.SHARE_TEXELS + 1 and rows.ptp() <= C.SHARE_TEXELS + 1
+    # corners on two receiver islands (a receiver's edge, another receiver in front): no maps
+    two, _ = _shares(mag, size, uv=uv, keys=(8, 16, 24), jac=jac, islands=(0, 0, 1))
+    plain, _ = _shares(mag, size, uv=uv, keys=(8, 16, 24), islands=(0, 0, 1))
+    assert np.array_equal(two.flux, plain.flux) and not np.allclose(two.flux, acc.flux)
+    # a corner whose path has no map: the triangle's shares as without maps
+    jac[1] = np.nan
+    with_gap, _ = _shares(mag, size, uv=uv, keys=(8, 16, 24), jac=jac)
+    without, _ = _shares(mag, size, uv=uv, keys=(8, 16, 24))
+    assert np.array_equal(with_gap.flux, without.flux)
+
+
+def test_landing_maps_are_the_single_path_triangles_affine_maps():
+    # landing (texels) u = 2 s + 1 t, v = 3 t (plus a constant): the map [[2, 1], [0, 3]] per unit
+    P = _points(np.array([[0.1, 0.1], [0.3, 0.1], [0.2, 0.4]]), [8, 8, 8])
+    mag, sums = C._magnification(P, np.array([[0, 1, 2]]), 10)
+    assert np.allclose(C._jacobians(sums), [[2.0, 1.0], [0.0, 3.0]])
+    assert np.allclose(mag, 6.0)  # |det|
 
 
 def test_magnification_is_landing_area_over_parameter_area():

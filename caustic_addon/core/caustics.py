@@ -590,24 +590,79 @@ def _footprint_texels(light, affine, size):
 def _magnification(P, tris, size, sums=None):
     """Per row of ``P``: texel area landed per unit of (s, t) area, from the single-path landed
     triangles ``tris`` around it (their summed landing area over their summed parameter area);
-    NaN where none. ``sums`` (the (num, den) of earlier calls) are added to; returns
-    ``(mag, sums)``."""
+    NaN where none. ``sums`` (those of earlier calls) are added to; returns ``(mag, sums)``, and
+    :func:`_jacobians` gives the rows' landing maps from the same sums."""
     n = P.pts.shape[0]
-    num, den = (np.zeros(0), np.zeros(0)) if sums is None else sums
+    num, den, jac = (np.zeros(0), np.zeros(0), np.zeros((0, 2, 2))) if sums is None else sums
     num = np.concatenate([num, np.zeros(n - num.size)])
     den = np.concatenate([den, np.zeros(n - den.size)])
+    jac = np.concatenate([jac, np.zeros((n - jac.shape[0], 2, 2))])
     t = tris[P.field("fate", tris[:, 0]) == tp.LANDED] if tris.size else tris
     if t.size:
         uv = P.field("uv", t.reshape(-1)).reshape(-1, 3, 2) * size
+        st = P.pts[t]
         la = np.abs(_area2(uv))
-        pa = np.abs(_area2(P.pts[t]))
+        pa = np.abs(_area2(st))
         rows = t.reshape(-1)
         num += np.bincount(rows, weights=np.repeat(la, 3), minlength=n)
         den += np.bincount(rows, weights=np.repeat(pa, 3), minlength=n)
+        # each triangle's affine landing map d(uv)/d(s, t), weighted by its (s, t) area
+        du = np.stack([uv[:, 1] - uv[:, 0], uv[:, 2] - uv[:, 0]], axis=2)
+        ds = np.stack([st[:, 1] - st[:, 0], st[:, 2] - st[:, 0]], axis=2)
+        det = ds[:, 0, 0] * ds[:, 1, 1] - ds[:, 0, 1] * ds[:, 1, 0]
+        ok = det != 0
+        inv = np.zeros_like(ds)
+        d = np.where(ok, det, 1.0)
+        inv[:, 0, 0], inv[:, 1, 1] = ds[:, 1, 1] / d, ds[:, 0, 0] / d
+        inv[:, 0, 1], inv[:, 1, 0] = -ds[:, 0, 1] / d, -ds[:, 1, 0] / d
+        jt = np.einsum("kab,kbc->kac", du, inv) * np.where(ok, pa, 0.0)[:, None, None]
+        for a in range(2):
+            for b in range(2):
+                jac[:, a, b] += np.bincount(rows, weights=np.repeat(jt[:, a, b], 3), minlength=n)
     mag = np.full(n, np.nan)
     ok = den > 0
     mag[ok] = num[ok] / den[ok]
-    return mag, (num, den)
+    return mag, (num, den, jac)
+
+
+def _jacobians(sums):
+    """Per row: the landing map d(uv)/d(s, t) in texels (2, 2) of the single-path triangles
+    around it (their mean, weighted by (s, t) area; NaN where none), from
+    :func:`_magnification`'s ``sums``."""
+    _, den, jac = sums
+    out = np.full(jac.shape, np.nan)
+    ok = den > 0
+    out[ok] = jac[ok] / den[ok, None, None]
+    return out
+
+
+def _affine_shares(acc, size, coverage, P, tris, flux, jac):
+    """Corner shares where every landed corner's path has a landing map (``jac``, per row): each corner
+    stands for its third of the triangle (the quadrilateral from it to its edges' midpoints and
+    the centroid), landed through its own path's map from its own landing, at most
+    ``SHARE_TEXELS`` across (scaled about its landing). ``flux`` (k, 3) per triangle third."""
+    rows = tris.reshape(-1)
+    ok = P.field("fate", rows) == tp.LANDED
+    if not ok.any():
+        return
+    st = P.pts[tris]
+    quads = []
+    for c in range(3):
+        a, b, d = st[:, c], st[:, (c + 1) % 3], st[:, (c + 2) % 3]
+        q = np.stack([a, 0.5 * (a + b), (a + b + d) / 3.0, 0.5 * (a + d)], axis=1)
+        quads.append(q - a[:, None])
+    off = np.stack(quads, axis=1).reshape(-1, 4, 2)[ok]  # per corner, (s, t) from the corner
+    r = rows[ok]
+    land = P.field("uv", r) * size
+    q = np.einsum("kab,kqb->kqa", jac[r], off)
+    ext = (q.max(axis=1) - q.min(axis=1)).max(axis=1)
+    q *= np.minimum(1.0, SHARE_TEXELS / np.maximum(ext, 1e-300))[:, None, None]
+    q += land[:, None]
+    w = np.repeat(flux, 3, axis=0)[ok] * P.field("weight", r)
+    rk = P.field("receiver", r)
+    tri = np.concatenate([q[:, [0, 1, 2]], q[:, [0, 2, 3]]])  # the quadrilateral's halves
+    _splat(acc, tri, np.concatenate([w, w]) * 0.5, size, coverage, np.concatenate([rk, rk]))
+    acc.approx += w.sum(axis=0)
 
 
 def _area2(p):
@@ -629,7 +684,7 @@ def _landed_box(uv, landed, receiver, island):
     return lo, hi
 
 
-def _corner_shares(acc, frame, light, size, mask, P, tris, coverage, mag=None):
+def _corner_shares(acc, frame, light, size, mask, P, tris, coverage, mag=None, jac=None):
     """Triangles where several paths meet and that are left: deposited whole where their corners
     all landed on one receiver island within ``FALLBACK_TEXELS``, else a third of the flux per
     corner, landed at the corner's landing point or into that corner's books
@@ -639,7 +694,9 @@ def _corner_shares(acc, frame, light, size, mask, P, tris, coverage, mag=None):
     ``SHARE_TEXELS`` on a side), or, where three paths or more meet in the triangle and its
     corners landed over ``SPREAD_TEXELS`` apart, over the box around those that landed on its
     receiver island (each side at most ``SHARE_TEXELS``); where that is under a texel or
-    unknown, a one-texel tent (:func:`splat_points`)."""
+    unknown, a one-texel tent (:func:`splat_points`). Where every landed corner has a landing
+    map (``jac``, per row: :func:`_jacobians`), each share lands instead as its third of the
+    triangle through its own path's map (:func:`_affine_shares`)."""
     if tris.shape[0] == 0:
         return
     uv = P.field("uv", tris) * size
@@ -655,9 +712,24 @@ def _corner_shares(acc, frame, light, size, mask, P, tris, coverage, mag=None):
         if tris.shape[0] == 0:
             return
     F = _tri_flux(frame, light, P.pts[tris])[:, None] * (light.color * mask)[None] / 3.0
+    _book_rows(acc, P, tris.reshape(-1), np.repeat(F, 3, axis=0))
+    if jac is not None:
+        # the corners' own landing maps, where each landed corner has one
+        have = np.isfinite(jac[np.minimum(tris, jac.shape[0] - 1), 0, 0]) & (tris < jac.shape[0])
+        affine = (have | ~landed).all(axis=1)
+        # ... on one receiver island: where the paths part at a receiver's edge or another
+        # receiver in front (the studio's backdrop over its table), a path's map does not go on
+        # past the boundary, and the light of its third could land where none can reach
+        place = rcv.astype(np.int64) * (1 << 32) + isl
+        first = place[np.arange(tris.shape[0]), np.argmax(landed, axis=1)]
+        affine &= ((place == first[:, None]) | ~landed).all(axis=1)
+        if affine.any():
+            _affine_shares(acc, size, coverage, P, tris[affine], F[affine], jac)
+            tris, uv, landed, isl, rcv, F = (x[~affine] for x in (tris, uv, landed, isl, rcv, F))
+            if tris.shape[0] == 0:
+                return
     rows = tris.reshape(-1)
     Fr = np.repeat(F, 3, axis=0)
-    _book_rows(acc, P, rows, Fr)
     ok = P.field("fate", rows) == tp.LANDED
     if ok.any():
         w = Fr[ok] * P.field("weight", rows[ok])
@@ -820,11 +892,11 @@ def _bake_tile(acc, store, frame, light, size, mask, tol, budget, coverage, flux
     i, j = store.lat.ij(store.ids)
     P = _Points(np.stack(store.lat.param(i, j), axis=1), store.rec, store.key)
 
-    mag = [None, None]
+    mag = [None, None, None]  # per row: magnification, the sums behind it, landing maps
 
     def deposit(tris, shares=False):
         if shares:
-            _corner_shares(acc, frame, light, size, mask, P, tris, coverage, mag[0])
+            _corner_shares(acc, frame, light, size, mask, P, tris, coverage, mag[0], mag[2])
         else:
             _deposit(acc, frame, light, size, mask, P, tris, coverage)
 
@@ -834,6 +906,7 @@ def _bake_tile(acc, store, frame, light, size, mask, tol, budget, coverage, flux
         whole = _whole(P, todo, size)
         deposit(todo[whole])  # one path (landed: deposited; else its books), or compact
         mag[0], mag[1] = _magnification(P, todo[whole], size, mag[1])
+        mag[2] = _jacobians(mag[1])
         mixed = todo[~whole]
         # the mixed triangles that carry least, up to ``slack`` W in all, are not worth rays: a
         # third of their flux per corner (to the image or to the books)
