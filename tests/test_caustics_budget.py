@@ -128,15 +128,24 @@ def test_corner_shares_land_as_their_third_through_their_own_paths_map():
     acc, _ = _shares(mag, size, uv=uv, keys=(8, 16, 24), jac=jac)
     img = acc.flux[0, ..., 1]
     assert img.sum() == pytest.approx(F, rel=1e-12) and acc.approx[1] == pytest.approx(F, rel=1e-12)
-    # corner k's third: from it to its edges' midpoints and the centroid, mapped from its landing
-    st = np.array([[-0.5, -0.5], [0.5, -0.5], [-0.5, 0.5]])
-    want = np.zeros((size, size))
-    for k in range(3):
-        a, b, d = st[k], st[(k + 1) % 3], st[(k + 2) % 3]
-        q = np.array([a, (a + b) / 2, (a + b + d) / 3, (a + d) / 2]) - a
-        q = q @ jac[k].T + (uv[k] + 0.5 / size) * size
-        want += splat_exact(np.stack([q[[0, 1, 2]], q[[0, 2, 3]]]), np.full(2, F / 6), size, size)
-    assert np.allclose(img, want, rtol=0, atol=1e-12)
+
+    def thirds(uv):
+        """Corner k's third (from it to its edges' midpoints and the centroid) mapped from its landing."""
+        st = np.array([[-0.5, -0.5], [0.5, -0.5], [-0.5, 0.5]])
+        want = np.zeros((size, size))
+        for k in range(3):
+            a, b, d = st[k], st[(k + 1) % 3], st[(k + 2) % 3]
+            q = np.array([a, (a + b) / 2, (a + b + d) / 3, (a + d) / 2]) - a
+            q = q @ jac[k].T + (uv[k] + 0.5 / size) * size
+            want += splat_exact(np.stack([q[[0, 1, 2]], q[[0, 2, 3]]]), np.full(2, F / 6), size, size)
+        return want
+
+    assert np.allclose(img, thirds(uv), rtol=0, atol=1e-12)
+    # landings within FALLBACK_TEXELS: the maps still (not the whole triangle between the landings)
+    close = np.array([[0.25, 0.25], [0.25 + 1 / size, 0.25], [0.25, 0.25 + 1 / size]])
+    assert np.hypot(1, 1) <= C.FALLBACK_TEXELS
+    acc, _ = _shares(mag, size, uv=close, keys=(8, 16, 24), jac=jac)
+    assert np.allclose(acc.flux[0, ..., 1], thirds(close), rtol=0, atol=1e-12)
     # a map that spreads far: the third at most SHARE_TEXELS across, about its landing
     acc, _ = _shares(mag, size, uv=uv, keys=(8, 16, 24), jac=np.tile(np.diag([1e3, 1e3]), (3, 1, 1)))
     corner0 = acc.flux[0, : size // 2 + 4, : size // 2 + 4, 1]

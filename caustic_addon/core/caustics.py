@@ -140,9 +140,10 @@ CLIP_RESERVE = 30
 #: the bunny 10.86% / 5.65% -> 9.12% / 4.40%, the wine glass 1.87% / 0.83% -> 1.51% / 0.71%, the
 #: glass of water 0.82% / 0.46% -> 1.00% / 0.29%, the ball unchanged (see README)
 CLIP_AFFORD = 0.5
-#: where paths still meet after the cut: landings within this many texels on one receiver
-#: island are deposited as one triangle (its corners' mean weight), farther apart a third of the
-#: flux per corner; both count in extra['flux_approx']
+#: where paths still meet after the cut and a corner's path has no landing map (see
+#: :func:`_corner_shares`): landings within this many texels on one receiver island are deposited
+#: as one triangle (its corners' mean weight), farther apart a third of the flux per corner; both
+#: count in extra['flux_approx']
 FALLBACK_TEXELS = 2.0
 #: a corner share is spread over a square of at most this many texels on a side
 SHARE_TEXELS = 8.0
@@ -685,23 +686,40 @@ def _landed_box(uv, landed, receiver, island):
 
 
 def _corner_shares(acc, frame, light, size, mask, P, tris, coverage, mag=None, jac=None):
-    """Triangles where several paths meet and that are left: deposited whole where their corners
-    all landed on one receiver island within ``FALLBACK_TEXELS``, else a third of the flux per
-    corner, landed at the corner's landing point or into that corner's books
-    (``extra['flux_approx']`` counts what was landed either way). A landed share is spread over a
+    """Triangles where several paths meet and that are left: a third of the flux per corner,
+    landed or into that corner's books (``extra['flux_approx']`` counts what was landed). Where
+    every landed corner has a landing map (``jac``, per row: :func:`_jacobians`) and all landed
+    on one receiver island, each share lands as its third of the triangle through its own path's
+    map (:func:`_affine_shares`). Of the rest, a triangle whose corners all landed on one island
+    within ``FALLBACK_TEXELS`` is deposited whole; else a landed share is spread over a
     square centred on the corner's landing, of the area a third of the triangle would land on at
     the magnification of the single-path triangles around that corner (``mag``, per row; at most
     ``SHARE_TEXELS`` on a side), or, where three paths or more meet in the triangle and its
     corners landed over ``SPREAD_TEXELS`` apart, over the box around those that landed on its
     receiver island (each side at most ``SHARE_TEXELS``); where that is under a texel or
-    unknown, a one-texel tent (:func:`splat_points`). Where every landed corner has a landing
-    map (``jac``, per row: :func:`_jacobians`), each share lands instead as its third of the
-    triangle through its own path's map (:func:`_affine_shares`)."""
+    unknown, a one-texel tent (:func:`splat_points`)."""
     if tris.shape[0] == 0:
         return
     uv = P.field("uv", tris) * size
     landed = P.field("fate", tris) == tp.LANDED
     isl, rcv = P.field("island", tris), P.field("receiver", tris)
+    if jac is not None:
+        # the corners' own landing maps, where each landed corner has one ...
+        have = np.isfinite(jac[np.minimum(tris, jac.shape[0] - 1), 0, 0]) & (tris < jac.shape[0])
+        affine = (have | ~landed).all(axis=1)
+        # ... on one receiver island: where the paths part at a receiver's edge or another
+        # receiver in front (the studio's backdrop over its table), a path's map does not go on
+        # past the boundary, and the light of its third could land where none can reach
+        place = rcv.astype(np.int64) * (1 << 32) + isl
+        first = place[np.arange(tris.shape[0]), np.argmax(landed, axis=1)]
+        affine &= ((place == first[:, None]) | ~landed).all(axis=1)
+        if affine.any():
+            Fa = _tri_flux(frame, light, P.pts[tris[affine]])[:, None] * (light.color * mask)[None] / 3.0
+            _book_rows(acc, P, tris[affine].reshape(-1), np.repeat(Fa, 3, axis=0))
+            _affine_shares(acc, size, coverage, P, tris[affine], Fa, jac)
+            tris, uv, landed, isl, rcv = (x[~affine] for x in (tris, uv, landed, isl, rcv))
+            if tris.shape[0] == 0:
+                return
     near = landed.all(axis=1) & (isl == isl[:, :1]).all(axis=1) & (rcv == rcv[:, :1]).all(axis=1)
     near &= np.linalg.norm(along(np.maximum, uv) - along(np.minimum, uv), axis=1) <= FALLBACK_TEXELS
     if near.any():
@@ -713,21 +731,6 @@ def _corner_shares(acc, frame, light, size, mask, P, tris, coverage, mag=None, j
             return
     F = _tri_flux(frame, light, P.pts[tris])[:, None] * (light.color * mask)[None] / 3.0
     _book_rows(acc, P, tris.reshape(-1), np.repeat(F, 3, axis=0))
-    if jac is not None:
-        # the corners' own landing maps, where each landed corner has one
-        have = np.isfinite(jac[np.minimum(tris, jac.shape[0] - 1), 0, 0]) & (tris < jac.shape[0])
-        affine = (have | ~landed).all(axis=1)
-        # ... on one receiver island: where the paths part at a receiver's edge or another
-        # receiver in front (the studio's backdrop over its table), a path's map does not go on
-        # past the boundary, and the light of its third could land where none can reach
-        place = rcv.astype(np.int64) * (1 << 32) + isl
-        first = place[np.arange(tris.shape[0]), np.argmax(landed, axis=1)]
-        affine &= ((place == first[:, None]) | ~landed).all(axis=1)
-        if affine.any():
-            _affine_shares(acc, size, coverage, P, tris[affine], F[affine], jac)
-            tris, uv, landed, isl, rcv, F = (x[~affine] for x in (tris, uv, landed, isl, rcv, F))
-            if tris.shape[0] == 0:
-                return
     rows = tris.reshape(-1)
     Fr = np.repeat(F, 3, axis=0)
     ok = P.field("fate", rows) == tp.LANDED
