@@ -150,7 +150,7 @@ def test_corner_shares_land_as_their_third_through_their_own_paths_map():
     acc, _ = _shares(mag, size, uv=uv, keys=(8, 16, 24), jac=np.tile(np.diag([1e3, 1e3]), (3, 1, 1)))
     corner0 = acc.flux[0, : size // 2 + 4, : size // 2 + 4, 1]
     rows, cols = np.nonzero(corner0 > 1e-12 * corner0.max())  # (the raster's prefix sums leave 1e-17s)
-    assert cols.ptp() <= C.SHARE_TEXELS + 1 and rows.ptp() <= C.SHARE_TEXELS + 1
+    assert np.ptp(cols) <= C.SHARE_TEXELS + 1 and np.ptp(rows) <= C.SHARE_TEXELS + 1
     # corners on two receiver islands (a receiver's edge, another receiver in front): no maps
     two, _ = _shares(mag, size, uv=uv, keys=(8, 16, 24), jac=jac, islands=(0, 0, 1))
     plain, _ = _shares(mag, size, uv=uv, keys=(8, 16, 24), islands=(0, 0, 1))
@@ -248,7 +248,7 @@ def test_the_clip_reaches_the_mixed_leaves_that_carry_most_equal_ones_together()
 
 def _striped_trace(stripes):
     """A trace of the light's (s, t) square whose rays land at (s, t) itself, on paths that change
-    across ``stripes`` equal stripes in s (one boundary: 2 stripes; a scanned mesh: many)."""
+    across ``stripes`` equal stripes in s (many: a scanned mesh's fragmented paths)."""
 
     def trace(s, t):
         rec = tp.PathRecord.empty(s.size)
@@ -290,8 +290,8 @@ def test_paths_too_fragmented_to_cut_leave_the_clip_nothing():
 
 
 def test_a_ball_keeps_the_clip_its_silhouette_needs(monkeypatch):
-    """The ball's mixed cells (its silhouette) cost the clip a fifth of the budget: the rule for
-    fragmented paths never applies, the image is the one without it."""
+    """The ball's mixed cells (its silhouette) cost the clip well under half the budget: the rule
+    for fragmented paths never applies, the image is the one without it."""
     sc = cs.sphere_scene(segments=48, rings=24)
     st = BakeSettings(rays=128, size=64)
     with_rule = C.bake_caustics(sc, st).image
