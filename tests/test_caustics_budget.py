@@ -25,11 +25,10 @@ def test_a_texture_the_machine_cannot_hold_is_one_sentence_before_any_ray():
     assert "\n" not in msg and calls == []
 
 
-def _points(uv, keys):
-    """A _Points of rays at (s, t) corners of one triangle, each landed at ``uv`` (texels / size)
-    on its own path (``keys``: an event code per ray)."""
-    n = len(uv)
-    rec = tp.PathRecord.empty(n)
+def _landed(uv, keys):
+    """Records of rays landed at ``uv`` (UV) on receiver 0, island 0, each on the path of its one
+    event code in ``keys``."""
+    rec = tp.PathRecord.empty(len(uv))
     rec.fate[:] = tp.LANDED
     rec.receiver[:] = 0
     rec.island[:] = 0
@@ -37,7 +36,14 @@ def _points(uv, keys):
     rec.weight[:] = 1.0
     rec.n_events[:] = 1
     rec.events[:, 0] = keys
-    pts = np.array([[-0.5, -0.5], [0.5, -0.5], [-0.5, 0.5]])[:n]
+    return rec
+
+
+def _points(uv, keys):
+    """A _Points of rays at (s, t) corners of one triangle, each landed at ``uv`` (texels / size)
+    on its own path (``keys``: an event code per ray)."""
+    rec = _landed(uv, keys)
+    pts = np.array([[-0.5, -0.5], [0.5, -0.5], [-0.5, 0.5]])[: len(uv)]
     return C._Points(pts, rec, rec.key())
 
 
@@ -251,15 +257,8 @@ def _striped_trace(stripes):
     across ``stripes`` equal stripes in s (many: a scanned mesh's fragmented paths)."""
 
     def trace(s, t):
-        rec = tp.PathRecord.empty(s.size)
-        rec.fate[:] = tp.LANDED
-        rec.receiver[:] = 0
-        rec.island[:] = 0
-        rec.uv[:] = np.stack([0.5 + 0.4 * s, 0.5 + 0.4 * t], axis=1)
-        rec.weight[:] = 1.0
-        rec.n_events[:] = 1
-        rec.events[:, 0] = np.floor((s + 1) * stripes / 2).astype(np.int64)
-        return rec
+        uv = np.stack([0.5 + 0.4 * s, 0.5 + 0.4 * t], axis=1)
+        return _landed(uv, np.floor((s + 1) * stripes / 2).astype(np.int64))
 
     return trace
 

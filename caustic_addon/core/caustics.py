@@ -671,11 +671,25 @@ def _area2(p):
     return 0.5 * (e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
 
 
+def _place(receiver, island):
+    """One integer per (receiver, receiver island) pair: where a ray landed, for equality tests."""
+    return receiver.astype(np.int64) * (1 << 32) + island
+
+
+def _per_row(a, rows):
+    """``a[rows]`` for per-row values ``a`` (n, ...) that do not cover rows added after them: NaN
+    for rows ``>= n``."""
+    rows = np.asarray(rows)
+    out = a[np.minimum(rows, a.shape[0] - 1)]
+    beyond = (rows >= a.shape[0]).reshape(rows.shape + (1,) * (a.ndim - 1))
+    return np.where(beyond, np.nan, out)
+
+
 def _landed_box(uv, landed, receiver, island):
     """(lo, hi), each (k, 3, 2): for each corner of each triangle (its landing ``uv`` in texels,
     whether it ``landed``, on which ``receiver`` and ``island``; each (k, 3, ...)), the box around
     the corners that landed on its receiver island (empty, lo > hi, where the corner did not land)."""
-    place = receiver.astype(np.int64) * (1 << 32) + island
+    place = _place(receiver, island)
     lo = np.full(uv.shape, np.inf)
     hi = np.full(uv.shape, -np.inf)
     for c in range(3):
@@ -703,21 +717,20 @@ def _corner_shares(acc, frame, light, size, mask, P, tris, coverage, mag=None, j
     uv = P.field("uv", tris) * size
     landed = P.field("fate", tris) == tp.LANDED
     isl, rcv = P.field("island", tris), P.field("receiver", tris)
+    F = _tri_flux(frame, light, P.pts[tris])[:, None] * (light.color * mask)[None] / 3.0
     if jac is not None:
         # the corners' own landing maps, where each landed corner has one ...
-        have = np.isfinite(jac[np.minimum(tris, jac.shape[0] - 1), 0, 0]) & (tris < jac.shape[0])
-        affine = (have | ~landed).all(axis=1)
+        affine = (np.isfinite(_per_row(jac[:, 0, 0], tris)) | ~landed).all(axis=1)
         # ... on one receiver island: where the paths part at a receiver's edge or another
         # receiver in front (the studio's backdrop over its table), a path's map does not go on
         # past the boundary, and the light of its third could land where none can reach
-        place = rcv.astype(np.int64) * (1 << 32) + isl
+        place = _place(rcv, isl)
         first = place[np.arange(tris.shape[0]), np.argmax(landed, axis=1)]
         affine &= ((place == first[:, None]) | ~landed).all(axis=1)
         if affine.any():
-            Fa = _tri_flux(frame, light, P.pts[tris[affine]])[:, None] * (light.color * mask)[None] / 3.0
-            _book_rows(acc, P, tris[affine].reshape(-1), np.repeat(Fa, 3, axis=0))
-            _affine_shares(acc, size, coverage, P, tris[affine], Fa, jac)
-            tris, uv, landed, isl, rcv = (x[~affine] for x in (tris, uv, landed, isl, rcv))
+            _book_rows(acc, P, tris[affine].reshape(-1), np.repeat(F[affine], 3, axis=0))
+            _affine_shares(acc, size, coverage, P, tris[affine], F[affine], jac)
+            tris, uv, landed, isl, rcv, F = (x[~affine] for x in (tris, uv, landed, isl, rcv, F))
             if tris.shape[0] == 0:
                 return
     near = landed.all(axis=1) & (isl == isl[:, :1]).all(axis=1) & (rcv == rcv[:, :1]).all(axis=1)
@@ -726,10 +739,9 @@ def _corner_shares(acc, frame, light, size, mask, P, tris, coverage, mag=None, j
         before = acc.flux.sum(axis=(0, 1, 2)) + acc.books["off_texture"]
         _deposit(acc, frame, light, size, mask, P, tris[near], coverage)
         acc.approx += acc.flux.sum(axis=(0, 1, 2)) + acc.books["off_texture"] - before
-        tris, uv, landed, isl, rcv = (x[~near] for x in (tris, uv, landed, isl, rcv))
+        tris, uv, landed, isl, rcv, F = (x[~near] for x in (tris, uv, landed, isl, rcv, F))
         if tris.shape[0] == 0:
             return
-    F = _tri_flux(frame, light, P.pts[tris])[:, None] * (light.color * mask)[None] / 3.0
     _book_rows(acc, P, tris.reshape(-1), np.repeat(F, 3, axis=0))
     rows = tris.reshape(-1)
     Fr = np.repeat(F, 3, axis=0)
@@ -740,7 +752,7 @@ def _corner_shares(acc, frame, light, size, mask, P, tris, coverage, mag=None, j
         rk = P.field("receiver", rows[ok])
         side = np.zeros(c.shape[0])
         if mag is not None:
-            mt = np.where(tris < mag.size, mag[np.minimum(tris, mag.size - 1)], np.nan)
+            mt = _per_row(mag, tris)
             with np.errstate(invalid="ignore"):
                 # a corner without single-path triangles around it: its triangle's other corners'
                 mt = np.where(
